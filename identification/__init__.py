@@ -1,0 +1,1 @@
+"""Convex, physically consistent identification of inertial and friction parameters."""
