@@ -1,0 +1,62 @@
+"""The decoded-log cache: JointLog files keyed by the log's content hash and the profile.
+
+A second run on the same log skips decoding. The key changes when the file's bytes, the
+profile or its options, or the JointLog layout change, so a stale entry is never read.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from mboreplay import __version__
+
+#: Bump when ingestion changes what it produces from the same bytes.
+INGEST_VERSION = 1
+
+
+def cache_dir() -> Path:
+    """`$MBOREPLAY_CACHE_DIR`, else `$XDG_CACHE_HOME/mboreplay`, else `~/.cache/mboreplay`."""
+    if env := os.environ.get("MBOREPLAY_CACHE_DIR"):
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "mboreplay"
+
+
+def _files_of(path: Path) -> list[Path]:
+    """The files whose bytes make up a log (a rosbag2 directory has several)."""
+    if not path.is_dir():
+        return [path]
+    files = [path / "metadata.yaml"]
+    try:
+        info = yaml.safe_load(files[0].read_text(encoding="utf-8"))["rosbag2_bagfile_information"]
+        files += [path / p for p in info.get("relative_file_paths", [])]
+    except (OSError, KeyError, TypeError, yaml.YAMLError):
+        files += sorted(p for p in path.iterdir() if p.is_file() and p.name != "metadata.yaml")
+    return [f for f in files if f.is_file()]
+
+
+def content_sha256(path: Path) -> str:
+    """SHA-256 of a log file, or of a directory log's files in order."""
+    if not path.is_dir():
+        with path.open("rb") as fh:
+            return hashlib.file_digest(fh, "sha256").hexdigest()
+    digest = hashlib.sha256()
+    for f in _files_of(path):
+        with f.open("rb") as fh:
+            digest.update(f.name.encode() + hashlib.file_digest(fh, "sha256").digest())
+    return digest.hexdigest()
+
+
+def entry(sha256: str, profile_key: str, options: dict[str, Any]) -> Path:
+    """The cache file for one (log content, profile, options) triple."""
+    opts = json.dumps(options, sort_keys=True, default=str)
+    key = hashlib.sha256(
+        f"{INGEST_VERSION}|{__version__}|{profile_key}|{opts}".encode()
+    ).hexdigest()[:16]
+    return cache_dir() / f"{sha256[:32]}-{key}.npz"

@@ -1,0 +1,77 @@
+"""Log ingestion: any supported log file → JointLog, through a profile, with a cache."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from mboreplay import cache
+from mboreplay.errors import LogFormatError
+from mboreplay.ingest.bag import Progress, read_bag
+from mboreplay.ingest.csvlog import read_csv
+from mboreplay.ingest.profiles import Profile, load_profile
+from mboreplay.ingest.sources import detect
+from mboreplay.log import JointLog
+
+if TYPE_CHECKING:
+    from collections.abc import Iterable
+
+__all__ = ["ingest", "load_profile"]
+
+
+def ingest(
+    path: str | Path,
+    profile: str | Path | Profile | None = None,
+    *,
+    allow_partial: bool = False,
+    msg_dirs: Iterable[str | Path] = (),
+    distro: str | None = None,
+    use_cache: bool = True,
+    progress: Progress | None = None,
+) -> JointLog:
+    """Read a log into a JointLog, auto-detecting the profile unless one is given.
+
+    With `use_cache`, the result is stored under `mboreplay.cache.cache_dir()` and later calls
+    on the same bytes with the same profile and options load it instead of decoding again.
+    """
+    path = Path(path)
+    kind = detect(path)
+    if isinstance(profile, (str, Path)):
+        profile = load_profile(profile)
+    if kind == "csv" or (profile is not None and profile.base == "csv"):
+        profile = profile or Profile("csv", "csv")
+        if profile.base != "csv":
+            raise LogFormatError(f"{path}: a CSV file; profile {profile.name} reads bags")
+    dirs = [Path(d) for d in msg_dirs]
+    sha = cache.content_sha256(path) if path.is_file() or kind == "rosbag2" else ""
+    key = None
+    if use_cache and sha:
+        options = {
+            "allow_partial": allow_partial,
+            "distro": distro,
+            "msg_dirs": [cache.content_sha256(f) for d in dirs for f in sorted(d.rglob("*.msg"))],
+        }
+        key = cache.entry(sha, profile.fingerprint if profile else "auto", options)
+        if key.is_file():
+            try:
+                log = JointLog.load(key)
+            except LogFormatError:
+                key.unlink(missing_ok=True)
+            else:
+                log.meta["path"] = str(path)
+                log.meta["cache"] = "hit"
+                return log
+    if profile is not None and profile.base == "csv":
+        log = read_csv(path, profile)
+    else:
+        log, profile = read_bag(path, profile, allow_partial=allow_partial, msg_dirs=dirs,
+                                distro=distro, progress=progress)
+    log.meta["path"] = str(path)
+    log.meta["sha256"] = sha
+    log.meta["cache"] = "miss"
+    if key is not None:
+        try:
+            log.save(key)
+        except OSError as err:
+            log.meta["warnings"].append(f"cache not written ({err})")
+    return log

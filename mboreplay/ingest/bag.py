@@ -1,0 +1,293 @@
+"""Bags and MCAP files → JointLog: one pass over the raw messages, decoding only what the
+profile needs, then time-base choice, repairs and assembly."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from mboreplay.errors import LogFormatError, ProfileError
+from mboreplay.ingest import timing
+from mboreplay.ingest.columnar import TopicData, TopicDecoder
+from mboreplay.ingest.profiles import Profile, Role, choose
+from mboreplay.ingest.sources import Source, open_source
+from mboreplay.log import JointLog, Stream
+from mboreplay.quadsdk import COMMAND_FIELDS, LEGS, legs_of
+
+if TYPE_CHECKING:
+    from collections.abc import Iterable
+
+Progress = Callable[[int, int | None], None]
+
+
+@dataclass
+class _Counter:
+    count: int = 0
+    first: int = 0
+    last: int = 0
+
+
+def scan(
+    source: Source, roles: list[Role], progress: Progress | None = None
+) -> tuple[dict[str, TopicData], dict[str, _Counter]]:
+    """Decode the roles' topics and count every topic, in one pass."""
+    decoders: dict[str, list[tuple[Role, TopicDecoder]]] = {}
+    for role in roles:
+        info = source.topics[role.topic]
+        dec = TopicDecoder(source.store, role.msgtype, info.cdr, role.specs, topic=role.topic)
+        decoders.setdefault(role.topic, []).append((role, dec))
+    counters: dict[str, _Counter] = {name: _Counter() for name in source.topics}
+    total = sum(t.count or 0 for t in source.topics.values()) or None
+    done = 0
+    for topic, t_ns, raw in source.messages():
+        c = counters.get(topic)
+        if c is None:
+            c = counters[topic] = _Counter()
+        if c.count == 0:
+            c.first = t_ns
+        c.count += 1
+        c.last = t_ns
+        for _role, dec in decoders.get(topic, ()):
+            dec.add(t_ns, raw)
+        done += 1
+        if progress is not None and done % 20000 == 0:
+            progress(done, total)
+    if progress is not None:
+        progress(done, total)
+    return {r.role: d.finish() for pairs in decoders.values() for r, d in pairs}, counters
+
+
+class _Assembler:
+    """Turns decoded topics into a JointLog, collecting warnings on the way."""
+
+    def __init__(self, path: Path, data: dict[str, TopicData], roles: list[Role]) -> None:
+        self.path = path
+        self.data = data
+        self.topic_of = {r.role: r.topic for r in roles}
+        self.warnings: list[str] = []
+        self.start_ns = 0
+
+    def stamps(self, role: str) -> tuple[np.ndarray, str]:
+        d = self.data[role]
+        ns, base, warn = timing.stamps_ns(
+            d.fields.get("sec"), d.fields.get("nsec"), d.log_ns, self.topic_of[role]
+        )
+        self.warnings += warn
+        return ns, base
+
+    def joints(self) -> tuple[np.ndarray, tuple[str, ...], np.ndarray, np.ndarray, np.ndarray,
+                              str, np.ndarray]:
+        d = self.data["joints"]
+        topic = self.topic_of["joints"]
+        if len(d) == 0:
+            raise LogFormatError(f"{self.path}: {topic} has no messages")
+        ns, base = self.stamps("joints")
+        sets, codes = d.strings["names"]
+        counts = np.bincount(codes, minlength=len(sets))
+        names = sets[int(np.argmax(counts))]
+        if not names:
+            raise LogFormatError(f"{self.path}: {topic} messages carry no joint names")
+        arrays = [d.fields[k] for k in ("position", "velocity", "effort")]
+        arrays = [self._by_name(a, sets, codes, names, topic, k)
+                  for a, k in zip(arrays, ("position", "velocity", "effort"), strict=True)]
+        return ns, names, *arrays, base, codes
+
+    def _by_name(self, arr: np.ndarray, sets: list[tuple[str, ...]], codes: np.ndarray,
+                 names: tuple[str, ...], topic: str, what: str) -> np.ndarray:
+        """Columns in `names` order, whatever order each message listed its joints in."""
+        n = len(names)
+        if arr.shape[1] == 0:
+            self.warnings.append(f"{topic}: no {what} values; filled with 0")
+            return np.zeros((len(arr), n))
+        if len(sets) == 1 and arr.shape[1] >= n:
+            return np.ascontiguousarray(arr[:, :n], dtype=np.float64)
+        out = np.full((len(arr), n), np.nan)
+        for code, names_k in enumerate(sets):
+            rows = codes == code
+            cols = [names_k.index(j) if j in names_k else -1 for j in names]
+            for i, c in enumerate(cols):
+                if 0 <= c < arr.shape[1]:
+                    out[rows, i] = arr[rows, c]
+        if len(sets) > 1 and what == "position":
+            self.warnings.append(
+                f"{topic}: {len(sets)} different joint name lists; values mapped by name"
+            )
+        return out
+
+    def stream(self, role: str, fields: dict[str, np.ndarray], columns: tuple[str, ...],
+               name: str | None = None, ns: np.ndarray | None = None,
+               base: str | None = None) -> Stream:
+        if ns is None:
+            ns, base = self.stamps(role)
+        order, warn = timing.order_and_dedupe(ns, self.topic_of[role])
+        self.warnings += warn
+        t = (ns[order] - self.start_ns) * 1e-9
+        return Stream(t, {k: v[order] for k, v in fields.items()}, columns,
+                      self.topic_of[role], base or "header")
+
+
+def _per_joint(values: np.ndarray, width: int, what: str, topic: str) -> np.ndarray:
+    if values.ndim != 2 or values.shape[1] != width:
+        raise LogFormatError(
+            f"{topic}: {what} has {values.shape[1] if values.ndim == 2 else 1} values per"
+            f" message; expected {width} (one per joint, leg-major)"
+        )
+    return values.astype(np.float64)
+
+
+def _local_plan(asm: _Assembler, d: TopicData, n_legs: int) -> tuple[np.ndarray, np.ndarray]:
+    """Piecewise-constant planned contact: each plan's states until the next plan arrives."""
+    msg_ns, _ = asm.stamps("contact_plan_local")
+    sec, nsec, contact = d.fields["state_sec"], d.fields["state_nsec"], d.fields["contact"]
+    times: list[np.ndarray] = []
+    flags: list[np.ndarray] = []
+    order = np.argsort(msg_ns, kind="stable")
+    for pos, m in enumerate(order):
+        k = int(np.count_nonzero(~np.isnan(sec[m].astype(np.float64))))
+        if k == 0:
+            continue
+        s_ns = sec[m, :k].astype(np.int64) * 1_000_000_000 + nsec[m, :k].astype(np.int64)
+        s_ns = np.where(s_ns == 0, msg_ns[m], s_ns)
+        c = contact[m, : k * n_legs].reshape(k, n_legs).astype(bool)
+        nxt = msg_ns[order[pos + 1]] if pos + 1 < len(order) else np.iinfo(np.int64).max
+        keep = s_ns < nxt
+        keep[0] = True
+        s_ns = np.maximum(s_ns, msg_ns[m])
+        times.append(s_ns[keep])
+        flags.append(c[keep])
+    if not times:
+        return np.zeros(0, np.int64), np.zeros((0, n_legs), bool)
+    return np.concatenate(times), np.concatenate(flags)
+
+
+def build(path: Path, source: Source, profile: Profile, roles: list[Role],
+          data: dict[str, TopicData], counters: dict[str, Any]) -> JointLog:
+    """Assemble a JointLog from decoded topics."""
+    asm = _Assembler(path, data, roles)
+    ns, names, q, qd, tau, base, _ = asm.joints()
+    order, warn = timing.order_and_dedupe(ns, asm.topic_of["joints"])
+    asm.warnings += warn
+    ok, warn = timing.finite_rows([q[order], qd[order], tau[order]], asm.topic_of["joints"])
+    asm.warnings += warn
+    order = order[ok]
+    if len(order) == 0:
+        raise LogFormatError(f"{path}: {asm.topic_of['joints']} has no usable samples")
+    ns = ns[order]
+    asm.start_ns = int(ns[0])
+    t = (ns - asm.start_ns) * 1e-9
+    gaps, warn = timing.find_gaps(t, asm.topic_of["joints"])
+    asm.warnings += warn
+    legs = legs_of(names) if profile.base == "quad-sdk" else {}
+    leg_names = tuple(legs) or LEGS
+    streams: dict[str, Stream] = {}
+    joints_d = data["joints"]
+    body_keys = ("position", "orientation", "linear", "angular")
+    if "body.position" in joints_d.fields:
+        body = {k: joints_d.fields[f"body.{k}"][order] for k in body_keys}
+        streams["body"] = Stream(t.copy(), body, (), asm.topic_of["joints"], base)
+    if "body" in data and len(data["body"]):
+        d = data["body"]
+        streams["body"] = asm.stream("body", {k: d.fields[f"body.{k}"] for k in body_keys}, ())
+    for role in ("contact_plan", "contact_measured"):
+        if role in data and len(data[role]):
+            c = data[role].fields["contact"].astype(bool)
+            streams[role] = asm.stream(role, {"contact": c}, leg_names[: c.shape[1]])
+    if "contact_plan" not in streams and "contact_plan_local" in data and len(
+            data["contact_plan_local"]):
+        d = data["contact_plan_local"]
+        n_legs = d.fields["legs"].shape[1] if d.fields["legs"].ndim == 2 else 4
+        p_ns, flags = _local_plan(asm, d, n_legs)
+        if len(p_ns):
+            streams["contact_plan"] = asm.stream("contact_plan_local", {"contact": flags},
+                                                 leg_names[:n_legs], ns=p_ns, base="header")
+    if "observer_logged" in data and len(data["observer_logged"]):
+        d = data["observer_logged"]
+        tau_obs = _per_joint(d.fields["tau"], len(names), "joint_torques",
+                             asm.topic_of["observer_logged"])
+        streams["observer_logged"] = asm.stream("observer_logged", {"tau": tau_obs}, names)
+    if "command" in data and len(data["command"]):
+        d = data["command"]
+        cmd = {f: _per_joint(d.fields[f], len(names), f, asm.topic_of["command"])
+               for f in COMMAND_FIELDS}
+        streams["command"] = asm.stream("command", cmd, names)
+    if "truth_tau_ext" in data and len(data["truth_tau_ext"]):
+        d = data["truth_tau_ext"]
+        sets, codes = d.strings["names"]
+        truth = asm._by_name(d.fields["tau"], sets, codes, names, asm.topic_of["truth_tau_ext"],
+                             "effort")
+        streams["truth_tau_ext"] = asm.stream("truth_tau_ext", {"tau": truth}, names)
+    if "truth_contact" in data and len(data["truth_contact"]):
+        d = data["truth_contact"]
+        c = d.fields["contact"].astype(bool)
+        fields = {"contact": c}
+        if d.fields["force"].shape[1] == 3 * c.shape[1]:
+            fields["force"] = d.fields["force"].reshape(len(c), c.shape[1], 3)
+        streams["truth_contact"] = asm.stream("truth_contact", fields, leg_names[: c.shape[1]])
+    if "mode" in data and len(data["mode"]):
+        d = data["mode"]
+        streams["mode"] = asm.stream("mode", {"mode": d.fields["mode"].reshape(-1, 1)}, ("mode",))
+    meta: dict[str, Any] = {}
+    if "truth_params" in data and len(data["truth_params"]):
+        values, codes = data["truth_params"].strings["text"]
+        text = values[int(codes[-1])][0] if values and values[int(codes[-1])] else ""
+        try:
+            meta["truth_params"] = json.loads(text)
+        except json.JSONDecodeError:
+            meta["truth_params"] = text
+    topics = []
+    for name, info in source.topics.items():
+        c = counters.get(name)
+        count = c.count if c else 0
+        span_s = (c.last - c.first) * 1e-9 if c else 0.0
+        rate = (count - 1) / span_s if span_s > 0 else 0.0
+        topics.append({"name": name, "type": info.msgtype, "count": count,
+                       "rate_hz": round(rate, 3)})
+    fallback = sum(d.fallback_messages for d in data.values())
+    meta.update({
+        "format": source.format,
+        "definitions": source.definitions,
+        "topics": topics,
+        "time_base": base,
+        "gaps": gaps,
+        "legs": legs,
+        "sources": {k: v.source for k, v in streams.items()} | {"joints": asm.topic_of["joints"]},
+        "decoded_by_rosbags": fallback,
+        "partial": source.partial,
+        "warnings": asm.warnings,
+    })
+    if source.partial:
+        meta["warnings"].append(
+            f"the log is cut off at byte {source.partial['offset']}: read the"
+            f" {source.partial['messages_read']} whole messages before it"
+        )
+    return JointLog(t, asm.start_ns, tuple(names), q[order], qd[order], tau[order], streams, meta)
+
+
+def read_bag(
+    path: Path,
+    profile: Profile | None,
+    *,
+    allow_partial: bool = False,
+    msg_dirs: Iterable[Path] = (),
+    distro: str | None = None,
+    progress: Progress | None = None,
+) -> tuple[JointLog, Profile]:
+    """Ingest a ROS 1 bag, rosbag2 directory or MCAP file."""
+    source = open_source(path, allow_partial=allow_partial, msg_dirs=msg_dirs, distro=distro)
+    chosen, roles = choose(profile, source.topics, source.store, path)
+    missing = [r for r in roles if r.msgtype not in source.store.fielddefs]
+    if missing:
+        r = missing[0]
+        raise ProfileError(
+            f"{path}: no definition for {r.msgtype} (topic {r.topic}): the log embeds none and no"
+            " standard or --msg-dir type matches"
+        )
+    data, counters = scan(source, roles, progress)
+    log = build(path, source, chosen, roles, data, counters)
+    log.meta["profile"] = chosen.name
+    return log, chosen

@@ -1,0 +1,395 @@
+"""Column-wise decoding of serialized ROS messages, many messages at a time.
+
+Decoding message objects one by one is the slow part of reading a bag. Messages of one topic
+almost always share one byte layout: the same string lengths and array sizes. This module
+walks the layout of one message (a template) from its type definition, then checks, for a whole
+batch at once, that every length prefix in the other messages equals the template's. Where it
+does, each requested field is a strided view over the batch and is copied out with numpy in one
+operation. Messages whose layout differs are decoded by rosbags, so the result is always exact.
+Both ROS 1 serialization and little-endian CDR are handled.
+"""
+
+from __future__ import annotations
+
+import re
+import struct
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from rosbags.interfaces import Nodetype
+
+from mboreplay.errors import LogFormatError, MessageTypeError
+
+if TYPE_CHECKING:
+    from rosbags.typesys.store import Typestore
+
+_BASE: dict[str, tuple[str, int]] = {
+    "bool": ("?", 1),
+    "byte": ("u1", 1),
+    "char": ("u1", 1),
+    "int8": ("i1", 1),
+    "uint8": ("u1", 1),
+    "int16": ("<i2", 2),
+    "uint16": ("<u2", 2),
+    "int32": ("<i4", 4),
+    "uint32": ("<u4", 4),
+    "int64": ("<i8", 8),
+    "uint64": ("<u8", 8),
+    "float32": ("<f4", 4),
+    "float64": ("<f8", 8),
+}
+_STRINGS = frozenset({"string", "wstring"})
+_U32 = struct.Struct("<I")
+
+
+@dataclass(frozen=True, slots=True)
+class FieldSpec:
+    """One requested column: `pattern` is a dotted path, `*` matching any element index.
+
+    `kind` is "num" for numbers (the matched leaves are concatenated per message) or "str" for
+    strings (a tuple of the matched strings per message).
+    """
+
+    key: str
+    pattern: str
+    kind: str = "num"
+
+
+@dataclass(slots=True)
+class _Leaf:
+    offset: int
+    dtype: str  # numpy dtype, or "str"
+    count: int | None  # None for a scalar; element count for arrays; byte count for strings
+
+
+class _LayoutError(Exception):
+    """The template does not parse against its type definition."""
+
+
+class _Layout:
+    """Byte offsets of every leaf field of one serialized message."""
+
+    def __init__(self, store: Typestore, msgtype: str, raw: bytes | memoryview, cdr: bool) -> None:
+        self.store = store
+        self.buf = memoryview(raw)
+        self.cdr = cdr
+        self.leaves: dict[str, _Leaf] = {}
+        self.prefixes: list[int] = []
+        start = 4 if cdr else 0
+        try:
+            self.end = self._struct(msgtype, start, "")
+        except (struct.error, IndexError, KeyError) as err:
+            raise _LayoutError(str(err)) from None
+
+    def _align(self, pos: int, size: int) -> int:
+        if not self.cdr or size == 1:
+            return pos
+        size = min(size, 8)
+        return 4 + (pos - 4 + size - 1) // size * size
+
+    def _count(self, pos: int) -> tuple[int, int]:
+        pos = self._align(pos, 4)
+        (n,) = _U32.unpack_from(self.buf, pos)
+        self.prefixes.append(pos)
+        return n, pos + 4
+
+    def _struct(self, msgtype: str, pos: int, path: str) -> int:
+        for name, desc in self.store.fielddefs[msgtype][1]:
+            pos = self._field(desc, pos, path + name)
+        return pos
+
+    def _field(self, desc: Any, pos: int, path: str) -> int:
+        nodetype, rest = desc
+        if nodetype == Nodetype.BASE:
+            return self._base(rest[0], pos, path)
+        if nodetype == Nodetype.NAME:
+            return self._struct(rest, pos, path + ".")
+        if nodetype == Nodetype.ARRAY:
+            return self._elements(rest[0], rest[1], pos, path)
+        if nodetype == Nodetype.SEQUENCE:
+            n, pos = self._count(pos)
+            return self._elements(rest[0], n, pos, path)
+        raise _LayoutError(f"unknown node type {nodetype}")
+
+    def _elements(self, sub: Any, n: int, pos: int, path: str) -> int:
+        nodetype, rest = sub
+        if nodetype == Nodetype.BASE and rest[0] not in _STRINGS:
+            dtype, size = _BASE[rest[0]]
+            if n:
+                pos = self._align(pos, size)
+            self.leaves[path] = _Leaf(pos, dtype, n)
+            return pos + n * size
+        for i in range(n):
+            pos = self._field(sub, pos, f"{path}.{i}")
+        return pos
+
+    def _base(self, name: str, pos: int, path: str) -> int:
+        if name in _STRINGS:
+            n, pos = self._count(pos)
+            chars = n - 1 if self.cdr and n else n  # CDR counts the terminating NUL
+            self.leaves[path] = _Leaf(pos, "str", chars)
+            return pos + n
+        dtype, size = _BASE[name]
+        pos = self._align(pos, size)
+        self.leaves[path] = _Leaf(pos, dtype, None)
+        return pos + size
+
+
+def _pattern_regex(pattern: str) -> re.Pattern[str]:
+    parts = [r"(\d+)" if p == "*" else re.escape(p) for p in pattern.split(".")]
+    return re.compile(r"\.".join(parts) + r"$")
+
+
+def _match(leaves: dict[str, _Leaf], pattern: str) -> list[_Leaf]:
+    """The leaves matching `pattern`, in element order."""
+    if "*" not in pattern:
+        leaf = leaves.get(pattern)
+        return [leaf] if leaf is not None else []
+    rx = _pattern_regex(pattern)
+    found = []
+    for path, leaf in leaves.items():
+        m = rx.match(path)
+        if m:
+            found.append((tuple(int(g) for g in m.groups()), leaf))
+    found.sort(key=lambda x: x[0])
+    return [leaf for _, leaf in found]
+
+
+def _is_scalar(store: Typestore, msgtype: str, pattern: str) -> bool:
+    """Whether `pattern` names one base-type value (not an array, not a wildcard)."""
+    if "*" in pattern:
+        return False
+    desc: Any = (Nodetype.NAME, msgtype)
+    for part in pattern.split("."):
+        nodetype, rest = desc
+        if part.isdigit() and nodetype in (Nodetype.ARRAY, Nodetype.SEQUENCE):
+            desc = rest[0]
+            continue
+        if nodetype != Nodetype.NAME:
+            return False
+        fields = dict(store.fielddefs.get(rest, ([], []))[1])
+        if part not in fields:
+            return False
+        desc = fields[part]
+    return desc[0] == Nodetype.BASE
+
+
+def _resolve(obj: Any, parts: list[str]) -> list[Any]:
+    """Values at a dotted path in a decoded message, `*` expanding over sequences."""
+    if not parts:
+        return [obj]
+    head, rest = parts[0], parts[1:]
+    if head == "*":
+        return [v for item in obj for v in _resolve(item, rest)]
+    if head.isdigit():
+        return _resolve(obj[int(head)], rest) if int(head) < len(obj) else []
+    return _resolve(getattr(obj, head), rest)
+
+
+@dataclass
+class TopicData:
+    """Decoded columns of one topic, in message order.
+
+    `fields[key]` is (M,) for a scalar or (M, width) otherwise; rows narrower than the widest are
+    padded (NaN, False or 0). `strings[key]` is (distinct tuples, per-message index into them).
+    """
+
+    log_ns: np.ndarray
+    fields: dict[str, np.ndarray]
+    strings: dict[str, tuple[list[tuple[str, ...]], np.ndarray]]
+    fallback_messages: int = 0
+
+    def __len__(self) -> int:
+        return len(self.log_ns)
+
+
+@dataclass
+class _Piece:
+    rows: np.ndarray
+    values: np.ndarray
+
+
+@dataclass
+class TopicDecoder:
+    """Accumulates one topic's raw messages and decodes them in bounded batches."""
+
+    store: Typestore
+    msgtype: str
+    cdr: bool
+    specs: tuple[FieldSpec, ...]
+    topic: str = ""
+    batch: int = 8192
+    _raws: list[bytes] = field(default_factory=list)
+    _times: list[int] = field(default_factory=list)
+    _done: int = 0
+    _pieces: dict[str, list[_Piece]] = field(default_factory=dict)
+    _str_values: dict[str, dict[tuple[str, ...], int]] = field(default_factory=dict)
+    _log_ns: list[np.ndarray] = field(default_factory=list)
+    _fallback: int = 0
+    _scalar: dict[str, bool] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.msgtype not in self.store.fielddefs:
+            raise MessageTypeError(
+                f"{self.topic}: no definition for message type {self.msgtype}"
+                " (embedded, standard or --msg-dir)"
+            )
+        for spec in self.specs:
+            self._pieces[spec.key] = []
+            self._str_values[spec.key] = {}
+            self._scalar[spec.key] = _is_scalar(self.store, self.msgtype, spec.pattern)
+
+    def add(self, log_ns: int, raw: bytes) -> None:
+        """Queue one message; decode the queue when it is full."""
+        self._raws.append(raw)
+        self._times.append(log_ns)
+        if len(self._raws) >= self.batch:
+            self._flush()
+
+    def finish(self) -> TopicData:
+        """Decode what is queued and assemble the columns."""
+        self._flush()
+        fields = {}
+        strings = {}
+        n = self._done
+        for spec in self.specs:
+            if spec.kind == "str":
+                pieces = self._pieces[spec.key]
+                codes = np.zeros(n, dtype=np.int64)
+                for p in pieces:
+                    codes[p.rows] = p.values
+                strings[spec.key] = (list(self._str_values[spec.key]), codes)
+            else:
+                fields[spec.key] = self._assemble(spec.key, n)
+        log_ns = np.concatenate(self._log_ns) if self._log_ns else np.zeros(0, np.int64)
+        return TopicData(log_ns, fields, strings, self._fallback)
+
+    def _assemble(self, key: str, n: int) -> np.ndarray:
+        pieces = self._pieces[key]
+        if not pieces:
+            return np.zeros((n, 0))
+        if len(pieces) == 1 and len(pieces[0].rows) == n:
+            return pieces[0].values
+        scalar = self._scalar[key]
+        width = 0 if scalar else max(p.values.shape[1] for p in pieces)
+        dtype = np.result_type(*[p.values.dtype for p in pieces])
+        fill: Any = np.nan if dtype.kind == "f" else 0
+        out = np.full((n,) if scalar else (n, width), fill, dtype=dtype)
+        for p in pieces:
+            if scalar:
+                out[p.rows] = p.values
+            else:
+                out[p.rows, : p.values.shape[1]] = p.values
+        return out
+
+    def _flush(self) -> None:
+        if not self._raws:
+            return
+        raws, times = self._raws, self._times
+        self._raws, self._times = [], []
+        base = self._done
+        m = len(raws)
+        self._log_ns.append(np.asarray(times, dtype=np.int64))
+        lengths = np.fromiter((len(r) for r in raws), dtype=np.int64, count=m)
+        distinct = np.unique(lengths)
+        slow: list[int] = []
+        for length in distinct:
+            rows = np.arange(m) if len(distinct) == 1 else np.flatnonzero(lengths == length)
+            slow.extend(self._fast(raws, rows, int(length), base))
+        if slow:
+            self._slow(raws, np.asarray(sorted(slow)), base)
+        self._done = base + m
+
+    def _fast(self, raws: list[bytes], rows: np.ndarray, length: int, base: int) -> list[int]:
+        """Decode the rows of one message length; return the rows that need rosbags."""
+        template = raws[rows[0]]
+        try:
+            layout = _Layout(self.store, self.msgtype, template, self.cdr)
+        except _LayoutError:
+            return list(rows)
+        if layout.end != length or (self.cdr and template[1] != 1):
+            return list(rows)
+        blob = template if len(rows) == 1 else b"".join(raws[i] for i in rows)
+        arr = np.frombuffer(blob, dtype=np.uint8).reshape(len(rows), length)
+        matched = {spec.key: _match(layout.leaves, spec.pattern) for spec in self.specs}
+        check = [np.arange(p, p + 4) for p in layout.prefixes]
+        if self.cdr:
+            check.append(np.arange(0, 4))
+        for spec in self.specs:
+            if spec.kind == "str":
+                check.extend(np.arange(lf.offset, lf.offset + lf.count) for lf in matched[spec.key])
+        good = np.ones(len(rows), dtype=bool)
+        if check and len(rows) > 1:
+            idx = np.concatenate(check)
+            good = (arr[:, idx] == arr[0, idx]).all(axis=1)
+        bad = list(rows[~good])
+        if not good.all():
+            arr = arr[good]
+        grows = rows[good] + base
+        for spec in self.specs:
+            leaves = matched[spec.key]
+            if spec.kind == "str":
+                value = tuple(
+                    bytes(arr[0, lf.offset : lf.offset + lf.count]).decode("utf-8", "replace")
+                    for lf in leaves
+                )
+                table = self._str_values[spec.key]
+                code = table.setdefault(value, len(table))
+                self._pieces[spec.key].append(_Piece(grows, np.full(len(grows), code)))
+                continue
+            cols = [self._column(arr, lf) for lf in leaves]
+            if self._scalar[spec.key]:
+                values = cols[0][:, 0]
+            elif cols:
+                values = np.concatenate(cols, axis=1) if len(cols) > 1 else cols[0]
+            else:
+                values = np.zeros((len(grows), 0))
+            self._pieces[spec.key].append(_Piece(grows, values))
+        return bad
+
+    @staticmethod
+    def _column(arr: np.ndarray, leaf: _Leaf) -> np.ndarray:
+        dtype = np.dtype(leaf.dtype)
+        count = 1 if leaf.count is None else leaf.count
+        width = dtype.itemsize * count
+        block = np.ascontiguousarray(arr[:, leaf.offset : leaf.offset + width])
+        return block.view(dtype).reshape(len(arr), count).astype(dtype.newbyteorder("="), copy=False)
+
+    def _slow(self, raws: list[bytes], rows: np.ndarray, base: int) -> None:
+        """Decode rows with rosbags, one message at a time."""
+        decode = self.store.deserialize_cdr if self.cdr else self.store.deserialize_ros1
+        parts = {spec.key: spec.pattern.split(".") for spec in self.specs}
+        num: dict[str, list[np.ndarray]] = {s.key: [] for s in self.specs if s.kind == "num"}
+        for i in rows:
+            try:
+                msg = decode(raws[i], self.msgtype)
+            except Exception as err:
+                raise LogFormatError(
+                    f"{self.topic}: message {base + int(i)} does not decode as {self.msgtype}: "
+                    f"{err}"
+                ) from None
+            for spec in self.specs:
+                values = _resolve(msg, parts[spec.key])
+                if spec.kind == "str":
+                    value = tuple(str(v) for v in values)
+                    table = self._str_values[spec.key]
+                    code = table.setdefault(value, len(table))
+                    self._pieces[spec.key].append(_Piece(np.array([base + int(i)]), np.array([code])))
+                else:
+                    flat = [np.atleast_1d(np.asarray(v)) for v in values]
+                    row = np.concatenate(flat) if flat else np.zeros(0)
+                    num[spec.key].append(row)
+        self._fallback += len(rows)
+        grows = rows + base
+        for key, rowvals in num.items():
+            if self._scalar[key]:
+                values = np.array([r[0] if len(r) else np.nan for r in rowvals])
+            else:
+                width = max((len(r) for r in rowvals), default=0)
+                dtype = np.result_type(*[r.dtype for r in rowvals]) if rowvals else np.float64
+                fill: Any = np.nan if np.dtype(dtype).kind == "f" else 0
+                values = np.full((len(rowvals), width), fill, dtype=dtype)
+                for j, r in enumerate(rowvals):
+                    values[j, : len(r)] = r
+            self._pieces[key].append(_Piece(grows, values))

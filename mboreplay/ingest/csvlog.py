@@ -1,0 +1,199 @@
+"""CSV and plain-text logs → JointLog.
+
+The default layout: a `time` column in seconds, `<joint>.position`, `<joint>.velocity` and
+`<joint>.effort` columns, and optional `<leg>.contact` columns. A TOML profile maps other
+layouts:
+
+    [csv]
+    time = "Time"            # column name (or index, for header = false)
+    time_scale = 0.001       # ms → s
+    delimiter = ","
+    header = true            # false: columns are numbered from 0, or named by `columns`
+    [csv.joints.joint_1]     # model joint name → its columns
+    position = "Position1"
+    velocity = "Velocity1"
+    effort = "Cur1"
+    effort_scale = 0.11      # current → torque
+
+`layout = "files"` reads one value per line from separate files in a directory, row-major
+(sample, joint), as in the Franka Panda identification logs:
+
+    [csv]
+    layout = "files"
+    joints = ["panda_joint1", ...]
+    files = { time = "t.txt", position = "q.txt", velocity = "qd.txt", effort = "tau.txt" }
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mboreplay.errors import LogFormatError, ProfileError
+from mboreplay.ingest import timing
+from mboreplay.ingest.profiles import Profile
+from mboreplay.log import JointLog, Stream
+from mboreplay.quadsdk import LEGS
+
+QUANTITIES = ("position", "velocity", "effort")
+
+
+def _read_table(path: Path, delimiter: str | None, header: bool) -> tuple[list[str], np.ndarray]:
+    try:
+        with path.open(newline="", encoding="utf-8-sig") as f:
+            sample = f.read(4096)
+            f.seek(0)
+            if delimiter is None:
+                try:
+                    delimiter = csv.Sniffer().sniff(sample, delimiters=",;\t ").delimiter
+                except csv.Error:
+                    delimiter = ","
+            names: list[str] = []
+            if header:
+                names = [c.strip() for c in next(csv.reader(f, delimiter=delimiter))]
+            data = np.loadtxt(f, delimiter=delimiter, ndmin=2, dtype=np.float64)
+    except (UnicodeDecodeError, StopIteration) as err:
+        raise LogFormatError(f"{path}: not a text table ({type(err).__name__})") from None
+    except ValueError as err:
+        raise LogFormatError(f"{path}: not a numeric table after the header ({err})") from None
+    if data.size == 0:
+        raise LogFormatError(f"{path}: the table has no rows")
+    if not header:
+        names = [str(i) for i in range(data.shape[1])]
+    if len(names) != data.shape[1]:
+        raise LogFormatError(
+            f"{path}: the header names {len(names)} columns but rows have {data.shape[1]}"
+        )
+    return names, data
+
+
+def _column(names: list[str], data: np.ndarray, key: Any, path: Path) -> np.ndarray:
+    key = str(key)
+    if key not in names:
+        shown = ", ".join(names[:12]) + (" …" if len(names) > 12 else "")
+        raise ProfileError(f"{path}: no column {key!r}; the columns are: {shown}")
+    return data[:, names.index(key)]
+
+
+def _default_mapping(names: list[str]) -> dict[str, dict[str, str]]:
+    joints: dict[str, dict[str, str]] = {}
+    for name in names:
+        base, _, quantity = name.rpartition(".")
+        if quantity in QUANTITIES and base:
+            joints.setdefault(base, {})[quantity] = name
+    return joints
+
+
+def read_csv(path: Path, profile: Profile) -> JointLog:
+    """Ingest a CSV file (or a directory of value-per-line files) with a csv-based profile."""
+    opts = profile.options.get("csv", {})
+    if opts.get("layout") == "files":
+        return _read_files(path, profile, opts)
+    names, data = _read_table(path, opts.get("delimiter"), bool(opts.get("header", True)))
+    if "columns" in opts:
+        if len(opts["columns"]) != data.shape[1]:
+            raise ProfileError(
+                f"{profile.path}: csv.columns names {len(opts['columns'])} columns;"
+                f" {path} has {data.shape[1]}"
+            )
+        names = [str(c) for c in opts["columns"]]
+    time_key = opts.get("time", "time")
+    mapping = opts.get("joints") or _default_mapping(names)
+    if not mapping or str(time_key) not in names:
+        shown = ", ".join(names[:12]) + (" …" if len(names) > 12 else "")
+        raise ProfileError(
+            f"{path}: no joint data; profile {profile.name} expects a {time_key!r} column and"
+            f" <joint>.position/.velocity/.effort columns. The file has: {shown}"
+        )
+    t_s = _column(names, data, time_key, path) * float(opts.get("time_scale", 1.0))
+    joints = tuple(mapping)
+    cols = {}
+    warnings: list[str] = []
+    for quantity in QUANTITIES:
+        block = np.zeros((len(data), len(joints)))
+        for j, joint in enumerate(joints):
+            spec = mapping[joint]
+            if quantity not in spec:
+                warnings.append(f"{joint}: no {quantity} column; filled with 0")
+                continue
+            scale = float(spec.get(f"{quantity}_scale", 1.0))
+            block[:, j] = _column(names, data, spec[quantity], path) * scale
+        cols[quantity] = block
+    contact = {}
+    for leg in LEGS:
+        key = opts.get("contact", {}).get(leg, f"{leg}.contact")
+        if key in names:
+            contact[leg] = _column(names, data, key, path) > 0.5
+    return _assemble(path, profile, t_s, joints, cols, contact, warnings, "csv")
+
+
+def _read_files(path: Path, profile: Profile, opts: dict[str, Any]) -> JointLog:
+    if not path.is_dir():
+        raise ProfileError(f"{path}: profile {profile.name} reads a directory of files")
+    joints = tuple(opts.get("joints", ()))
+    files = opts.get("files", {})
+    if not joints or "time" not in files:
+        raise ProfileError(f"{profile.path}: layout 'files' needs csv.joints and csv.files.time")
+    def values(name: str) -> np.ndarray:
+        f = path / name
+        if not f.is_file():
+            raise LogFormatError(f"{f}: file named by profile {profile.name} is missing")
+        try:
+            return np.loadtxt(f, dtype=np.float64, ndmin=1)
+        except ValueError as err:
+            raise LogFormatError(f"{f}: not one number per line ({err})") from None
+    t_s = values(files["time"]) * float(opts.get("time_scale", 1.0))
+    cols = {}
+    warnings: list[str] = []
+    for quantity in QUANTITIES:
+        if quantity not in files:
+            cols[quantity] = np.zeros((len(t_s), len(joints)))
+            warnings.append(f"no {quantity} file; filled with 0")
+            continue
+        v = values(files[quantity])
+        if v.size != len(t_s) * len(joints):
+            raise LogFormatError(
+                f"{path / files[quantity]}: {v.size} values; expected {len(t_s)} samples ×"
+                f" {len(joints)} joints"
+            )
+        cols[quantity] = v.reshape(len(t_s), len(joints)) * float(opts.get(f"{quantity}_scale", 1))
+    return _assemble(path, profile, t_s, joints, cols, {}, warnings, "text-files")
+
+
+def _assemble(path: Path, profile: Profile, t_s: np.ndarray, joints: tuple[str, ...],
+              cols: dict[str, np.ndarray], contact: dict[str, np.ndarray],
+              warnings: list[str], fmt: str) -> JointLog:
+    ns = np.round(t_s * 1e9).astype(np.int64)
+    order, warn = timing.order_and_dedupe(ns, path.name)
+    warnings += warn
+    ok, warn = timing.finite_rows([t_s[order]] + [cols[q][order] for q in QUANTITIES], path.name)
+    warnings += warn
+    order = order[ok]
+    if len(order) == 0:
+        raise LogFormatError(f"{path}: no usable rows")
+    t = t_s[order] - t_s[order[0]]
+    gaps, warn = timing.find_gaps(t, path.name)
+    warnings += warn
+    streams = {}
+    if contact:
+        legs = tuple(contact)
+        streams["contact_measured"] = Stream(
+            t.copy(), {"contact": np.stack([contact[k][order] for k in legs], axis=1)}, legs,
+            "csv", "log")
+    meta = {
+        "format": fmt,
+        "profile": profile.name,
+        "definitions": None,
+        "topics": [],
+        "time_base": "log",
+        "gaps": gaps,
+        "legs": {},
+        "sources": {"joints": path.name},
+        "partial": None,
+        "warnings": warnings,
+    }
+    return JointLog(t, int(round(float(t_s[order[0]]) * 1e9)), joints, cols["position"][order],
+                    cols["velocity"][order], cols["effort"][order], streams, meta)

@@ -1,0 +1,448 @@
+"""Raw message sources: one class per container format, all yielding (topic, log_ns, raw).
+
+Parsing is left to rosbags (ROS 1 bags, rosbag2 directories), mcap (standalone MCAP) and the
+standard library's sqlite3. A cut-off file is reported with where reading stopped and how many
+whole messages came before; with `allow_partial` those messages are yielded and the cut is
+recorded in `Source.partial`.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import yaml
+
+from mboreplay.errors import LogFormatError, MessageTypeError, TruncatedLogError
+from mboreplay.ingest.typestore import make_store, ros2_name
+
+if TYPE_CHECKING:
+    from collections.abc import Iterable, Iterator
+
+    from rosbags.typesys.store import Typestore
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+BAG_MAGIC = b"#ROSBAG V2.0\n"
+SQLITE_MAGIC = b"SQLite format 3\x00"
+
+
+@dataclass
+class TopicInfo:
+    """One topic as the container describes it."""
+
+    name: str
+    msgtype: str
+    count: int | None  # from the container's index; None where it keeps none
+    cdr: bool
+
+
+@dataclass
+class Source:
+    """An open log: its topics, a type store that decodes them, and a raw message stream."""
+
+    path: Path
+    format: str
+    topics: dict[str, TopicInfo]
+    store: Typestore
+    definitions: str  # "embedded", "fallback" or "mixed"
+    allow_partial: bool = False
+    partial: dict[str, Any] | None = None
+    size: int = 0
+    _messages: Any = field(default=None, repr=False)
+
+    def messages(self) -> Iterator[tuple[str, int, bytes]]:
+        """Every message, as (topic, log time ns, serialized bytes), in file order."""
+        return self._messages()
+
+
+def _cut(path: Path, offset: int, count: int, err: object) -> TruncatedLogError:
+    return TruncatedLogError(
+        f"{path}: the log is cut off or corrupt at byte {offset} after {count} whole messages"
+        f" ({err}); --allow-partial reads those messages",
+        offset=offset,
+        messages_read=count,
+    )
+
+
+def _store(
+    flavor: str,
+    embedded: list[tuple[str, str, str]],
+    n_topics: int,
+    msg_dirs: Iterable[Path],
+    distro: str | None,
+) -> tuple[Typestore, str]:
+    store = make_store(flavor, distro=distro, msg_dirs=msg_dirs, embedded=embedded)  # type: ignore[arg-type]
+    if not embedded:
+        return store, "fallback"
+    return store, "embedded" if len(embedded) >= n_topics else "mixed"
+
+
+def _rosbags_msgdef(conn: Any, flavor: str) -> tuple[str, str, str] | None:
+    from rosbags.interfaces import MessageDefinitionFormat
+
+    fmt = conn.msgdef.format
+    if fmt == MessageDefinitionFormat.MSG and conn.msgdef.data:
+        return (conn.msgtype, "ros1msg" if flavor == "ros1" else "ros2msg", conn.msgdef.data)
+    if fmt == MessageDefinitionFormat.IDL and conn.msgdef.data:
+        return (conn.msgtype, "ros2idl", conn.msgdef.data)
+    return None
+
+
+def detect(path: Path) -> str:
+    """The container format of `path`, or a LogFormatError that says what it is instead."""
+    if not path.exists():
+        raise LogFormatError(f"{path}: no such file or directory")
+    if path.is_dir():
+        if (path / "metadata.yaml").is_file():
+            return "rosbag2"
+        entries = sorted(p.name for p in path.iterdir())[:8]
+        raise LogFormatError(
+            f"{path}: a directory that is not a rosbag2 bag (no metadata.yaml); it holds "
+            + (", ".join(entries) if entries else "nothing")
+        )
+    size = path.stat().st_size
+    if size == 0:
+        raise LogFormatError(f"{path}: the file is empty (0 bytes)")
+    with path.open("rb") as f:
+        head = f.read(16)
+    if head.startswith(BAG_MAGIC[:9]):
+        return "bag"
+    if head.startswith(MCAP_MAGIC):
+        return "mcap"
+    if head.startswith(SQLITE_MAGIC):
+        raise LogFormatError(
+            f"{path}: an SQLite file, not a bag; open the rosbag2 directory that holds it"
+            " and its metadata.yaml"
+        )
+    if path.suffix.lower() in (".csv", ".txt", ".tsv"):
+        return "csv"
+    raise LogFormatError(
+        f"{path}: not a log (not a ROS 1 bag, rosbag2 directory, MCAP or CSV file);"
+        f" it starts with {head[:12]!r} ({size} bytes)"
+    )
+
+
+def open_source(
+    path: Path,
+    *,
+    allow_partial: bool = False,
+    msg_dirs: Iterable[Path] = (),
+    distro: str | None = None,
+) -> Source:
+    """Open a bag, rosbag2 directory or MCAP file for raw reading."""
+    kind = detect(path)
+    msg_dirs = list(msg_dirs)
+    if kind == "bag":
+        return _open_bag1(path, allow_partial, msg_dirs, distro)
+    if kind == "rosbag2":
+        return _open_bag2(path, allow_partial, msg_dirs, distro)
+    if kind == "mcap":
+        return _open_mcap(path, allow_partial, msg_dirs, distro, fmt=None)
+    raise LogFormatError(f"{path}: a {kind} file has no topics")
+
+
+# --- ROS 1 bags -------------------------------------------------------------------------
+
+
+def _open_bag1(
+    path: Path, allow_partial: bool, msg_dirs: list[Path], distro: str | None
+) -> Source:
+    from rosbags.rosbag1 import Reader, ReaderError
+
+    reader = Reader(path)
+    try:
+        reader.open()
+    except ReaderError as err:
+        return _scan_bag1(path, allow_partial, msg_dirs, distro, err)
+    conns = reader.connections
+    topics = {
+        c.topic: TopicInfo(c.topic, c.msgtype, 0, cdr=False) for c in conns
+    }
+    for c in conns:
+        topics[c.topic].count = (topics[c.topic].count or 0) + c.msgcount
+    embedded = [d for c in conns if (d := _rosbags_msgdef(c, "ros1"))]
+    store, defs = _store("ros1", embedded, len(conns), msg_dirs, distro)
+    source = Source(path, "ros1-bag", topics, store, defs, allow_partial, size=path.stat().st_size)
+
+    def messages() -> Iterator[tuple[str, int, bytes]]:
+        count = 0
+        try:
+            for conn, t_ns, raw in reader.messages():
+                count += 1
+                yield conn.topic, t_ns, raw
+        except (ReaderError, OSError, ValueError) as err:
+            offset = reader.bio.tell() if reader.bio else 0
+            if not allow_partial:
+                raise _cut(path, offset, count, err) from None
+            source.partial = {"offset": offset, "messages_read": count, "error": str(err)}
+        finally:
+            reader.close()
+
+    source._messages = messages
+    return source
+
+
+def _scan_bag1(
+    path: Path,
+    allow_partial: bool,
+    msg_dirs: list[Path],
+    distro: str | None,
+    open_error: Exception,
+) -> Source:
+    """Read an unindexed (cut-off) ROS 1 bag record by record, with rosbags' record parser."""
+    import bz2
+    import io
+    import struct
+
+    from lz4.frame import LZ4FrameDecompressor
+    from rosbags.rosbag1.reader import Header, ReaderError, RecordType, normalize
+    from rosbags.typesys.msg import normalize_msgtype
+
+    size = path.stat().st_size
+    conns: dict[int, tuple[str, str, str]] = {}
+    found: list[tuple[str, int, bytes]] = []
+    stop: tuple[int, str] | None = None
+
+    def parse_records(buf: io.BytesIO, base: int) -> tuple[int, str] | None:
+        while True:
+            pos = buf.tell()
+            if not buf.read(1):
+                return None
+            buf.seek(pos)
+            try:
+                header = Header.read(buf)
+                (dlen,) = struct.unpack("<I", buf.read(4))
+                data = buf.read(dlen)
+                if len(data) < dlen:
+                    return (base + pos, "record data ends early")
+            except (ReaderError, struct.error) as err:
+                return (base + pos, str(err))
+            op = header.get_uint8("op")
+            if op == RecordType.CONNECTION:
+                hdr = Header.read(io.BytesIO(data))
+                conns[header.get_uint32("conn")] = (
+                    normalize(header.get_string("topic")),
+                    normalize_msgtype(hdr.get_string("type")),
+                    hdr.get_string("message_definition"),
+                )
+            elif op == RecordType.MSGDATA:
+                conn = conns.get(header.get_uint32("conn"))
+                if conn is not None:
+                    found.append((conn[0], header.get_time("time"), data))
+            elif op == RecordType.CHUNK:
+                compression = header.get_string("compression")
+                if compression == "bz2":
+                    inner = bz2.BZ2Decompressor().decompress(data)
+                elif compression == "lz4":
+                    inner = LZ4FrameDecompressor().decompress(data)
+                else:
+                    inner = data
+                cut = parse_records(io.BytesIO(inner), base + pos)
+                if cut is not None:
+                    return cut
+            elif op == RecordType.BAGHEADER:
+                continue
+
+    with path.open("rb") as f:
+        magic = f.readline()
+        if magic != BAG_MAGIC:
+            raise LogFormatError(f"{path}: not a ROS 1 bag v2.0 (starts with {magic[:16]!r})")
+        stop = parse_records(io.BytesIO(f.read()), len(magic))
+    if stop is None:
+        raise LogFormatError(f"{path}: the ROS 1 bag cannot be read: {open_error}")
+    if not allow_partial:
+        raise _cut(path, stop[0], len(found), stop[1])
+    topics: dict[str, TopicInfo] = {}
+    for topic, msgtype, _ in conns.values():
+        topics.setdefault(topic, TopicInfo(topic, msgtype, None, cdr=False))
+    embedded = [(t, "ros1msg", d) for _, t, d in conns.values() if d]
+    store, defs = _store("ros1", embedded, len(conns), msg_dirs, distro)
+    source = Source(path, "ros1-bag", topics, store, defs, allow_partial, size=size)
+    source.partial = {"offset": stop[0], "messages_read": len(found), "error": stop[1]}
+    source._messages = lambda: iter(found)
+    return source
+
+
+# --- rosbag2 ----------------------------------------------------------------------------
+
+
+def _open_bag2(
+    path: Path, allow_partial: bool, msg_dirs: list[Path], distro: str | None
+) -> Source:
+    from rosbags.rosbag2 import Reader, ReaderError
+
+    try:
+        meta = yaml.safe_load((path / "metadata.yaml").read_text(encoding="utf-8"))
+        info = meta["rosbag2_bagfile_information"]
+        storage = info.get("storage_identifier", "sqlite3")
+        files = [path / p for p in info.get("relative_file_paths", [])]
+    except (yaml.YAMLError, KeyError, TypeError) as err:
+        raise LogFormatError(f"{path}/metadata.yaml: not a rosbag2 metadata file ({err})") from None
+    reader = Reader(path)
+    try:
+        reader.open()
+    except ReaderError as err:
+        if storage == "mcap" and len(files) == 1 and files[0].is_file():
+            source = _open_mcap(files[0], allow_partial, msg_dirs, distro, fmt="rosbag2-mcap")
+            source.path = path
+            return source
+        if storage == "sqlite3" and len(files) == 1 and files[0].is_file():
+            return _scan_sqlite(path, files[0], allow_partial, msg_dirs, distro, err)
+        raise LogFormatError(f"{path}: rosbag2 bag cannot be read: {err}") from None
+    conns = reader.connections
+    topics: dict[str, TopicInfo] = {}
+    for c in conns:
+        ti = topics.setdefault(c.topic, TopicInfo(c.topic, c.msgtype, 0, cdr=True))
+        ti.count = (ti.count or 0) + c.msgcount
+    embedded = [d for c in conns if (d := _rosbags_msgdef(c, "ros2"))]
+    store, defs = _store("ros2", embedded, len(conns), msg_dirs, distro)
+    size = sum(p.stat().st_size for p in files if p.is_file())
+    source = Source(path, f"rosbag2-{storage}", topics, store, defs, allow_partial, size=size)
+
+    def messages() -> Iterator[tuple[str, int, bytes]]:
+        count = 0
+        try:
+            for conn, t_ns, raw in reader.messages():
+                count += 1
+                yield conn.topic, t_ns, raw
+        except (ReaderError, sqlite3.DatabaseError, OSError, ValueError) as err:
+            if not allow_partial:
+                raise _cut(path, 0, count, err) from None
+            source.partial = {"offset": None, "messages_read": count, "error": str(err)}
+        finally:
+            reader.close()
+
+    source._messages = messages
+    return source
+
+
+def _scan_sqlite(
+    path: Path,
+    db: Path,
+    allow_partial: bool,
+    msg_dirs: list[Path],
+    distro: str | None,
+    open_error: Exception,
+) -> Source:
+    """Read what sqlite3 can still read of a damaged rosbag2 database, in id order."""
+    found: list[tuple[str, int, bytes]] = []
+    topics: dict[str, TopicInfo] = {}
+    error = str(open_error)
+    try:
+        con = sqlite3.connect(f"file:{db}?mode=ro&immutable=1", uri=True)
+    except sqlite3.Error as err:
+        raise _cut(path, 0, 0, err) from None
+    try:
+        ids = {}
+        for tid, name, msgtype in con.execute("SELECT id, name, type FROM topics"):
+            ids[tid] = name
+            topics[name] = TopicInfo(name, ros2_name(msgtype), None, cdr=True)
+        for tid, t_ns, raw in con.execute(
+            "SELECT topic_id, timestamp, data FROM messages ORDER BY id"
+        ):
+            found.append((ids[tid], int(t_ns), bytes(raw)))
+    except sqlite3.Error as err:
+        error = str(err)
+    finally:
+        con.close()
+    offset = db.stat().st_size
+    if not allow_partial:
+        raise _cut(db, offset, len(found), error)
+    store, defs = _store("ros2", [], len(topics), msg_dirs, distro)
+    source = Source(path, "rosbag2-sqlite3", topics, store, defs, allow_partial, size=offset)
+    source.partial = {"offset": offset, "messages_read": len(found), "error": error}
+    source._messages = lambda: iter(found)
+    return source
+
+
+# --- MCAP -------------------------------------------------------------------------------
+
+
+def _open_mcap(
+    path: Path,
+    allow_partial: bool,
+    msg_dirs: list[Path],
+    distro: str | None,
+    fmt: str | None,
+) -> Source:
+    from mcap.exceptions import McapError
+    from mcap.reader import NonSeekingReader, make_reader
+
+    size = path.stat().st_size
+    summary = None
+    with path.open("rb") as f:
+        try:
+            summary = make_reader(f).get_summary()
+        except (McapError, EOFError, ValueError, OSError):
+            summary = None
+    if summary is not None:
+        channels = summary.channels
+        schemas = summary.schemas
+        counts = summary.statistics.channel_message_counts if summary.statistics else {}
+    else:
+        channels, schemas, counts = _mcap_scan_headers(path)
+    encodings = {c.message_encoding for c in channels.values()}
+    unsupported = encodings - {"ros1", "cdr"}
+    if unsupported and not (encodings - unsupported):
+        raise LogFormatError(
+            f"{path}: MCAP with message encoding {', '.join(sorted(unsupported))};"
+            " only ros1 and cdr (ROS 2) are supported"
+        )
+    ros1 = "ros1" in encodings
+    topics: dict[str, TopicInfo] = {}
+    embedded = []
+    for cid, ch in channels.items():
+        if ch.message_encoding not in ("ros1", "cdr"):
+            continue
+        schema = schemas.get(ch.schema_id)
+        msgtype = ros2_name(schema.name) if schema else "unknown"
+        ti = topics.setdefault(ch.topic, TopicInfo(ch.topic, msgtype, 0, cdr=not ros1))
+        ti.count = None if summary is None else (ti.count or 0) + counts.get(cid, 0)
+        if schema is not None and schema.data:
+            embedded.append((msgtype, schema.encoding, schema.data.decode("utf-8", "replace")))
+    store, defs = _store("ros1" if ros1 else "ros2", embedded, len(topics), msg_dirs, distro)
+    name = fmt or ("mcap-ros1" if ros1 else "mcap-ros2")
+    source = Source(path, name, topics, store, defs, allow_partial, size=size)
+
+    def messages() -> Iterator[tuple[str, int, bytes]]:
+        count = 0
+        with path.open("rb") as f:
+            reader = make_reader(f) if summary is not None else NonSeekingReader(f)
+            try:
+                for _schema, channel, message in reader.iter_messages(log_time_order=False):
+                    if channel.message_encoding not in ("ros1", "cdr"):
+                        continue
+                    count += 1
+                    yield channel.topic, message.log_time, message.data
+            except (McapError, EOFError, ValueError, OSError) as err:
+                offset = f.tell()
+                if not allow_partial:
+                    raise _cut(path, offset, count, err or type(err).__name__) from None
+                source.partial = {"offset": offset, "messages_read": count, "error": str(err)}
+
+    source._messages = messages
+    return source
+
+
+def _mcap_scan_headers(path: Path) -> tuple[dict, dict, dict]:
+    """Channels and schemas of an MCAP without a summary (cut off), by streaming its records."""
+    from mcap.exceptions import McapError
+    from mcap.records import Channel, Schema
+    from mcap.stream_reader import StreamReader
+
+    channels: dict[int, Any] = {}
+    schemas: dict[int, Any] = {}
+    with path.open("rb") as f:
+        try:
+            for record in StreamReader(f, skip_magic=False).records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    channels[record.id] = record
+        except (McapError, EOFError, ValueError, OSError):
+            pass
+    if not channels:
+        raise MessageTypeError(f"{path}: MCAP holds no readable channel before it is cut off")
+    return channels, schemas, {}

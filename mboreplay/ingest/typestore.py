@@ -1,0 +1,144 @@
+"""Message type stores: a standard ROS store, the shipped quad_msgs, and user `.msg` files.
+
+Logs that embed their definitions are decoded with those; this store is the fallback for logs
+that embed none (some rosbag2 sqlite3 bags) and the source of types for the writers.
+"""
+
+from __future__ import annotations
+
+import re
+from importlib import resources
+from pathlib import Path
+from typing import TYPE_CHECKING, Literal
+
+from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
+
+from mboreplay.errors import MessageTypeError
+
+if TYPE_CHECKING:
+    from collections.abc import Iterable
+
+    from rosbags.typesys.store import Typestore
+
+Flavor = Literal["ros1", "ros2"]
+STORES: dict[str, Stores] = {
+    "noetic": Stores.ROS1_NOETIC,
+    "humble": Stores.ROS2_HUMBLE,
+    "jazzy": Stores.ROS2_JAZZY,
+}
+_SEPARATOR = re.compile(r"^={10,}\s*$", re.MULTILINE)
+
+
+def _msg_type_name(path: Path, root: Path) -> str:
+    """`pkg/msg/Name` for a `.msg` file under `root` (`pkg/msg/Name.msg` or `pkg/Name.msg`)."""
+    parent = path.parent
+    pkg = parent.parent.name if parent.name == "msg" and parent != root else parent.name
+    return f"{pkg}/msg/{path.stem}"
+
+
+def definitions_in_dir(directory: Path) -> dict[str, str]:
+    """Every `.msg` file below `directory`, as type name → definition text."""
+    if not directory.is_dir():
+        raise MessageTypeError(f"{directory}: --msg-dir is not a directory")
+    found = {
+        _msg_type_name(p, directory): p.read_text(encoding="utf-8")
+        for p in sorted(directory.rglob("*.msg"))
+    }
+    if not found:
+        raise MessageTypeError(f"{directory}: no .msg files found under --msg-dir")
+    return found
+
+
+def shipped_definitions(*, legacy_body_force: bool = False) -> dict[str, str]:
+    """The quad_msgs definitions packaged with mboreplay."""
+    root = resources.files("mboreplay") / "msg"
+    package = "quad_msgs_legacy" if legacy_body_force else "quad_msgs"
+    defs = {
+        f"quad_msgs/msg/{f.name[:-4]}": f.read_text(encoding="utf-8")
+        for f in (root / "quad_msgs").iterdir()
+        if f.name.endswith(".msg")
+    }
+    if legacy_body_force:
+        legacy = root / package / "BodyForceEstimate.msg"
+        defs["quad_msgs/msg/BodyForceEstimate"] = legacy.read_text(encoding="utf-8")
+    return defs
+
+
+def register(store: Typestore, definitions: dict[str, str]) -> None:
+    """Parse and register the definitions of types that `store` does not have yet.
+
+    Types already present keep their definition: the caller registers layers from the most
+    trusted (embedded in the log) to the least (shipped with the package).
+    """
+    types: dict = {}
+    for name, text in definitions.items():
+        if name in store.fielddefs:
+            continue
+        try:
+            types.update(get_types_from_msg(text, name))
+        except Exception as err:
+            raise MessageTypeError(f"cannot parse the definition of {name}: {err}") from None
+    if types:
+        store.register({k: v for k, v in types.items() if k not in store.fielddefs})
+
+
+def make_store(
+    flavor: Flavor,
+    *,
+    distro: str | None = None,
+    msg_dirs: Iterable[Path] = (),
+    legacy_body_force: bool = False,
+    embedded: Iterable[tuple[str, str, str]] = (),
+) -> Typestore:
+    """A fresh store: the log's embedded schemas, the user's `.msg` files, then quad_msgs.
+
+    `embedded` holds (type name, schema encoding, schema text) triples. A layer never replaces a
+    type that a more trusted layer, or the standard store of `distro`, already defines.
+    """
+    distro = distro or ("noetic" if flavor == "ros1" else "humble")
+    if distro not in STORES:
+        raise MessageTypeError(f"unknown ROS distribution {distro!r}; known: {', '.join(STORES)}")
+    store = get_typestore(STORES[distro])
+    for name, encoding, text in embedded:
+        register_schema(store, name, encoding, text)
+    for directory in msg_dirs:
+        register(store, definitions_in_dir(Path(directory)))
+    register(store, shipped_definitions(legacy_body_force=legacy_body_force))
+    return store
+
+
+def split_schema(text: str, name: str) -> dict[str, str]:
+    """Split a concatenated ros1msg/ros2msg schema (MCAP, ROS 1 connection header) by type."""
+    parts = _SEPARATOR.split(text)
+    defs = {name: parts[0]}
+    for part in parts[1:]:
+        lines = part.strip("\n").split("\n", 1)
+        header = lines[0].strip()
+        if not header.startswith("MSG:"):
+            continue
+        sub = header[4:].strip()
+        if "/msg/" not in sub and "/" in sub:
+            sub = sub.replace("/", "/msg/", 1)
+        defs[sub] = lines[1] if len(lines) > 1 else ""
+    return defs
+
+
+def register_schema(store: Typestore, name: str, encoding: str, text: str) -> None:
+    """Register an embedded schema (MCAP `ros1msg`, `ros2msg` or `ros2idl`) into `store`."""
+    if encoding == "ros2idl":
+        sections = [text]
+        if text.startswith("=" * 80 + "\nIDL: "):
+            sections = [part.split("\n", 1)[1] for part in text.split("=" * 80 + "\n")[1:]]
+        types: dict = {}
+        for idl in sections:
+            types.update(get_types_from_idl(idl))
+        store.register({k: v for k, v in types.items() if k not in store.fielddefs})
+        return
+    register(store, split_schema(text, name))
+
+
+def ros2_name(msgtype: str) -> str:
+    """`pkg/Name` → `pkg/msg/Name`, as rosbags spells types."""
+    if "/msg/" in msgtype or msgtype.count("/") != 1:
+        return msgtype
+    return msgtype.replace("/", "/msg/", 1)

@@ -1,0 +1,180 @@
+"""JointLog: the one canonical, columnar record that every stage after ingestion reads.
+
+Joint samples share one time vector `t` (float seconds from `start_ns`). Everything else lives
+in named streams at their own rates, on the same time origin. SI units throughout; joint values
+in the log's own sign convention.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mboreplay.errors import LogFormatError
+
+#: Streams a profile may fill, and what their columns are.
+STREAM_NAMES: tuple[str, ...] = (
+    "contact_plan",  # per leg, bool: planned contact (local_plan or control/grfs)
+    "contact_measured",  # per leg, bool
+    "observer_logged",  # per joint: the robot's own observer output, in its sign convention
+    "command",  # per joint: kp, kd, pos_setpoint, vel_setpoint, torque_ff
+    "body",  # position (3), orientation (4, x y z w), linear (3), angular (3)
+    "truth_tau_ext",  # per joint: simulator truth of the external (obstacle) joint torque, Nm
+    "truth_contact",  # per leg, bool (and force, N, where recorded)
+    "mode",  # control mode (Quad-SDK control/mode)
+)
+_FORMAT_VERSION = 1
+
+
+@dataclass
+class Stream:
+    """Samples at their own rate: `t` (M,) seconds from the log start, and named arrays.
+
+    Each array in `fields` has M rows; its second axis, where it has one, follows `columns`
+    (leg or joint names).
+    """
+
+    t: np.ndarray
+    fields: dict[str, np.ndarray]
+    columns: tuple[str, ...] = ()
+    source: str = ""
+    time_base: str = "header"
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    @property
+    def rate_hz(self) -> float:
+        """Mean sample rate over the stream's span (0 for fewer than two samples)."""
+        return mean_rate_hz(self.t)
+
+    def column(self, name: str, field_name: str) -> np.ndarray:
+        """One column of one field, by leg or joint name."""
+        return self.fields[field_name][:, self.columns.index(name)]
+
+
+def mean_rate_hz(t: np.ndarray) -> float:
+    """(N - 1) / span, the mean rate of a time vector in seconds."""
+    if len(t) < 2 or t[-1] <= t[0]:
+        return 0.0
+    return float((len(t) - 1) / (t[-1] - t[0]))
+
+
+@dataclass
+class JointLog:
+    """Joint positions, velocities and efforts (N × joints), streams and provenance."""
+
+    t: np.ndarray
+    start_ns: int
+    joints: tuple[str, ...]
+    q: np.ndarray
+    qd: np.ndarray
+    tau: np.ndarray
+    streams: dict[str, Stream] = field(default_factory=dict)
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        n, j = len(self.t), len(self.joints)
+        for name in ("q", "qd", "tau"):
+            arr = getattr(self, name)
+            if arr.shape != (n, j):
+                raise ValueError(f"JointLog.{name} has shape {arr.shape}, expected {(n, j)}")
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    @property
+    def duration_s(self) -> float:
+        """Span of the joint samples."""
+        return float(self.t[-1] - self.t[0]) if len(self.t) else 0.0
+
+    @property
+    def rate_hz(self) -> float:
+        """Mean joint sample rate."""
+        return mean_rate_hz(self.t)
+
+    def joint_index(self, name: str) -> int:
+        """Column of a joint, by name."""
+        return self.joints.index(name)
+
+    def stream(self, name: str) -> Stream | None:
+        """A stream by name, or None when the log has none."""
+        return self.streams.get(name)
+
+    # --- persistence --------------------------------------------------------------------
+
+    def save(self, path: str | Path) -> Path:
+        """Write an NPZ file atomically (a temporary file, then a rename)."""
+        path = Path(path)
+        arrays: dict[str, np.ndarray] = {
+            "t": self.t,
+            "q": self.q,
+            "qd": self.qd,
+            "tau": self.tau,
+        }
+        header: dict[str, Any] = {
+            "version": _FORMAT_VERSION,
+            "start_ns": int(self.start_ns),
+            "joints": list(self.joints),
+            "meta": self.meta,
+            "streams": {},
+        }
+        for name, s in self.streams.items():
+            header["streams"][name] = {
+                "columns": list(s.columns),
+                "fields": list(s.fields),
+                "source": s.source,
+                "time_base": s.time_base,
+            }
+            arrays[f"stream.{name}.t"] = s.t
+            for fname, arr in s.fields.items():
+                arrays[f"stream.{name}.{fname}"] = arr
+        arrays["header"] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                np.savez(f, allow_pickle=False, **arrays)
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> JointLog:
+        """Read a file written by `save`."""
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as npz:
+                header = json.loads(bytes(npz["header"]).decode())
+                if header.get("version") != _FORMAT_VERSION:
+                    raise LogFormatError(f"{path}: JointLog file version {header.get('version')}")
+                streams = {}
+                for name, info in header["streams"].items():
+                    streams[name] = Stream(
+                        t=npz[f"stream.{name}.t"],
+                        fields={f: npz[f"stream.{name}.{f}"] for f in info["fields"]},
+                        columns=tuple(info["columns"]),
+                        source=info["source"],
+                        time_base=info["time_base"],
+                    )
+                return cls(
+                    t=npz["t"],
+                    start_ns=int(header["start_ns"]),
+                    joints=tuple(header["joints"]),
+                    q=npz["q"],
+                    qd=npz["qd"],
+                    tau=npz["tau"],
+                    streams=streams,
+                    meta=header["meta"],
+                )
+        except (OSError, KeyError, ValueError, zipfile.BadZipFile, json.JSONDecodeError) as err:
+            raise LogFormatError(f"{path}: not a readable JointLog file ({err})") from None

@@ -1,0 +1,2 @@
+Header header
+quad_msgs/MotorCommand[] motor_commands

@@ -1,0 +1,2 @@
+Header header
+quad_msgs/LegCommand[] leg_commands

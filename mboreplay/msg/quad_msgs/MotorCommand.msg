@@ -1,0 +1,11 @@
+Header header
+float64 pos_setpoint
+float64 vel_setpoint
+float32 kp
+float32 kd
+float64 torque_ff
+float64 pos_component
+float64 vel_component
+float64 fb_component
+float64 effort
+float64 fb_ratio

@@ -1,0 +1,9 @@
+Header header
+time global_plan_timestamp
+time state_timestamp
+quad_msgs/RobotState[] states
+quad_msgs/GRFArray[] grfs
+uint32[] plan_indices
+uint32[] primitive_ids
+float64 compute_time
+quad_msgs/RobotPlanDiagnostics diagnostics

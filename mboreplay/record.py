@@ -1,0 +1,174 @@
+"""Writing logs in every supported format, with the rosbags and mcap writers.
+
+Used by the simulation bench, the sample-log script and the tests. A log is written to a
+temporary path beside the target and renamed into place when it is closed, so a crash never
+leaves a half-written log.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Literal
+
+from mboreplay.errors import MboreplayError
+from mboreplay.ingest.typestore import make_store
+
+if TYPE_CHECKING:
+    from types import TracebackType
+
+    from rosbags.typesys.store import Typestore
+
+Format = Literal["bag", "rosbag2-sqlite3", "rosbag2-mcap", "mcap-ros1", "mcap-ros2"]
+FORMATS: tuple[Format, ...] = (
+    "bag",
+    "rosbag2-sqlite3",
+    "rosbag2-mcap",
+    "mcap-ros1",
+    "mcap-ros2",
+)
+
+
+@dataclass(frozen=True)
+class Topic:
+    """A topic opened for writing."""
+
+    name: str
+    msgtype: str
+    handle: Any
+
+
+class LogWriter:
+    """Writes messages (rosbags message objects from `self.store`) to one log file."""
+
+    def __init__(
+        self,
+        path: str | Path,
+        fmt: Format = "bag",
+        *,
+        legacy_body_force: bool = False,
+        compression: str | None = None,
+    ) -> None:
+        if fmt not in FORMATS:
+            raise MboreplayError(f"unknown log format {fmt!r}; choose one of {', '.join(FORMATS)}")
+        self.path = Path(path)
+        self.fmt = fmt
+        self.ros1 = fmt in ("bag", "mcap-ros1")
+        self.store: Typestore = make_store(
+            "ros1" if self.ros1 else "ros2", legacy_body_force=legacy_body_force
+        )
+        self._tmpdir = Path(tempfile.mkdtemp(prefix=".tmp-", dir=self.path.parent))
+        self._tmp = self._tmpdir / self.path.name
+        self._topics: dict[str, Topic] = {}
+        self._schemas: dict[str, int] = {}
+        self._file: Any = None
+        if fmt == "bag":
+            from rosbags.rosbag1 import Writer as Bag1Writer
+
+            self._writer: Any = Bag1Writer(self._tmp)
+            if compression:
+                self._writer.set_compression(Bag1Writer.CompressionFormat[compression.upper()])
+            self._writer.open()
+        elif fmt.startswith("rosbag2"):
+            from rosbags.rosbag2 import StoragePlugin
+            from rosbags.rosbag2 import Writer as Bag2Writer
+
+            plugin = StoragePlugin.MCAP if fmt.endswith("mcap") else StoragePlugin.SQLITE3
+            self._writer = Bag2Writer(self._tmp, version=9, storage_plugin=plugin)
+            if compression:
+                self._writer.set_compression(
+                    Bag2Writer.CompressionMode.MESSAGE,
+                    Bag2Writer.CompressionFormat[compression.upper()],
+                )
+            self._writer.open()
+        else:
+            from mcap.writer import CompressionType
+            from mcap.writer import Writer as McapWriter
+
+            self._file = self._tmp.open("wb")
+            kind = CompressionType.ZSTD if compression else CompressionType.NONE
+            self._writer = McapWriter(self._file, compression=kind)
+            self._writer.start(profile="ros1" if self.ros1 else "ros2", library="mboreplay")
+
+    def topic(self, name: str, msgtype: str) -> Topic:
+        """Open (or return) a topic of type `msgtype`, e.g. `quad_msgs/msg/RobotState`."""
+        if name in self._topics:
+            return self._topics[name]
+        if self.fmt in ("bag",) or self.fmt.startswith("rosbag2"):
+            handle = self._writer.add_connection(name, msgtype, typestore=self.store)
+        else:
+            if msgtype not in self._schemas:
+                text, _ = self.store.generate_msgdef(msgtype, ros_version=1 if self.ros1 else 2)
+                short = msgtype.replace("/msg/", "/") if self.ros1 else msgtype
+                self._schemas[msgtype] = self._writer.register_schema(
+                    name=short,
+                    encoding="ros1msg" if self.ros1 else "ros2msg",
+                    data=text.encode(),
+                )
+            handle = self._writer.register_channel(
+                topic=name,
+                message_encoding="ros1" if self.ros1 else "cdr",
+                schema_id=self._schemas[msgtype],
+            )
+        topic = Topic(name, msgtype, handle)
+        self._topics[name] = topic
+        return topic
+
+    def serialize(self, msg: object, msgtype: str) -> bytes:
+        """The message in this log's encoding (ROS 1 or CDR)."""
+        if self.ros1:
+            return bytes(self.store.serialize_ros1(msg, msgtype))
+        return bytes(self.store.serialize_cdr(msg, msgtype))
+
+    def write(self, topic: Topic, log_ns: int, msg: object) -> None:
+        """Write one message received at `log_ns`."""
+        self.write_raw(topic, log_ns, self.serialize(msg, topic.msgtype))
+
+    def write_raw(self, topic: Topic, log_ns: int, raw: bytes) -> None:
+        """Write one already serialized message."""
+        if self._file is None:
+            self._writer.write(topic.handle, log_ns, raw)
+        else:
+            self._writer.add_message(
+                channel_id=topic.handle, log_time=log_ns, publish_time=log_ns, data=raw
+            )
+
+    def close(self) -> Path:
+        """Finish the log and move it into place."""
+        if self._file is None:
+            self._writer.close()
+        else:
+            self._writer.finish()
+            self._file.close()
+        if self.path.is_dir():
+            shutil.rmtree(self.path)
+        os.replace(self._tmp, self.path)
+        shutil.rmtree(self._tmpdir, ignore_errors=True)
+        return self.path
+
+    def abort(self) -> None:
+        """Drop a partly written log."""
+        try:
+            if self._file is None:
+                self._writer.close()
+            else:
+                self._file.close()
+        finally:
+            shutil.rmtree(self._tmpdir, ignore_errors=True)
+
+    def __enter__(self) -> LogWriter:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
