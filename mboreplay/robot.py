@@ -459,6 +459,8 @@ def _choose_locked(
         if both:
             raise ModelMismatchError(f"lock= names joints that the log has: {_listed(both)}")
         keep = log
+    if not keep:
+        raise ModelMismatchError(f"lock= leaves no joint of {label} free")
     kept = set(keep)
     locked = {n: float(lock.get(n, 0.0)) for n in actuated if n not in kept}
     warnings = [

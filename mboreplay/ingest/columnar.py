@@ -45,7 +45,7 @@ _U32 = struct.Struct("<I")
 
 @dataclass(frozen=True, slots=True)
 class FieldSpec:
-    """One requested column: `pattern` is a dotted path, `*` matching any element index.
+    """One requested column: `pattern` is a dotted path; `*` matches any one element index or field name.
 
     `kind` is "num" for numbers (the matched leaves are concatenated per message) or "str" for
     strings (a tuple of the matched strings per message).
@@ -137,7 +137,7 @@ class _Layout:
 
 
 def _pattern_regex(pattern: str) -> re.Pattern[str]:
-    parts = [r"(\d+)" if p == "*" else re.escape(p) for p in pattern.split(".")]
+    parts = [r"([^.]+)" if p == "*" else re.escape(p) for p in pattern.split(".")]
     return re.compile(r"\.".join(parts) + r"$")
 
 
@@ -151,13 +151,13 @@ def _match(leaves: dict[str, _Leaf], pattern: str) -> list[_Leaf]:
     for path, leaf in leaves.items():
         m = rx.match(path)
         if m:
-            found.append((tuple(int(g) for g in m.groups()), leaf))
-    found.sort(key=lambda x: x[0])
+            found.append((tuple(int(g) if g.isdigit() else -1 for g in m.groups()), leaf))
+    found.sort(key=lambda x: x[0])  # stable: named fields keep their definition order
     return [leaf for _, leaf in found]
 
 
 def _is_scalar(store: Typestore, msgtype: str, pattern: str) -> bool:
-    """Whether `pattern` names one base-type value (not an array, not a wildcard)."""
+    """Whether `pattern` names one base-type value (not an array, no wildcard)."""
     if "*" in pattern:
         return False
     desc: Any = (Nodetype.NAME, msgtype)
@@ -181,7 +181,11 @@ def _resolve(obj: Any, parts: list[str]) -> list[Any]:
         return [obj]
     head, rest = parts[0], parts[1:]
     if head == "*":
-        return [v for item in obj for v in _resolve(item, rest)]
+        if isinstance(obj, (list, tuple, np.ndarray)):
+            items = list(obj)
+        else:
+            items = [getattr(obj, f) for f in obj.__dataclass_fields__ if not f.startswith("__")]
+        return [v for item in items for v in _resolve(item, rest)]
     if head.isdigit():
         return _resolve(obj[int(head)], rest) if int(head) < len(obj) else []
     return _resolve(getattr(obj, head), rest)

@@ -1,0 +1,46 @@
+"""The `mboreplay` command line: a thin layer that parses options, calls one library
+function per command and prints its result (JSON on stdout, tables and progress on stderr)."""
+
+from __future__ import annotations
+
+import sys
+
+import typer
+
+from mboreplay import __version__
+from mboreplay.cli import common
+from mboreplay.cli.info import info
+
+app = typer.Typer(
+    name="mboreplay",
+    help="Offline log analysis and momentum-observer replay for legged robots.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    rich_markup_mode=None,
+)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"mboreplay {__version__}")
+        raise typer.Exit
+
+
+@app.callback()
+def _root(
+    debug: bool = typer.Option(False, "--debug", help="Show tracebacks on errors."),
+    version: bool = typer.Option(
+        False, "--version", callback=_version, is_eager=True, help="Print the version."
+    ),
+) -> None:
+    """mboreplay: ingest, identify, replay, label, check, report, regress."""
+    common.STATE.debug = debug
+
+
+app.command("info")(info)
+
+
+def main() -> None:
+    """Console-script entry point: maps library errors to exit 2 and one line."""
+    sys.exit(common.run(app))

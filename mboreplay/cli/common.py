@@ -1,0 +1,89 @@
+"""What every command shares: the error policy, JSON output, the stderr console, progress."""
+
+from __future__ import annotations
+
+import json
+import sys
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from mboreplay.errors import MboreplayError
+
+if TYPE_CHECKING:
+    from collections.abc import Iterator
+
+    from mboreplay.ingest.bag import Progress as ProgressFn
+
+#: Files larger than this get a progress bar while they are decoded.
+PROGRESS_BYTES = 20_000_000
+
+
+@dataclass
+class _State:
+    debug: bool = False
+
+
+STATE = _State()
+err_console = Console(stderr=True)
+
+
+def run(app: typer.Typer) -> int:
+    """Run the app; a MboreplayError becomes one line on stderr and exit code 2.
+
+    Usage errors are the parser's own (exit 2 as well); `--debug` lets the traceback through.
+    """
+    try:
+        app()
+    except MboreplayError as err:
+        if STATE.debug or "--debug" in sys.argv[1:]:
+            raise
+        print(f"mboreplay: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("mboreplay: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+def _default(obj: Any) -> Any:
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
+def print_json(obj: Any) -> None:
+    """One JSON object on stdout."""
+    sys.stdout.write(json.dumps(obj, indent=2, default=_default) + "\n")
+
+
+@contextmanager
+def progress_for(path: Path, what: str) -> Iterator[ProgressFn | None]:
+    """A progress callback drawing a bar on stderr for large files, else None."""
+    try:
+        size = path.stat().st_size if path.is_file() else sum(
+            p.stat().st_size for p in path.iterdir() if p.is_file())
+    except OSError:
+        size = 0
+    if size < PROGRESS_BYTES:
+        yield None
+        return
+    bar = Progress(TextColumn(f"{what} {path.name}"), BarColumn(), MofNCompleteColumn(),
+                   TimeElapsedColumn(), console=err_console, transient=True)
+    with bar:
+        task = bar.add_task(what, total=None)
+
+        def update(done: int, total: int | None) -> None:
+            bar.update(task, completed=done, total=total)
+
+        yield update

@@ -1,0 +1,103 @@
+"""`mboreplay info`: what a log holds, as mboreplay reads it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import typer
+from rich.table import Table
+
+from mboreplay.cli.common import err_console, print_json, progress_for
+from mboreplay.errors import ConfigError
+from mboreplay.ingest import ingest
+from mboreplay.log import JointLog
+
+
+def summarize(log: JointLog, legs: dict[str, list[str]] | None = None) -> dict[str, Any]:
+    """The stable `info` record of one log."""
+    meta = log.meta
+    return {
+        "path": meta.get("path"),
+        "format": meta.get("format"),
+        "profile": meta.get("profile"),
+        "duration_s": round(log.duration_s, 6),
+        "start_ns": int(log.start_ns),
+        "topics": meta.get("topics", []),
+        "joints": list(log.joints),
+        "legs": legs if legs is not None else meta.get("legs", {}),
+        "streams": {
+            "joints": {"count": len(log), "rate_hz": round(log.rate_hz, 3)},
+            **{name: {"count": len(s), "rate_hz": round(s.rate_hz, 3)}
+               for name, s in log.streams.items()},
+        },
+        "time_base": meta.get("time_base"),
+        "warnings": list(meta.get("warnings", [])),
+    }
+
+
+def parse_locks(values: list[str]) -> dict[str, float]:
+    """`name=value` pairs from repeated --lock options."""
+    locks = {}
+    for item in values:
+        name, sep, value = item.partition("=")
+        try:
+            locks[name.strip()] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep or not name.strip():
+            raise ConfigError(f"--lock {item!r}: expected NAME=VALUE with VALUE in rad or m")
+    return locks
+
+
+def _table(rec: dict[str, Any]) -> None:
+    err_console.print(
+        f"[bold]{rec['path']}[/]  {rec['format']}  profile {rec['profile']}  "
+        f"{rec['duration_s']:.3f} s  time base {rec['time_base']}"
+    )
+    topics = Table("topic", "type", "count", "rate (Hz)", title="topics", title_justify="left")
+    for t in rec["topics"]:
+        topics.add_row(t["name"], t["type"], str(t["count"]), f"{t['rate_hz']:.1f}")
+    err_console.print(topics)
+    streams = Table("stream", "samples", "rate (Hz)", title="streams", title_justify="left")
+    for name, s in rec["streams"].items():
+        streams.add_row(name, str(s["count"]), f"{s['rate_hz']:.1f}")
+    err_console.print(streams)
+    if rec["legs"]:
+        err_console.print("legs: " + "  ".join(f"{k} {','.join(v)}" for k, v in rec["legs"].items()))
+    else:
+        err_console.print("joints: " + ", ".join(rec["joints"]))
+    for w in rec["warnings"]:
+        err_console.print(f"[yellow]warning:[/] {w}")
+
+
+def info(
+    logs: list[Path] = typer.Argument(..., help="Log files or rosbag2 directories."),
+    profile: str = typer.Option(None, "--profile", help="quad-sdk, joint-state, csv or FILE.toml."),
+    model: str = typer.Option(None, "--model", help="Robot model name or URDF, to map joints."),
+    lock: list[str] = typer.Option([], "--lock", help="NAME=VALUE for a model joint the log lacks."),
+    msg_dir: list[Path] = typer.Option([], "--msg-dir", help="Extra .msg definitions."),
+    distro: str = typer.Option(None, "--distro", help="Fallback type store: noetic, humble, jazzy."),
+    allow_partial: bool = typer.Option(False, "--allow-partial", help="Read a cut-off log."),
+    no_cache: bool = typer.Option(False, "--no-cache", help="Decode again; ignore the cache."),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON on stdout."),
+) -> None:
+    """Show a log's topics, joints, legs, streams and rates."""
+    records = []
+    for path in logs:
+        with progress_for(path, "reading") as progress:
+            log = ingest(path, profile, allow_partial=allow_partial, msg_dirs=msg_dir,
+                         distro=distro, use_cache=not no_cache, progress=progress)
+        legs = None
+        if model:
+            from mboreplay.robot import RobotModel
+
+            robot = RobotModel.load(model, joints=log.joints, lock=parse_locks(lock))
+            legs = {k: list(v) for k, v in robot.legs.items()}
+            log.meta.setdefault("warnings", []).extend(robot.warnings)
+        rec = summarize(log, legs)
+        records.append(rec)
+        if not as_json:
+            _table(rec)
+    if as_json:
+        print_json(records[0] if len(records) == 1 else {"logs": records})
