@@ -46,8 +46,13 @@ def content_sha256(path: Path) -> str:
     if not path.is_dir():
         with path.open("rb") as fh:
             return hashlib.file_digest(fh, "sha256").hexdigest()
+    return digest_files(_files_of(path))
+
+
+def digest_files(files: list[Path]) -> str:
+    """SHA-256 over several files' names and contents, in the given order."""
     digest = hashlib.sha256()
-    for f in _files_of(path):
+    for f in files:
         with f.open("rb") as fh:
             digest.update(f.name.encode() + hashlib.file_digest(fh, "sha256").digest())
     return digest.hexdigest()

@@ -86,9 +86,9 @@ class Builders:
         return self.t["sensor_msgs/msg/JointState"](
             header=self.header(stamp_ns),
             name=list(names),
-            position=np.asarray(position, dtype=np.float64),
-            velocity=np.asarray(velocity, dtype=np.float64),
-            effort=np.asarray(effort, dtype=np.float64),
+            position=np.ascontiguousarray(position, dtype=np.float64),
+            velocity=np.ascontiguousarray(velocity, dtype=np.float64),
+            effort=np.ascontiguousarray(effort, dtype=np.float64),
         )
 
     def body_state(self, stamp_ns: int, pose: Sequence[float], twist: Sequence[float]) -> Any:

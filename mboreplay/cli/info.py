@@ -11,6 +11,7 @@ from rich.table import Table
 from mboreplay.cli.common import err_console, print_json, progress_for
 from mboreplay.errors import ConfigError
 from mboreplay.ingest import ingest
+from mboreplay.ingest.bag import survey
 from mboreplay.log import JointLog
 
 
@@ -50,6 +51,15 @@ def parse_locks(values: list[str]) -> dict[str, float]:
     return locks
 
 
+def _topic_table(rec: dict[str, Any]) -> None:
+    err_console.print(f"[bold]{rec['path']}[/]  {rec['format']}  definitions {rec['definitions']}")
+    table = Table("topic", "type", "count", "rate (Hz)", "decodes")
+    for t in rec["topics"]:
+        table.add_row(t["name"], t["type"], str(t["count"]), f"{t['rate_hz']:.1f}",
+                      {True: "yes", False: "no", None: "-"}[t["decodes"]])
+    err_console.print(table)
+
+
 def _table(rec: dict[str, Any]) -> None:
     err_console.print(
         f"[bold]{rec['path']}[/]  {rec['format']}  profile {rec['profile']}  "
@@ -80,11 +90,18 @@ def info(
     distro: str = typer.Option(None, "--distro", help="Fallback type store: noetic, humble, jazzy."),
     allow_partial: bool = typer.Option(False, "--allow-partial", help="Read a cut-off log."),
     no_cache: bool = typer.Option(False, "--no-cache", help="Decode again; ignore the cache."),
+    topics: bool = typer.Option(False, "--topics", help="List the container's topics only."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON on stdout."),
 ) -> None:
     """Show a log's topics, joints, legs, streams and rates."""
     records = []
     for path in logs:
+        if topics:
+            rec = survey(path, allow_partial=allow_partial, msg_dirs=msg_dir, distro=distro)
+            records.append(rec)
+            if not as_json:
+                _topic_table(rec)
+            continue
         with progress_for(path, "reading") as progress:
             log = ingest(path, profile, allow_partial=allow_partial, msg_dirs=msg_dir,
                          distro=distro, use_cache=not no_cache, progress=progress)

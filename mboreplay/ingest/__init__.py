@@ -35,15 +35,20 @@ def ingest(
     on the same bytes with the same profile and options load it instead of decoding again.
     """
     path = Path(path)
-    kind = detect(path)
     if isinstance(profile, (str, Path)):
         profile = load_profile(profile)
+    files_layout = profile is not None and profile.options.get("csv", {}).get("layout") == "files"
+    if files_layout and not path.is_dir():
+        raise LogFormatError(f"{path}: profile {profile.name} reads a directory of text files")
+    kind = "csv" if files_layout else detect(path)
     if kind == "csv" or (profile is not None and profile.base == "csv"):
         profile = profile or Profile("csv", "csv")
         if profile.base != "csv":
             raise LogFormatError(f"{path}: a CSV file; profile {profile.name} reads bags")
     dirs = [Path(d) for d in msg_dirs]
     sha = cache.content_sha256(path) if path.is_file() or kind == "rosbag2" else ""
+    if files_layout:
+        sha = cache.digest_files(sorted(p for p in path.iterdir() if p.is_file()))
     key = None
     if use_cache and sha:
         options = {

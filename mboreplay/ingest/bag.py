@@ -291,3 +291,39 @@ def read_bag(
     log = build(path, source, chosen, roles, data, counters)
     log.meta["profile"] = chosen.name
     return log, chosen
+
+
+def survey(
+    path: Path,
+    *,
+    allow_partial: bool = False,
+    msg_dirs: Iterable[Path] = (),
+    distro: str | None = None,
+) -> dict[str, Any]:
+    """What a container holds, without a profile: topics, types, counts, rates, and whether
+    each topic's first message decodes with the type store (embedded or fallback)."""
+    source = open_source(path, allow_partial=allow_partial, msg_dirs=msg_dirs, distro=distro)
+    counters: dict[str, _Counter] = {}
+    first: dict[str, bytes] = {}
+    for topic, t_ns, raw in source.messages():
+        c = counters.setdefault(topic, _Counter(first=t_ns))
+        c.count += 1
+        c.last = t_ns
+        first.setdefault(topic, raw)
+    topics = []
+    for name, info in source.topics.items():
+        c = counters.get(name, _Counter())
+        span_s = (c.last - c.first) * 1e-9
+        decodes = None
+        if name in first:
+            decode = source.store.deserialize_cdr if info.cdr else source.store.deserialize_ros1
+            try:
+                decode(first[name], info.msgtype)
+                decodes = True
+            except Exception:  # any decoder failure means "not decodable"; reported, not raised
+                decodes = False
+        topics.append({"name": name, "type": info.msgtype, "count": c.count,
+                       "rate_hz": round((c.count - 1) / span_s, 3) if span_s > 0 else 0.0,
+                       "decodes": decodes})
+    return {"path": str(path), "format": source.format, "definitions": source.definitions,
+            "topics": topics, "partial": source.partial}

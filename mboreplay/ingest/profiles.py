@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import json
 import tomllib
+from importlib import resources
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -51,16 +52,22 @@ class Profile:
         return f"{self.name}-{hashlib.sha256(text.encode()).hexdigest()[:12]}"
 
 
+def shipped_profiles() -> dict[str, Path]:
+    """TOML profiles packaged with mboreplay (`mboreplay/profiles/`), by name."""
+    root = Path(str(resources.files("mboreplay") / "profiles"))
+    return {p.stem: p for p in sorted(root.glob("*.toml"))}
+
+
 def load_profile(spec: str | Path) -> Profile:
-    """A built-in profile by name, or a TOML profile file."""
+    """A built-in profile by name, a shipped TOML profile by name, or a TOML profile file."""
     text = str(spec)
     if text in BUILTIN:
         return Profile(text, text)
-    path = Path(text)
+    shipped = shipped_profiles()
+    path = shipped.get(text, Path(text))
     if path.suffix != ".toml":
-        raise ProfileError(
-            f"unknown profile {text!r}: use one of {', '.join(BUILTIN)} or a .toml file"
-        )
+        names = ", ".join([*BUILTIN, *shipped])
+        raise ProfileError(f"unknown profile {text!r}: use one of {names} or a .toml file")
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:

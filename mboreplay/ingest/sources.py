@@ -58,9 +58,10 @@ class Source:
 
 
 def _cut(path: Path, offset: int, count: int, err: object) -> TruncatedLogError:
+    hint = "--allow-partial reads those messages" if count else "nothing before it is readable"
     return TruncatedLogError(
         f"{path}: the log is cut off or corrupt at byte {offset} after {count} whole messages"
-        f" ({err}); --allow-partial reads those messages",
+        f" ({err}); {hint}",
         offset=offset,
         messages_read=count,
     )
@@ -205,54 +206,69 @@ def _scan_bag1(
     found: list[tuple[str, int, bytes]] = []
     stop: tuple[int, str] | None = None
 
-    def parse_records(buf: io.BytesIO, base: int) -> tuple[int, str] | None:
+    def unchunk(compression: str, data: bytes) -> bytes:
+        if compression == "bz2":
+            return bz2.BZ2Decompressor().decompress(data)
+        if compression == "lz4":
+            return LZ4FrameDecompressor().decompress(data)
+        return data
+
+    def parse_records(buf: io.BytesIO, base: int, exact: bool = True) -> tuple[int, str] | None:
+        # `exact`: offsets in `buf` map to file offsets (base + pos); else report `base`, the
+        # start of the compressed chunk that holds the records.
         while True:
             pos = buf.tell()
+            where = base + pos if exact else base
             if not buf.read(1):
                 return None
             buf.seek(pos)
             try:
                 header = Header.read(buf)
                 (dlen,) = struct.unpack("<I", buf.read(4))
+                start = buf.tell()
                 data = buf.read(dlen)
+                op = header.get_uint8("op")
+                if op == RecordType.CHUNK:
+                    # A chunk cut short still holds whole records before the cut.
+                    compression = header.get_string("compression")
+                    plain = compression == "none" and exact
+                    try:
+                        inner = unchunk(compression, data)
+                    except (OSError, ValueError, RuntimeError, EOFError) as err:
+                        return (where, f"chunk cannot be decompressed: {err}")
+                    cut = parse_records(io.BytesIO(inner), base + start if plain else where,
+                                        plain)
+                    if cut is None and len(data) < dlen:
+                        cut = (base + start + len(data) if plain else where,
+                               "chunk data ends early")
+                    if cut is not None:
+                        return cut
+                    continue
                 if len(data) < dlen:
-                    return (base + pos, "record data ends early")
+                    return (where, "record data ends early")
+                if op == RecordType.CONNECTION:
+                    # The data of a connection record is a second header (topic, type, ...).
+                    hdr = Header.read(io.BytesIO(struct.pack("<I", dlen) + data))
+                    conns[header.get_uint32("conn")] = (
+                        normalize(header.get_string("topic")),
+                        normalize_msgtype(hdr.get_string("type")),
+                        hdr.get_string("message_definition"),
+                    )
+                elif op == RecordType.MSGDATA:
+                    conn = conns.get(header.get_uint32("conn"))
+                    if conn is not None:
+                        found.append((conn[0], header.get_time("time"), data))
             except (ReaderError, struct.error) as err:
-                return (base + pos, str(err))
-            op = header.get_uint8("op")
-            if op == RecordType.CONNECTION:
-                hdr = Header.read(io.BytesIO(data))
-                conns[header.get_uint32("conn")] = (
-                    normalize(header.get_string("topic")),
-                    normalize_msgtype(hdr.get_string("type")),
-                    hdr.get_string("message_definition"),
-                )
-            elif op == RecordType.MSGDATA:
-                conn = conns.get(header.get_uint32("conn"))
-                if conn is not None:
-                    found.append((conn[0], header.get_time("time"), data))
-            elif op == RecordType.CHUNK:
-                compression = header.get_string("compression")
-                if compression == "bz2":
-                    inner = bz2.BZ2Decompressor().decompress(data)
-                elif compression == "lz4":
-                    inner = LZ4FrameDecompressor().decompress(data)
-                else:
-                    inner = data
-                cut = parse_records(io.BytesIO(inner), base + pos)
-                if cut is not None:
-                    return cut
-            elif op == RecordType.BAGHEADER:
-                continue
+                return (where, str(err))
 
     with path.open("rb") as f:
         magic = f.readline()
         if magic != BAG_MAGIC:
             raise LogFormatError(f"{path}: not a ROS 1 bag v2.0 (starts with {magic[:16]!r})")
         stop = parse_records(io.BytesIO(f.read()), len(magic))
-    if stop is None:
-        raise LogFormatError(f"{path}: the ROS 1 bag cannot be read: {open_error}")
-    if not allow_partial:
+    if stop is None:  # every record is whole: the file ends before its index
+        stop = (size, f"no index at the end ({open_error})")
+    if not allow_partial or not found:
         raise _cut(path, stop[0], len(found), stop[1])
     topics: dict[str, TopicInfo] = {}
     for topic, msgtype, _ in conns.values():
@@ -335,6 +351,10 @@ def _scan_sqlite(
     except sqlite3.Error as err:
         raise _cut(path, 0, 0, err) from None
     try:
+        # The header of a cut-off database still counts the lost pages, and SQLite calls such
+        # a file malformed unless it may trust the file size; on a read-only connection this
+        # pragma changes nothing but that.
+        con.execute("PRAGMA writable_schema=ON")
         ids = {}
         for tid, name, msgtype in con.execute("SELECT id, name, type FROM topics"):
             ids[tid] = name

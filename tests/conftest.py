@@ -1,0 +1,46 @@
+"""Shared fixtures: an isolated cache, the third-party data folder, synthetic logs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from mboreplay.record import FORMATS
+from mboreplay.synthetic import Written, write_synthetic_log
+
+ROOT = Path(__file__).resolve().parents[1]
+THIRDPARTY = ROOT.parent / "shared" / "thirdparty"
+SUFFIX = {"bag": ".bag", "mcap-ros1": ".mcap", "mcap-ros2": ".mcap"}
+
+
+@pytest.fixture(autouse=True)
+def _isolated_cache(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch):
+    """Every test gets its own empty cache directory, never the user's."""
+    monkeypatch.setenv("MBOREPLAY_CACHE_DIR", str(tmp_path_factory.mktemp("cache")))
+
+
+@pytest.fixture(scope="session")
+def thirdparty() -> Path:
+    """../shared/thirdparty, or skip: a user's clone does not have it."""
+    if not THIRDPARTY.is_dir():
+        pytest.skip("../shared/thirdparty is absent (only CI and developers have it)")
+    return THIRDPARTY
+
+
+def log_path(directory: Path, fmt: str, stem: str = "log") -> Path:
+    """A path of the right shape for a format (a directory for rosbag2)."""
+    return directory / f"{stem}{SUFFIX.get(fmt, '')}"
+
+
+@pytest.fixture(scope="session")
+def synthetic_logs(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, bool], tuple[Path, Written]]:
+    """A 1 s synthetic Quad-SDK log in each format, with both BodyForceEstimate schemas."""
+    base = tmp_path_factory.mktemp("synthetic")
+    logs = {}
+    for fmt in FORMATS:
+        for legacy in (False, True):
+            path = log_path(base, fmt, f"{fmt}-{'legacy' if legacy else 'current'}")
+            logs[(fmt, legacy)] = (path, write_synthetic_log(path, fmt, duration_s=1.0,
+                                                             legacy_body_force=legacy))
+    return logs
