@@ -248,15 +248,20 @@ def test_real_panda_text_files(thirdparty: Path) -> None:
     assert any("gaps" in w for w in log.meta["warnings"])  # the jitter is reported, not hidden
 
 
-def test_real_ext_observer_csv(thirdparty: Path, tmp_path: Path) -> None:
-    profile = tmp_path / "twolink.toml"
+def _twolink_profile(directory: Path) -> Path:
+    """A TOML profile for the headerless ext_observer fixture (columns from its README)."""
+    profile = directory / "twolink.toml"
     profile.write_text("\n".join([
         '[profile]', 'base = "csv"', '[csv]', 'header = false', 'time = "t"',
         'columns = ["t", "q1", "q2", "qd1", "qd2", "tau1", "tau2"]',
         '[csv.joints.joint1]', 'position = "q1"', 'velocity = "qd1"', 'effort = "tau1"',
         '[csv.joints.joint2]', 'position = "q2"', 'velocity = "qd2"', 'effort = "tau2"',
     ]))
-    log = ingest(thirdparty / "ext_observer" / "input.csv", profile)
+    return profile
+
+
+def test_real_ext_observer_csv(thirdparty: Path, tmp_path: Path) -> None:
+    log = ingest(thirdparty / "ext_observer" / "input.csv", _twolink_profile(tmp_path))
     # README: 100 Hz for 3 s; the first row is 0,0,0,1.3,0.8,9.81,2.4525.
     assert log.rate_hz == pytest.approx(100.0, rel=1e-6)
     assert log.duration_s == pytest.approx(3.0, abs=0.011)
@@ -279,8 +284,10 @@ def test_real_joint_state_bag_matches_plain_rosbags(thirdparty: Path) -> None:
     assert log.rate_hz == pytest.approx(1000.0, rel=0.01)
 
 
-def test_info_json_keys_on_every_thirdparty_log(thirdparty: Path) -> None:
+def test_info_json_keys_on_every_thirdparty_log(thirdparty: Path, tmp_path: Path) -> None:
     cases = [
+        ([str(thirdparty / "ext_observer" / "input.csv"), "--profile",
+          str(_twolink_profile(tmp_path))], 0),
         ([str(thirdparty / "plotjuggler" / "fake_joint_state.bag")], 0),
         ([str(thirdparty / "kinova_gen3" / "RunTrajectory1.csv"), "--profile", "kinova-gen3"], 0),
         ([str(thirdparty / "kinova_gen3" / "joint_2_trapez.csv"), "--profile", "kinova-gen3"], 0),

@@ -216,7 +216,11 @@ class _Piece:
 
 @dataclass
 class TopicDecoder:
-    """Accumulates one topic's raw messages and decodes them in bounded batches."""
+    """Accumulates one topic's raw messages and decodes them in bounded batches.
+
+    A batch is decoded when it holds `batch` messages or `batch_bytes` bytes, so memory stays
+    bounded by the decoded columns, never by the raw messages of a long log.
+    """
 
     store: Typestore
     msgtype: str
@@ -224,7 +228,9 @@ class TopicDecoder:
     specs: tuple[FieldSpec, ...]
     topic: str = ""
     batch: int = 8192
+    batch_bytes: int = 16 * 1024 * 1024
     _raws: list[bytes] = field(default_factory=list)
+    _queued_bytes: int = 0
     _times: list[int] = field(default_factory=list)
     _done: int = 0
     _pieces: dict[str, list[_Piece]] = field(default_factory=dict)
@@ -248,7 +254,8 @@ class TopicDecoder:
         """Queue one message; decode the queue when it is full."""
         self._raws.append(raw)
         self._times.append(log_ns)
-        if len(self._raws) >= self.batch:
+        self._queued_bytes += len(raw)
+        if len(self._raws) >= self.batch or self._queued_bytes >= self.batch_bytes:
             self._flush()
 
     def finish(self) -> TopicData:
@@ -291,7 +298,7 @@ class TopicDecoder:
         if not self._raws:
             return
         raws, times = self._raws, self._times
-        self._raws, self._times = [], []
+        self._raws, self._times, self._queued_bytes = [], [], 0
         base = self._done
         m = len(raws)
         self._log_ns.append(np.asarray(times, dtype=np.int64))

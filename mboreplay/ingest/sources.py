@@ -342,37 +342,51 @@ def _scan_sqlite(
     distro: str | None,
     open_error: Exception,
 ) -> Source:
-    """Read what sqlite3 can still read of a damaged rosbag2 database, in id order."""
+    """Read what sqlite3 can still read of a damaged rosbag2 database, in id order.
+
+    Only the database's whole pages are read (from a copy in memory): SQLite fills a page
+    that the file cuts short with zeros, and rows on it would decode as wrong data.
+    """
     found: list[tuple[str, int, bytes]] = []
     topics: dict[str, TopicInfo] = {}
+    embedded: list[tuple[str, str, str]] = []
     error = str(open_error)
+    size = db.stat().st_size
+    data = db.read_bytes()
+    page = int.from_bytes(data[16:18], "big") if data.startswith(SQLITE_MAGIC) else 0
+    page = 65536 if page == 1 else page
+    whole = data[: size // page * page] if page else b""
+    con = sqlite3.connect(":memory:")
     try:
-        con = sqlite3.connect(f"file:{db}?mode=ro&immutable=1", uri=True)
-    except sqlite3.Error as err:
-        raise _cut(path, 0, 0, err) from None
-    try:
+        con.deserialize(whole)
         # The header of a cut-off database still counts the lost pages, and SQLite calls such
-        # a file malformed unless it may trust the file size; on a read-only connection this
-        # pragma changes nothing but that.
+        # a file malformed unless it may trust the file size; on a copy in memory this pragma
+        # changes nothing but that.
         con.execute("PRAGMA writable_schema=ON")
         ids = {}
         for tid, name, msgtype in con.execute("SELECT id, name, type FROM topics"):
             ids[tid] = name
             topics[name] = TopicInfo(name, ros2_name(msgtype), None, cdr=True)
+        tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master")}
+        if "message_definitions" in tables:
+            for name, encoding, text in con.execute(
+                "SELECT topic_type, encoding, encoded_message_definition FROM message_definitions"
+            ):
+                if text and encoding in ("ros2msg", "ros2idl"):
+                    embedded.append((name, encoding, text))
         for tid, t_ns, raw in con.execute(
             "SELECT topic_id, timestamp, data FROM messages ORDER BY id"
         ):
             found.append((ids[tid], int(t_ns), bytes(raw)))
-    except sqlite3.Error as err:
-        error = str(err)
+    except (sqlite3.Error, KeyError, TypeError) as err:
+        error = str(err) or type(err).__name__
     finally:
         con.close()
-    offset = db.stat().st_size
-    if not allow_partial:
-        raise _cut(db, offset, len(found), error)
-    store, defs = _store("ros2", [], len(topics), msg_dirs, distro)
-    source = Source(path, "rosbag2-sqlite3", topics, store, defs, allow_partial, size=offset)
-    source.partial = {"offset": offset, "messages_read": len(found), "error": error}
+    if not allow_partial or not found:
+        raise _cut(db, size, len(found), error)
+    store, defs = _store("ros2", embedded, len(topics), msg_dirs, distro)
+    source = Source(path, "rosbag2-sqlite3", topics, store, defs, allow_partial, size=size)
+    source.partial = {"offset": size, "messages_read": len(found), "error": error}
     source._messages = lambda: iter(found)
     return source
 
