@@ -4,11 +4,13 @@ function per command and prints its result (JSON on stdout, tables and progress 
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 import typer
 
 from mboreplay import __version__
 from mboreplay.cli import common
+from mboreplay.cli.config import config_show
 from mboreplay.cli.info import info
 
 app = typer.Typer(
@@ -30,15 +32,20 @@ def _version(value: bool) -> None:
 @app.callback()
 def _root(
     debug: bool = typer.Option(False, "--debug", help="Show tracebacks on errors."),
+    config: Path = typer.Option(None, "--config", help="Configuration file (default ./mboreplay.toml)."),
     version: bool = typer.Option(
         False, "--version", callback=_version, is_eager=True, help="Print the version."
     ),
 ) -> None:
     """mboreplay: ingest, identify, replay, label, check, report, regress."""
     common.STATE.debug = debug
+    common.STATE.config_path = config
 
 
 app.command("info")(info)
+config_app = typer.Typer(help="Configuration.", no_args_is_help=True)
+config_app.command("show")(config_show)
+app.add_typer(config_app, name="config")
 
 
 def main() -> None:

@@ -28,6 +28,14 @@ PROGRESS_BYTES = 20_000_000
 @dataclass
 class _State:
     debug: bool = False
+    config_path: Path | None = None
+
+    @property
+    def config(self) -> dict[str, Any]:
+        """The effective configuration (defaults, then the file)."""
+        from mboreplay.config import load_config
+
+        return load_config(self.config_path)
 
 
 STATE = _State()

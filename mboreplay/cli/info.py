@@ -8,7 +8,8 @@ from typing import Any
 import typer
 from rich.table import Table
 
-from mboreplay.cli.common import err_console, print_json, progress_for
+from mboreplay.cli.common import STATE, err_console, print_json, progress_for
+from mboreplay.config import pick
 from mboreplay.errors import ConfigError
 from mboreplay.ingest import ingest
 from mboreplay.ingest.bag import survey
@@ -94,6 +95,14 @@ def info(
     as_json: bool = typer.Option(False, "--json", help="Print JSON on stdout."),
 ) -> None:
     """Show a log's topics, joints, legs, streams and rates."""
+    cfg = STATE.config
+    profile = pick(profile, cfg, "ingest", "profile")
+    msg_dir = [Path(d) for d in pick(msg_dir, cfg, "ingest", "msg_dirs")]
+    distro = pick(distro, cfg, "ingest", "distro")
+    allow_partial = allow_partial or cfg["ingest"]["allow_partial"]
+    no_cache = no_cache or not cfg["ingest"]["cache"]
+    model = pick(model, cfg, "model", "name")
+    locks = {**cfg["model"]["lock"], **parse_locks(lock)}
     records = []
     for path in logs:
         if topics:
@@ -109,7 +118,7 @@ def info(
         if model:
             from mboreplay.robot import RobotModel
 
-            robot = RobotModel.load(model, joints=log.joints, lock=parse_locks(lock))
+            robot = RobotModel.load(model, joints=log.joints, lock=locks)
             legs = {k: list(v) for k, v in robot.legs.items()}
             log.meta.setdefault("warnings", []).extend(robot.warnings)
         rec = summarize(log, legs)
