@@ -60,38 +60,49 @@ class LogWriter:
         self.store: Typestore = make_store(
             "ros1" if self.ros1 else "ros2", legacy_body_force=legacy_body_force
         )
+        self.path.parent.mkdir(parents=True, exist_ok=True)
         self._tmpdir = Path(tempfile.mkdtemp(prefix=".tmp-", dir=self.path.parent))
         self._tmp = self._tmpdir / self.path.name
         self._topics: dict[str, Topic] = {}
         self._schemas: dict[str, int] = {}
         self._file: Any = None
-        if fmt == "bag":
+        try:
+            self._writer: Any = self._open_writer(compression)
+        except BaseException:
+            if self._file is not None:
+                self._file.close()
+            shutil.rmtree(self._tmpdir, ignore_errors=True)
+            raise
+
+    def _open_writer(self, compression: str | None) -> Any:
+        if self.fmt == "bag":
             from rosbags.rosbag1 import Writer as Bag1Writer
 
-            self._writer: Any = Bag1Writer(self._tmp)
+            writer: Any = Bag1Writer(self._tmp)
             if compression:
-                self._writer.set_compression(Bag1Writer.CompressionFormat[compression.upper()])
-            self._writer.open()
-        elif fmt.startswith("rosbag2"):
+                writer.set_compression(Bag1Writer.CompressionFormat[compression.upper()])
+            writer.open()
+            return writer
+        if self.fmt.startswith("rosbag2"):
             from rosbags.rosbag2 import StoragePlugin
             from rosbags.rosbag2 import Writer as Bag2Writer
+            from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 
-            plugin = StoragePlugin.MCAP if fmt.endswith("mcap") else StoragePlugin.SQLITE3
-            self._writer = Bag2Writer(self._tmp, version=9, storage_plugin=plugin)
+            plugin = StoragePlugin.MCAP if self.fmt.endswith("mcap") else StoragePlugin.SQLITE3
+            writer = Bag2Writer(self._tmp, version=9, storage_plugin=plugin)
             if compression:
-                self._writer.set_compression(
-                    Bag2Writer.CompressionMode.MESSAGE,
-                    Bag2Writer.CompressionFormat[compression.upper()],
-                )
-            self._writer.open()
-        else:
-            from mcap.writer import CompressionType
-            from mcap.writer import Writer as McapWriter
+                writer.set_compression(CompressionMode.MESSAGE,
+                                       CompressionFormat[compression.upper()])
+            writer.open()
+            return writer
+        from mcap.writer import CompressionType
+        from mcap.writer import Writer as McapWriter
 
-            self._file = self._tmp.open("wb")
-            kind = CompressionType.ZSTD if compression else CompressionType.NONE
-            self._writer = McapWriter(self._file, compression=kind)
-            self._writer.start(profile="ros1" if self.ros1 else "ros2", library="mboreplay")
+        self._file = self._tmp.open("wb")
+        kind = CompressionType[compression.upper()] if compression else CompressionType.NONE
+        writer = McapWriter(self._file, compression=kind)
+        writer.start(profile="ros1" if self.ros1 else "ros2", library="mboreplay")
+        return writer
 
     def topic(self, name: str, msgtype: str) -> Topic:
         """Open (or return) a topic of type `msgtype`, e.g. `quad_msgs/msg/RobotState`."""

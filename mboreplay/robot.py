@@ -14,11 +14,15 @@ from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
 
 from mboreplay.errors import ModelError, ModelMismatchError
+
+if TYPE_CHECKING:
+    from mboreplay.log import JointLog
 
 # Named models: the package's own Spirit, and example-robot-data files, relative to its
 # `robots/` directory (the paths its own loaders use).
@@ -617,3 +621,13 @@ def _foot_frame(full: pin.Model, kept: set[str], last_joint: int) -> str:
     while len(set(tied)) > 1:
         tied = [parent[b] for b in tied]
     return str(full.frames[tied[0]].name)
+
+
+def model_for_log(
+    spec: str | Path, log: JointLog, *, lock: Mapping[str, float] | None = None
+) -> RobotModel:
+    """The model of `spec` with the log's joints; a mismatch error names the log file too."""
+    try:
+        return RobotModel.load(spec, joints=log.joints, lock=lock)
+    except ModelMismatchError as err:
+        raise ModelMismatchError(f"{log.meta.get('path', 'the log')}: {err}") from None

@@ -45,12 +45,17 @@ err_console = Console(stderr=True)
 def run(app: typer.Typer) -> int:
     """Run the app; a MboreplayError becomes one line on stderr and exit code 2.
 
-    Usage errors are the parser's own (exit 2 as well); `--debug` lets the traceback through.
+    Usage errors are the parser's own (exit 2 as well). `--debug`, anywhere on the command
+    line, lets the traceback through.
     """
+    args = sys.argv[1:]
+    if "--debug" in args:
+        STATE.debug = True
+        args = ["--debug", *(a for a in args if a != "--debug")]
     try:
-        app()
+        app(args=args)
     except MboreplayError as err:
-        if STATE.debug or "--debug" in sys.argv[1:]:
+        if STATE.debug:
             raise
         print(f"mboreplay: error: {err}", file=sys.stderr)
         return 2

@@ -116,9 +116,9 @@ def info(
                          distro=distro, use_cache=not no_cache, progress=progress)
         legs = None
         if model:
-            from mboreplay.robot import RobotModel
+            from mboreplay.robot import model_for_log
 
-            robot = RobotModel.load(model, joints=log.joints, lock=locks)
+            robot = model_for_log(model, log, lock=locks)
             legs = {k: list(v) for k, v in robot.legs.items()}
             log.meta.setdefault("warnings", []).extend(robot.warnings)
         rec = summarize(log, legs)

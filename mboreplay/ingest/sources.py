@@ -9,6 +9,7 @@ recorded in `Source.partial`.
 from __future__ import annotations
 
 import sqlite3
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -57,11 +58,16 @@ class Source:
         return self._messages()
 
 
+def _line(err: object) -> str:
+    """An error's text on one line (YAML and SQLite errors span several)."""
+    return " ".join(str(err).split())
+
+
 def _cut(path: Path, offset: int, count: int, err: object) -> TruncatedLogError:
     hint = "--allow-partial reads those messages" if count else "nothing before it is readable"
     return TruncatedLogError(
         f"{path}: the log is cut off or corrupt at byte {offset} after {count} whole messages"
-        f" ({err}); {hint}",
+        f" ({_line(err)}); {hint}",
         offset=offset,
         messages_read=count,
     )
@@ -295,18 +301,26 @@ def _open_bag2(
         storage = info.get("storage_identifier", "sqlite3")
         files = [path / p for p in info.get("relative_file_paths", [])]
     except (yaml.YAMLError, KeyError, TypeError) as err:
-        raise LogFormatError(f"{path}/metadata.yaml: not a rosbag2 metadata file ({err})") from None
+        raise LogFormatError(
+            f"{path}/metadata.yaml: not a rosbag2 metadata file ({_line(err)})"
+        ) from None
     reader = Reader(path)
     try:
+        if storage == "sqlite3" and len(files) == 1 and files[0].is_file():
+            _check_sqlite_size(files[0])
         reader.open()
     except ReaderError as err:
+        source = None
         if storage == "mcap" and len(files) == 1 and files[0].is_file():
             source = _open_mcap(files[0], allow_partial, msg_dirs, distro, fmt="rosbag2-mcap")
             source.path = path
-            return source
         if storage == "sqlite3" and len(files) == 1 and files[0].is_file():
-            return _scan_sqlite(path, files[0], allow_partial, msg_dirs, distro, err)
-        raise LogFormatError(f"{path}: rosbag2 bag cannot be read: {err}") from None
+            source = _scan_sqlite(path, files[0], allow_partial, msg_dirs, distro, err)
+        if source is None:
+            raise LogFormatError(f"{path}: rosbag2 bag cannot be read: {_line(err)}") from None
+        if str(info.get("compression_mode") or "").lower() == "message":
+            _decompress_messages(source)
+        return source
     conns = reader.connections
     topics: dict[str, TopicInfo] = {}
     for c in conns:
@@ -334,6 +348,42 @@ def _open_bag2(
     return source
 
 
+def _decompress_messages(source: Source) -> None:
+    """Undo rosbag2's per-message zstd compression, as rosbags' reader does."""
+    import zstandard
+
+    raw_messages = source._messages
+
+    def messages() -> Iterator[tuple[str, int, bytes]]:
+        for topic, t_ns, raw in raw_messages():
+            yield topic, t_ns, zstandard.ZstdDecompressor().decompressobj().decompress(raw)
+
+    source._messages = messages
+
+
+def _check_sqlite_size(db: Path) -> None:
+    """Raise ReaderError when the database file is shorter than its header says.
+
+    SQLite itself reads a last page that the file cuts short as if its end were zeros.
+    """
+    from rosbags.rosbag2 import ReaderError
+
+    size = db.stat().st_size
+    with db.open("rb") as f:
+        head = f.read(100)
+    if len(head) < 100 or not head.startswith(SQLITE_MAGIC):
+        return
+    page = int.from_bytes(head[16:18], "big")
+    page = 65536 if page == 1 else page
+    pages = int.from_bytes(head[28:32], "big")
+    counted = head[24:28] == head[92:96] and pages > 0  # the header's page count is valid
+    if page and (size % page or (counted and pages * page > size)):
+        raise ReaderError(
+            f"the database ends at byte {size}, inside page {size // page + 1} of"
+            f" {pages if counted else '?'} ({page}-byte pages)"
+        )
+
+
 def _scan_sqlite(
     path: Path,
     db: Path,
@@ -353,9 +403,15 @@ def _scan_sqlite(
     error = str(open_error)
     size = db.stat().st_size
     data = db.read_bytes()
-    page = int.from_bytes(data[16:18], "big") if data.startswith(SQLITE_MAGIC) else 0
+    if not data.startswith(SQLITE_MAGIC):
+        raise LogFormatError(
+            f"{db}: not an SQLite database; it starts with {data[:12]!r} ({size} bytes)"
+        )
+    page = int.from_bytes(data[16:18], "big")
     page = 65536 if page == 1 else page
     whole = data[: size // page * page] if page else b""
+    if not whole:
+        raise _cut(db, size, 0, "the file ends inside its first page")
     con = sqlite3.connect(":memory:")
     try:
         con.deserialize(whole)
@@ -402,21 +458,29 @@ def _open_mcap(
     fmt: str | None,
 ) -> Source:
     from mcap.exceptions import McapError
-    from mcap.reader import NonSeekingReader, make_reader
+    from mcap.reader import make_reader
 
     size = path.stat().st_size
     summary = None
     with path.open("rb") as f:
+        f.seek(max(size - len(MCAP_MAGIC), 0))
+        whole = f.read() == MCAP_MAGIC  # a cut-off file lacks the closing magic
+        f.seek(0)
         try:
-            summary = make_reader(f).get_summary()
-        except (McapError, EOFError, ValueError, OSError):
+            summary = make_reader(f).get_summary() if whole else None
+        except (McapError, EOFError, ValueError, OSError, struct.error):
             summary = None
+    found: list[tuple[str, int, bytes]] = []
+    stop: tuple[int, str] | None = None
     if summary is not None:
         channels = summary.channels
         schemas = summary.schemas
         counts = summary.statistics.channel_message_counts if summary.statistics else {}
     else:
-        channels, schemas, counts = _mcap_scan_headers(path)
+        channels, schemas, found, stop = _scan_mcap(path)
+        counts = {}
+        if stop is not None and (not allow_partial or not found):
+            raise _cut(path, stop[0], len(found), stop[1])
     encodings = {c.message_encoding for c in channels.values()}
     unsupported = encodings - {"ros1", "cdr"}
     if unsupported and not (encodings - unsupported):
@@ -424,6 +488,8 @@ def _open_mcap(
             f"{path}: MCAP with message encoding {', '.join(sorted(unsupported))};"
             " only ros1 and cdr (ROS 2) are supported"
         )
+    if not channels:
+        raise MessageTypeError(f"{path}: the MCAP file has no channels")
     ros1 = "ros1" in encodings
     topics: dict[str, TopicInfo] = {}
     embedded = []
@@ -439,18 +505,23 @@ def _open_mcap(
     store, defs = _store("ros1" if ros1 else "ros2", embedded, len(topics), msg_dirs, distro)
     name = fmt or ("mcap-ros1" if ros1 else "mcap-ros2")
     source = Source(path, name, topics, store, defs, allow_partial, size=size)
+    if summary is None:
+        if stop is not None:
+            source.partial = {"offset": stop[0], "messages_read": len(found), "error": stop[1]}
+        source._messages = lambda: iter(found)
+        return source
 
     def messages() -> Iterator[tuple[str, int, bytes]]:
         count = 0
         with path.open("rb") as f:
-            reader = make_reader(f) if summary is not None else NonSeekingReader(f)
+            reader = make_reader(f)
             try:
                 for _schema, channel, message in reader.iter_messages(log_time_order=False):
                     if channel.message_encoding not in ("ros1", "cdr"):
                         continue
                     count += 1
                     yield channel.topic, message.log_time, message.data
-            except (McapError, EOFError, ValueError, OSError) as err:
+            except (McapError, EOFError, ValueError, OSError, struct.error) as err:
                 offset = f.tell()
                 if not allow_partial:
                     raise _cut(path, offset, count, err or type(err).__name__) from None
@@ -460,23 +531,104 @@ def _open_mcap(
     return source
 
 
-def _mcap_scan_headers(path: Path) -> tuple[dict, dict, dict]:
-    """Channels and schemas of an MCAP without a summary (cut off), by streaming its records."""
+def _scan_mcap(
+    path: Path,
+) -> tuple[dict, dict, list[tuple[str, int, bytes]], tuple[int, str] | None]:
+    """Channels, schemas and messages of an MCAP without a summary (cut off), record by record.
+
+    Reads into a chunk that the file cuts short. Returns also where and why reading stopped,
+    or None when the records end with the footer and the magic (a whole file, no summary).
+    """
+    import io
+    import mmap
+
+    import lz4.frame
+    import zstandard
+    from mcap.data_stream import ReadDataStream
     from mcap.exceptions import McapError
-    from mcap.records import Channel, Schema
-    from mcap.stream_reader import StreamReader
+    from mcap.opcode import Opcode
+    from mcap.records import Channel, Message, Schema
 
     channels: dict[int, Any] = {}
     schemas: dict[int, Any] = {}
-    with path.open("rb") as f:
+    found: list[tuple[str, int, bytes]] = []
+    ended: int | None = None  # where the footer record ends
+
+    def chunk(
+        body: bytes, length: int, base: int, where: int, exact: bool
+    ) -> tuple[int, str] | None:
+        # message start/end time, uncompressed size, crc, compression, records length, records
         try:
-            for record in StreamReader(f, skip_magic=False).records:
-                if isinstance(record, Schema):
-                    schemas[record.id] = record
-                elif isinstance(record, Channel):
-                    channels[record.id] = record
-        except (McapError, EOFError, ValueError, OSError):
-            pass
-    if not channels:
-        raise MessageTypeError(f"{path}: MCAP holds no readable channel before it is cut off")
-    return channels, schemas, {}
+            (clen,) = struct.unpack_from("<I", body, 28)
+            compression = bytes(body[32 : 32 + clen]).decode()
+            (rlen,) = struct.unpack_from("<Q", body, 32 + clen)
+        except (struct.error, UnicodeDecodeError):
+            return (where, "chunk header ends early")
+        records = body[40 + clen : 40 + clen + rlen]
+        plain = compression == "" and exact
+        try:
+            if compression == "":
+                inner = records
+            elif compression == "zstd":
+                inner = zstandard.ZstdDecompressor().decompressobj().decompress(records)
+            elif compression == "lz4":
+                inner = lz4.frame.LZ4FrameDecompressor().decompress(records)
+            else:
+                return (where, f"unsupported chunk compression {compression!r}")
+        except (zstandard.ZstdError, RuntimeError, ValueError) as err:
+            return (where, f"chunk cannot be decompressed: {err}")
+        cut = parse(inner, 0, base + 40 + clen if plain else where, plain)
+        if cut is None and len(body) < length:
+            cut = (base + len(body) if plain else where, "chunk ends early")
+        return cut
+
+    def kind(op: int) -> str:
+        return Opcode(op).name.lower() if op in iter(Opcode) else f"opcode {op:#04x}"
+
+    def parse(buf: Any, pos: int, base: int, exact: bool) -> tuple[int, str] | None:
+        # `exact`: offsets in `buf` are file offsets minus `base`; else report `base`, the
+        # start of the compressed chunk that holds the records.
+        nonlocal ended
+        while pos < len(buf):
+            where = base + pos if exact else base
+            if len(buf) - pos < 9:
+                return (where, "record header ends early")
+            op, length = struct.unpack_from("<BQ", buf, pos)
+            body = buf[pos + 9 : pos + 9 + length]
+            if op == Opcode.CHUNK:
+                cut = chunk(body, length, base + pos + 9, where, exact)
+                if cut is not None:
+                    return cut
+            elif len(body) < length:
+                return (where, f"{kind(op)} record ends early")
+            elif op == Opcode.FOOTER:
+                ended = base + pos + 9 + length
+                return None
+            elif op in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE):
+                stream = ReadDataStream(io.BytesIO(body))
+                try:
+                    if op == Opcode.SCHEMA:
+                        schema = Schema.read(stream)
+                        schemas[schema.id] = schema
+                    elif op == Opcode.CHANNEL:
+                        channel = Channel.read(stream)
+                        channels[channel.id] = channel
+                    else:
+                        msg = Message.read(stream, length)
+                        ch = channels.get(msg.channel_id)
+                        if ch is not None and ch.message_encoding in ("ros1", "cdr"):
+                            found.append((ch.topic, msg.log_time, msg.data))
+                except (McapError, struct.error, UnicodeDecodeError) as err:
+                    return (where, f"bad {kind(op)} record: {err}")
+            pos += 9 + length
+        return None
+
+    with path.open("rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+        if mm[: len(MCAP_MAGIC)] != MCAP_MAGIC:
+            raise LogFormatError(f"{path}: not an MCAP file; it starts with {mm[:12]!r}")
+        stop = parse(mm, len(MCAP_MAGIC), 0, True)
+        if stop is None and ended is None:
+            stop = (len(mm), "the file ends before the MCAP footer")
+        elif stop is None and mm[ended : ended + len(MCAP_MAGIC)] != MCAP_MAGIC:
+            stop = (ended, "the file ends without the closing MCAP magic")
+    return channels, schemas, found, stop
