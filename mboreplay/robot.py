@@ -7,6 +7,7 @@ and splits the tree into chains: four legs FL, BL, FR, BR for a quadruped, one "
 
 from __future__ import annotations
 
+import copy
 import importlib.metadata
 import importlib.resources
 import xml.etree.ElementTree as ET
@@ -324,6 +325,45 @@ class RobotModel:
             for f in self._model.frames
             if f.type == pin.FrameType.BODY and f.parentJoint in ids
         )
+
+    def with_parameters(
+        self,
+        inertias: Mapping[str, np.ndarray] | None = None,
+        armature: Mapping[str, float] | None = None,
+    ) -> RobotModel:
+        """A copy whose bodies and armature are replaced, e.g. by identified parameters.
+
+        `inertias` maps a joint name to the 10 dynamic parameters (pinocchio order: m, m·c,
+        then Ixx Ixy Iyy Ixz Iyz Izz about the joint frame) of the body that joint moves.
+        """
+        model = pin.Model(self._model)
+        for jname, phi in (inertias or {}).items():
+            if jname not in self._v_index:
+                raise ModelMismatchError(
+                    f"parameters name joint {jname!r}, which model {self._name!r} does not"
+                    f" move; its joints: {_listed(self._joint_names)}"
+                )
+            model.inertias[model.getJointId(jname)] = pin.Inertia.FromDynamicParameters(
+                np.asarray(phi, dtype=float)
+            )
+        for jname, value in (armature or {}).items():
+            if jname not in self._v_index:
+                raise ModelMismatchError(
+                    f"parameters give armature for joint {jname!r}, which model"
+                    f" {self._name!r} does not move"
+                )
+            model.armature[self._v_index[jname]] = float(value)
+        other = copy.copy(self)
+        other._model = model
+        other._data = model.createData()
+        return other
+
+    def dynamic_parameters(self) -> dict[str, np.ndarray]:
+        """Joint name → the 10 dynamic parameters of the body it moves (pinocchio order)."""
+        return {
+            n: self._model.inertias[self._model.getJointId(n)].toDynamicParameters().copy()
+            for n in self._joint_names
+        }
 
     def __repr__(self) -> str:
         chains = ", ".join(f"{c.name}={list(c.joints)}" for c in self._chains)
