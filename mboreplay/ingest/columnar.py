@@ -91,6 +91,8 @@ class _Layout:
     def _count(self, pos: int) -> tuple[int, int]:
         pos = self._align(pos, 4)
         (n,) = _U32.unpack_from(self.buf, pos)
+        if n > len(self.buf) - pos - 4:  # every element takes at least one byte
+            raise _LayoutError(f"count {n} at byte {pos} exceeds the message")
         self.prefixes.append(pos)
         return n, pos + 4
 
@@ -143,6 +145,15 @@ def _pattern_regex(pattern: str) -> re.Pattern[str]:
 
 def _match(leaves: dict[str, _Leaf], pattern: str) -> list[_Leaf]:
     """The leaves matching `pattern`, in element order."""
+    head, _, last = pattern.rpartition(".")
+    array = leaves.get(head) if head else None
+    if array is not None and array.count is not None and array.dtype != "str":
+        if last == "*":  # every element of a numeric array
+            return [array]
+        if last.isdigit():  # one element of a numeric array
+            k = int(last)
+            size = np.dtype(array.dtype).itemsize
+            return [_Leaf(array.offset + k * size, array.dtype, None)] if k < array.count else []
     if "*" not in pattern:
         leaf = leaves.get(pattern)
         return [leaf] if leaf is not None else []
@@ -173,6 +184,29 @@ def _is_scalar(store: Typestore, msgtype: str, pattern: str) -> bool:
             return False
         desc = fields[part]
     return desc[0] == Nodetype.BASE
+
+
+def _spec_dtype(store: Typestore, msgtype: str, pattern: str) -> np.dtype:
+    """The numpy dtype of the leaves a pattern names, from the type definition."""
+    desc: Any = (Nodetype.NAME, msgtype)
+    for part in pattern.split("."):
+        nodetype, rest = desc
+        if nodetype in (Nodetype.ARRAY, Nodetype.SEQUENCE):
+            desc = rest[0]
+            if part in ("*",) or part.isdigit():
+                continue
+            nodetype, rest = desc
+        if nodetype != Nodetype.NAME:
+            break
+        fields = store.fielddefs.get(rest, ([], []))[1]
+        if not fields:
+            break
+        desc = fields[0][1] if part == "*" else dict(fields).get(part, desc)
+    while desc[0] in (Nodetype.ARRAY, Nodetype.SEQUENCE):
+        desc = desc[1][0]
+    if desc[0] == Nodetype.BASE and desc[1][0] in _BASE:
+        return np.dtype(_BASE[desc[1][0]][0]).newbyteorder("=")
+    return np.dtype(np.float64)
 
 
 def _resolve(obj: Any, parts: list[str]) -> list[Any]:
@@ -238,6 +272,7 @@ class TopicDecoder:
     _log_ns: list[np.ndarray] = field(default_factory=list)
     _fallback: int = 0
     _scalar: dict[str, bool] = field(default_factory=dict)
+    _dtype: dict[str, np.dtype] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.msgtype not in self.store.fielddefs:
@@ -249,6 +284,7 @@ class TopicDecoder:
             self._pieces[spec.key] = []
             self._str_values[spec.key] = {}
             self._scalar[spec.key] = _is_scalar(self.store, self.msgtype, spec.pattern)
+            self._dtype[spec.key] = _spec_dtype(self.store, self.msgtype, spec.pattern)
 
     def add(self, log_ns: int, raw: bytes) -> None:
         """Queue one message; decode the queue when it is full."""
@@ -278,13 +314,13 @@ class TopicDecoder:
 
     def _assemble(self, key: str, n: int) -> np.ndarray:
         pieces = self._pieces[key]
+        dtype = self._dtype[key]
         if not pieces:
-            return np.zeros((n, 0))
+            return np.zeros((n, 0), dtype=dtype)
         if len(pieces) == 1 and len(pieces[0].rows) == n:
             return pieces[0].values
         scalar = self._scalar[key]
         width = 0 if scalar else max(p.values.shape[1] for p in pieces)
-        dtype = np.result_type(*[p.values.dtype for p in pieces])
         fill: Any = np.nan if dtype.kind == "f" else 0
         out = np.full((n,) if scalar else (n, width), fill, dtype=dtype)
         for p in pieces:
@@ -355,8 +391,9 @@ class TopicDecoder:
             elif cols:
                 values = np.concatenate(cols, axis=1) if len(cols) > 1 else cols[0]
             else:
-                values = np.zeros((len(grows), 0))
-            self._pieces[spec.key].append(_Piece(grows, values))
+                values = np.zeros((len(grows), 0), dtype=self._dtype[spec.key])
+            self._pieces[spec.key].append(_Piece(grows, values.astype(self._dtype[spec.key],
+                                                                       copy=False)))
         return bad
 
     @staticmethod
@@ -388,18 +425,19 @@ class TopicDecoder:
                     code = table.setdefault(value, len(table))
                     self._pieces[spec.key].append(_Piece(np.array([base + int(i)]), np.array([code])))
                 else:
-                    flat = [np.atleast_1d(np.asarray(v)) for v in values]
-                    row = np.concatenate(flat) if flat else np.zeros(0)
+                    dtype = self._dtype[spec.key]
+                    flat = [np.atleast_1d(np.asarray(v)).astype(dtype) for v in values]
+                    row = np.concatenate(flat) if flat else np.zeros(0, dtype=dtype)
                     num[spec.key].append(row)
         self._fallback += len(rows)
         grows = rows + base
         for key, rowvals in num.items():
+            dtype = self._dtype[key]
+            fill: Any = np.nan if dtype.kind == "f" else 0
             if self._scalar[key]:
-                values = np.array([r[0] if len(r) else np.nan for r in rowvals])
+                values = np.array([r[0] if len(r) else fill for r in rowvals], dtype=dtype)
             else:
                 width = max((len(r) for r in rowvals), default=0)
-                dtype = np.result_type(*[r.dtype for r in rowvals]) if rowvals else np.float64
-                fill: Any = np.nan if np.dtype(dtype).kind == "f" else 0
                 values = np.full((len(rowvals), width), fill, dtype=dtype)
                 for j, r in enumerate(rowvals):
                     values[j, : len(r)] = r

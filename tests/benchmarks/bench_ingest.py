@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 
 from mboreplay.ingest import ingest
@@ -105,8 +106,6 @@ def decoded_messages(path: Path, fmt: Format, store: Any) -> Iterator[Any]:
     `deserialize_ros1` decodes them: the same per-message decode.
     """
     if fmt == "mcap-ros1":
-        from mcap.reader import make_reader  # noqa: PLC0415
-
         with path.open("rb") as fh:
             for _schema, _channel, message in make_reader(fh).iter_messages():
                 yield store.deserialize_ros1(message.data, MSGTYPE)
