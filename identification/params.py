@@ -22,8 +22,18 @@ from mboreplay.errors import ConfigError
 if TYPE_CHECKING:
     from mboreplay.robot import RobotModel
 
-PARAM_NAMES: tuple[str, ...] = ("m", "mc_x", "mc_y", "mc_z", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz",
-                                "Izz")
+PARAM_NAMES: tuple[str, ...] = (
+    "m",
+    "mc_x",
+    "mc_y",
+    "mc_z",
+    "Ixx",
+    "Ixy",
+    "Iyy",
+    "Ixz",
+    "Iyz",
+    "Izz",
+)
 
 
 @dataclass
@@ -59,13 +69,18 @@ class Params:
         """Plain data for YAML or JSON."""
         return {
             "bodies": {
-                j: {"link": self.links.get(j, ""),
-                    **{n: float(v) for n, v in zip(PARAM_NAMES, phi, strict=True)}}
+                j: {
+                    "link": self.links.get(j, ""),
+                    **{n: float(v) for n, v in zip(PARAM_NAMES, phi, strict=True)},
+                }
                 for j, phi in self.bodies.items()
             },
             "joints": {
-                j: {"c": float(p.c), "d": float(p.d),
-                    "armature": None if p.armature is None else float(p.armature)}
+                j: {
+                    "c": float(p.c),
+                    "d": float(p.d),
+                    "armature": None if p.armature is None else float(p.armature),
+                }
                 for j, p in self.joints.items()
             },
             "provenance": self.provenance,
@@ -80,13 +95,17 @@ class Params:
                 bodies[str(j)] = np.array([float(entry[n]) for n in PARAM_NAMES])
                 links[str(j)] = str(entry.get("link", ""))
             joints = {
-                str(j): JointParams(float(e.get("c", 0.0)), float(e.get("d", 0.0)),
-                                    None if e.get("armature") is None else float(e["armature"]))
+                str(j): JointParams(
+                    float(e.get("c", 0.0)),
+                    float(e.get("d", 0.0)),
+                    None if e.get("armature") is None else float(e["armature"]),
+                )
                 for j, e in (data.get("joints") or {}).items()
             }
         except (KeyError, TypeError, ValueError, AttributeError) as err:
-            raise ConfigError(f"{source}: not a parameter file ({type(err).__name__}: {err})"
-                              ) from None
+            raise ConfigError(
+                f"{source}: not a parameter file ({type(err).__name__}: {err})"
+            ) from None
         return cls(bodies, joints, links, dict(data.get("provenance") or {}))
 
     def save(self, path: str | Path) -> Path:

@@ -1,5 +1,7 @@
-"""Configuration: defaults, overridden by `mboreplay.toml` (or `--config FILE`), overridden by
-command-line flags. Each flag overrides exactly one key."""
+"""Configuration: defaults, then `mboreplay.toml` (or `--config FILE`), then command-line flags.
+
+Each flag overrides exactly one key.
+"""
 
 from __future__ import annotations
 
@@ -43,9 +45,7 @@ def load_config(path: str | Path | None = None, cwd: Path | None = None) -> dict
         raise ConfigError(f"{path}: invalid TOML ({err})") from None
     for section, values in data.items():
         if section not in DEFAULTS or not isinstance(values, dict):
-            raise ConfigError(
-                f"{path}: unknown section [{section}]; known: {', '.join(DEFAULTS)}"
-            )
+            raise ConfigError(f"{path}: unknown section [{section}]; known: {', '.join(DEFAULTS)}")
         for key, value in values.items():
             if key not in DEFAULTS[section]:
                 known = ", ".join(DEFAULTS[section])

@@ -197,7 +197,9 @@ class Builders:
                         fb_ratio=0.0,
                     )
                 )
-            legs.append(g["quad_msgs/msg/LegCommand"](header=self.header(stamp_ns), motor_commands=motors))
+            legs.append(
+                g["quad_msgs/msg/LegCommand"](header=self.header(stamp_ns), motor_commands=motors)
+            )
         return g["quad_msgs/msg/LegCommandArray"](header=self.header(stamp_ns), leg_commands=legs)
 
     def body_force_estimate(self, stamp_ns: int, joint_torques: np.ndarray) -> Any:

@@ -91,8 +91,9 @@ class LogWriter:
             plugin = StoragePlugin.MCAP if self.fmt.endswith("mcap") else StoragePlugin.SQLITE3
             writer = Bag2Writer(self._tmp, version=9, storage_plugin=plugin)
             if compression:
-                writer.set_compression(CompressionMode.MESSAGE,
-                                       CompressionFormat[compression.upper()])
+                writer.set_compression(
+                    CompressionMode.MESSAGE, CompressionFormat[compression.upper()]
+                )
             writer.open()
             return writer
         from mcap.writer import CompressionType

@@ -101,8 +101,10 @@ def write_synthetic_log(
 
         out.params = {"seed": seed, "generator": "mboreplay.synthetic", "masses": [0.575, 0.792]}
         w.write(params, int(stamps[0]), b.string(json.dumps(out.params)))
-        body = {k: np.zeros((n, d)) for k, d in (("position", 3), ("orientation", 4),
-                                                  ("linear", 3), ("angular", 3))}
+        body = {
+            k: np.zeros((n, d))
+            for k, d in (("position", 3), ("orientation", 4), ("linear", 3), ("angular", 3))
+        }
         body["position"][:, 0] = 0.5 * t_s
         body["position"][:, 2] = 0.27
         body["orientation"][:, 3] = 1.0
@@ -124,11 +126,20 @@ def write_synthetic_log(
         for k in range(n):
             s = int(stamps[k])
             log_ns = s + latency_ns
-            w.write(gt, log_ns, b.robot_state(
-                s, JOINT_NAMES, q[k], qd[k], tau[k],
-                pose=np.concatenate([body["position"][k], body["orientation"][k]]),
-                twist=np.concatenate([body["linear"][k], body["angular"][k]]),
-                contact=contact[k]))
+            w.write(
+                gt,
+                log_ns,
+                b.robot_state(
+                    s,
+                    JOINT_NAMES,
+                    q[k],
+                    qd[k],
+                    tau[k],
+                    pose=np.concatenate([body["position"][k], body["orientation"][k]]),
+                    twist=np.concatenate([body["linear"][k], body["angular"][k]]),
+                    contact=contact[k],
+                ),
+            )
             w.write(cmd, log_ns, b.leg_command_array(s, **{f: commands[f][k] for f in commands}))
             if grfs is not None:
                 w.write(grfs, log_ns, b.grf_array(s, contact[k]))
@@ -141,8 +152,11 @@ def write_synthetic_log(
                 truth_tau[k, 1] = 3.0 * np.sin(np.pi * (t_s[k] - 0.8) / 0.3)
                 truth_contact[k, 0] = True
                 truth_force[k, 0] = (-20.0 * np.sin(np.pi * (t_s[k] - 0.8) / 0.3), 0.0, 0.0)
-            w.write(truth, log_ns, b.joint_state(s, JOINT_NAMES, np.zeros(12), np.zeros(12),
-                                                 truth_tau[k]))
+            w.write(
+                truth,
+                log_ns,
+                b.joint_state(s, JOINT_NAMES, np.zeros(12), np.zeros(12), truth_tau[k]),
+            )
             w.write(tcon, log_ns, b.grf_array(s, truth_contact[k], forces=truth_force[k]))
             if k % round(rate_hz) == 0:
                 modes_ns.append(s)

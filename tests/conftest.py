@@ -34,13 +34,17 @@ def log_path(directory: Path, fmt: str, stem: str = "log") -> Path:
 
 
 @pytest.fixture(scope="session")
-def synthetic_logs(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, bool], tuple[Path, Written]]:
+def synthetic_logs(
+    tmp_path_factory: pytest.TempPathFactory,
+) -> dict[tuple[str, bool], tuple[Path, Written]]:
     """A 1 s synthetic Quad-SDK log in each format, with both BodyForceEstimate schemas."""
     base = tmp_path_factory.mktemp("synthetic")
     logs = {}
     for fmt in FORMATS:
         for legacy in (False, True):
             path = log_path(base, fmt, f"{fmt}-{'legacy' if legacy else 'current'}")
-            logs[(fmt, legacy)] = (path, write_synthetic_log(path, fmt, duration_s=1.0,
-                                                             legacy_body_force=legacy))
+            logs[(fmt, legacy)] = (
+                path,
+                write_synthetic_log(path, fmt, duration_s=1.0, legacy_body_force=legacy),
+            )
     return logs

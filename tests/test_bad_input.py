@@ -65,7 +65,12 @@ def run_cli(args: list[Any], cwd: Path) -> subprocess.CompletedProcess[str]:
     env = {**os.environ, "MBOREPLAY_CACHE_DIR": str(cwd / "cache")}
     return subprocess.run(
         [sys.executable, "-m", "mboreplay", *map(str, args)],
-        capture_output=True, text=True, env=env, cwd=cwd, timeout=300, check=False,
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=cwd,
+        timeout=300,
+        check=False,
     )
 
 
@@ -135,8 +140,11 @@ def write_joint_state_log(
         b = Builders(w.store)
         t = w.topic(topic, "sensor_msgs/msg/JointState")
         for k, (stamp, q, qd, tau) in enumerate(rows):
-            w.write(t, 1_700_000_000_000_000_000 + k * 1_000_000,
-                    b.joint_state(stamp, names, q, qd, tau))
+            w.write(
+                t,
+                1_700_000_000_000_000_000 + k * 1_000_000,
+                b.joint_state(stamp, names, q, qd, tau),
+            )
     return path
 
 
@@ -181,8 +189,7 @@ def sqlite_rows_before(db: Path, cut: int) -> int | None:
     try:
         page = con.execute("PRAGMA page_size").fetchone()[0]
         pages = con.execute(
-            "SELECT path, pageno, pagetype, ncell FROM dbstat WHERE name = 'messages'"
-            " ORDER BY path"
+            "SELECT path, pageno, pagetype, ncell FROM dbstat WHERE name = 'messages' ORDER BY path"
         ).fetchall()
     except sqlite3.OperationalError:
         return None
@@ -216,7 +223,8 @@ def expected_whole(fmt: str, log: Path, cut: int) -> int | None:
     try:
         (k,) = con.execute(
             "SELECT count(*) FROM (SELECT topic_id FROM messages ORDER BY id LIMIT ?)"
-            " WHERE topic_id = (SELECT id FROM topics WHERE name = ?)", (rows, GROUND_TRUTH)
+            " WHERE topic_id = (SELECT id FROM topics WHERE name = ?)",
+            (rows, GROUND_TRUTH),
         ).fetchone()
     finally:
         con.close()
@@ -268,8 +276,13 @@ def test_truncated_log(
         ends = payload_ends(whole, data_file(whole).read_bytes())  # whole message
         assert offset >= max([0, *(e for e in ends if e <= cut)])
 
-    one_line_error(run_cli(["info", log, "--json"], tmp_path), log,
-                   "cut off", f"byte {offset}", f"after {read} whole messages")
+    one_line_error(
+        run_cli(["info", log, "--json"], tmp_path),
+        log,
+        "cut off",
+        f"byte {offset}",
+        f"after {read} whole messages",
+    )
 
     if where == "after-header":
         assert read == 0
@@ -289,10 +302,15 @@ def test_truncated_log(
         assert np.array_equal(part.q, written.q[:k])
         assert np.array_equal(part.qd, written.qd[:k])
         assert np.array_equal(part.tau, written.tau[:k])
-        assert part.meta["partial"] == {"offset": offset, "messages_read": read,
-                                        "error": part.meta["partial"]["error"]}
-        assert any(f"cut off at byte {offset}" in w and f"{read} whole messages" in w
-                   for w in part.meta["warnings"])
+        assert part.meta["partial"] == {
+            "offset": offset,
+            "messages_read": read,
+            "error": part.meta["partial"]["error"],
+        }
+        assert any(
+            f"cut off at byte {offset}" in w and f"{read} whole messages" in w
+            for w in part.meta["warnings"]
+        )
         if where == "60%":
             result = run_cli(["info", log, "--json", "--allow-partial"], tmp_path)
             assert result.returncode == 0, result.stderr
@@ -319,8 +337,14 @@ def _assert_no_joints(log: Path, tmp_path: Path) -> None:
     before = digest(log)
     source = open_source(log)
     assert source.topics
-    line = one_line_error(run_cli(["info", log, "--json"], tmp_path), log,
-                          "no joint data", "profiles tried", "quad-sdk", "joint-state")
+    line = one_line_error(
+        run_cli(["info", log, "--json"], tmp_path),
+        log,
+        "no joint data",
+        "profiles tried",
+        "quad-sdk",
+        "joint-state",
+    )
     for topic in source.topics.values():
         assert f"{topic.name} ({topic.msgtype})" in line
     debug_shows_traceback(["info", log], tmp_path, "ProfileError")
@@ -376,8 +400,10 @@ def _strip_definitions(bag: Path) -> None:
 
 def test_fallback_definitions_written(tmp_path: Path) -> None:
     names = [f"joint_{i}" for i in range(3)]
-    rows = [(1_000_000_000 + k * 2_000_000, np.full(3, k * 0.1), np.zeros(3), np.ones(3))
-            for k in range(50)]
+    rows = [
+        (1_000_000_000 + k * 2_000_000, np.full(3, k * 0.1), np.zeros(3), np.ones(3))
+        for k in range(50)
+    ]
     log = write_joint_state_log(tmp_path / "nodefs", "rosbag2-sqlite3", names, rows)
     _strip_definitions(log)
     assert _assert_fallback_decodes(log) == {"/joint_states"}
@@ -408,11 +434,21 @@ def custom_type_bag(tmp_path: Path) -> tuple[Path, Path, Path, np.ndarray]:
         topic = w.topic("/my_joints", "my_msgs/msg/Joints")
         for k in range(len(q)):
             stamp = 1_000_000_000 + k * 2_000_000
-            w.write(topic, stamp, joints(header=b.header(stamp), name=["a", "b", "c"],
-                                         position=q[k], velocity=-q[k], effort=2 * q[k]))
+            w.write(
+                topic,
+                stamp,
+                joints(
+                    header=b.header(stamp),
+                    name=["a", "b", "c"],
+                    position=q[k],
+                    velocity=-q[k],
+                    effort=2 * q[k],
+                ),
+            )
     profile = tmp_path / "my.toml"
-    profile.write_text('[profile]\nbase = "joint-state"\n\n[topics]\njoints = "/my_joints"\n',
-                       encoding="utf-8")
+    profile.write_text(
+        '[profile]\nbase = "joint-state"\n\n[topics]\njoints = "/my_joints"\n', encoding="utf-8"
+    )
     msg_dir = tmp_path / "msgs"
     (msg_dir / "my_msgs" / "msg").mkdir(parents=True)
     (msg_dir / "my_msgs" / "msg" / "Joints.msg").write_text(JOINTS_MSG, encoding="utf-8")
@@ -435,14 +471,18 @@ def test_unknown_type_then_msg_dir(
     bag, profile, msg_dir, q = custom_type_bag
     _strip_definitions(bag)
     before = digest(bag)
-    line = one_line_error(run_cli(["info", bag, "--json", "--profile", profile], tmp_path), bag,
-                          "my_msgs/msg/Joints", "/my_joints", "no definition")
+    line = one_line_error(
+        run_cli(["info", bag, "--json", "--profile", profile], tmp_path),
+        bag,
+        "my_msgs/msg/Joints",
+        "/my_joints",
+        "no definition",
+    )
     assert "--msg-dir" in line
     debug_shows_traceback(["info", bag, "--profile", profile], tmp_path, "ProfileError")
     assert_cache_clean(tmp_path / "cache", entries=0)
 
-    result = run_cli(["info", bag, "--json", "--profile", profile, "--msg-dir", msg_dir],
-                     tmp_path)
+    result = run_cli(["info", bag, "--json", "--profile", profile, "--msg-dir", msg_dir], tmp_path)
     assert result.returncode == 0, result.stderr
     rec = json.loads(result.stdout)
     assert rec["joints"] == ["a", "b", "c"]
@@ -460,15 +500,20 @@ SPIRIT_JOINTS = {str(i) for i in range(12)}  # the Quad-SDK Spirit URDF names it
 
 def _listed(line: str) -> set[str]:
     """The quoted names inside the [...] lists of a message."""
-    return {name for group in re.findall(r"\[([^\]]*)\]", line)
-            for name in re.findall(r"['\"]([^'\"]*)['\"]", group)}
+    return {
+        name
+        for group in re.findall(r"\[([^\]]*)\]", line)
+        for name in re.findall(r"['\"]([^'\"]*)['\"]", group)
+    }
 
 
 @pytest.fixture
 def six_joint_log(tmp_path: Path) -> Path:
     names = [f"joint_{i}" for i in range(6)]
-    rows = [(1_000_000_000 + k * 2_000_000, np.full(6, 0.01 * k), np.zeros(6), np.zeros(6))
-            for k in range(100)]
+    rows = [
+        (1_000_000_000 + k * 2_000_000, np.full(6, 0.01 * k), np.zeros(6), np.zeros(6))
+        for k in range(100)
+    ]
     return write_joint_state_log(tmp_path / "six.bag", "bag", names, rows)
 
 
@@ -553,8 +598,9 @@ def _bad_metadata(tmp: Path) -> tuple[Path, tuple[str, ...]]:
 
 def _not_sqlite(tmp: Path) -> tuple[Path, tuple[str, ...]]:
     names = ["a"]
-    rows = [(1_000_000_000 + k * 2_000_000, np.zeros(1), np.zeros(1), np.zeros(1))
-            for k in range(5)]
+    rows = [
+        (1_000_000_000 + k * 2_000_000, np.zeros(1), np.zeros(1), np.zeros(1)) for k in range(5)
+    ]
     bag = write_joint_state_log(tmp / "swapped", "rosbag2-sqlite3", names, rows)
     data_file(bag).write_bytes(b"PK\x03\x04" + bytes(4092))  # a zip where the db should be
     return bag, ("not an SQLite database", "PK")
@@ -599,12 +645,12 @@ def _repair_case() -> tuple[list[Row], np.ndarray, np.ndarray]:
     stamps = 2_000_000_000 + np.arange(N_SAMPLES, dtype=np.int64) * 2_000_000
     stamps[GAP_AFTER + 1 :] += GAP_NS
     q = np.arange(N_SAMPLES, dtype=np.float64)[:, None] * 1e-3 + np.arange(4)[None, :]
-    bad = dict(zip(NAN_ROWS, [("q", 2, np.nan), ("qd", 0, np.inf), ("tau", 3, -np.inf)],
-                   strict=True))
+    bad = dict(
+        zip(NAN_ROWS, [("q", 2, np.nan), ("qd", 0, np.inf), ("tau", 3, -np.inf)], strict=True)
+    )
 
     def row(k: int, q_k: np.ndarray | None = None) -> Row:
-        values = {"q": (q[k] if q_k is None else q_k).copy(), "qd": np.zeros(4),
-                  "tau": np.ones(4)}
+        values = {"q": (q[k] if q_k is None else q_k).copy(), "qd": np.zeros(4), "tau": np.ones(4)}
         if k in bad:
             name, col, value = bad[k]
             values[name][col] = value
@@ -624,8 +670,9 @@ def _repair_case() -> tuple[list[Row], np.ndarray, np.ndarray]:
 @pytest.mark.parametrize("fmt", FORMATS)
 def test_stamps_and_values_repaired_and_reported(fmt: str, tmp_path: Path) -> None:
     rows, stamps, q = _repair_case()
-    log = write_joint_state_log(tmp_path / f"repair{SUFFIX.get(fmt, '')}", fmt,
-                                ["j0", "j1", "j2", "j3"], rows)
+    log = write_joint_state_log(
+        tmp_path / f"repair{SUFFIX.get(fmt, '')}", fmt, ["j0", "j1", "j2", "j3"], rows
+    )
     before = digest(log)
 
     result = run_cli(["info", log, "--json"], tmp_path)

@@ -11,8 +11,13 @@ from mboreplay.synthetic import write_synthetic_log
 
 
 def _cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "mboreplay", *args], capture_output=True,
-                          text=True, check=False, cwd=cwd)
+    return subprocess.run(
+        [sys.executable, "-m", "mboreplay", *args],
+        capture_output=True,
+        text=True,
+        check=False,
+        cwd=cwd,
+    )
 
 
 def test_config_defaults_file_and_flag_layers(tmp_path: Path) -> None:

@@ -81,8 +81,7 @@ class Case:
 def _header_cases() -> list[Case]:
     return [
         Case(FieldSpec("sec", "header.stamp.sec"), lambda m: int(m.header.stamp.sec), "i"),
-        Case(FieldSpec("nsec", "header.stamp.nanosec"), lambda m: int(m.header.stamp.nanosec),
-             "i"),
+        Case(FieldSpec("nsec", "header.stamp.nanosec"), lambda m: int(m.header.stamp.nanosec), "i"),
         Case(FieldSpec("frame", "header.frame_id", "str"), lambda m: (m.header.frame_id,)),
     ]
 
@@ -101,36 +100,58 @@ CASES: dict[str, list[Case]] = {
         Case(FieldSpec("names", "joints.name.*", "str"), lambda m: tuple(m.joints.name)),
         Case(FieldSpec("pos", "joints.position"), lambda m: _arr(m.joints.position, np.float64)),
         Case(FieldSpec("eff", "joints.effort"), lambda m: _arr(m.joints.effort, np.float64)),
-        Case(FieldSpec("c", "feet.feet.*.contact"),
-             lambda m: _arr((f.contact for f in m.feet.feet), bool), "b"),
-        Case(FieldSpec("fz", "feet.feet.*.position.z"),
-             lambda m: _arr((f.position.z for f in m.feet.feet), np.float64)),
-        Case(FieldSpec("body", "body.pose.position.*"),
-             lambda m: _arr(_vec(m.body.pose.position), np.float64)),
-        Case(FieldSpec("quat", "body.pose.orientation.*"),
-             lambda m: _arr([getattr(m.body.pose.orientation, k) for k in "xyzw"], np.float64)),
+        Case(
+            FieldSpec("c", "feet.feet.*.contact"),
+            lambda m: _arr((f.contact for f in m.feet.feet), bool),
+            "b",
+        ),
+        Case(
+            FieldSpec("fz", "feet.feet.*.position.z"),
+            lambda m: _arr((f.position.z for f in m.feet.feet), np.float64),
+        ),
+        Case(
+            FieldSpec("body", "body.pose.position.*"),
+            lambda m: _arr(_vec(m.body.pose.position), np.float64),
+        ),
+        Case(
+            FieldSpec("quat", "body.pose.orientation.*"),
+            lambda m: _arr([getattr(m.body.pose.orientation, k) for k in "xyzw"], np.float64),
+        ),
         Case(FieldSpec("traj", "traj_index"), lambda m: int(m.traj_index), "i"),
     ],
     GRF_ARRAY: [
         *_header_cases(),
-        Case(FieldSpec("v", "vectors.*.*"),
-             lambda m: _arr((x for v in m.vectors for x in _vec(v)), np.float64)),
+        Case(
+            FieldSpec("v", "vectors.*.*"),
+            lambda m: _arr((x for v in m.vectors for x in _vec(v)), np.float64),
+        ),
         Case(FieldSpec("pz", "points.*.z"), lambda m: _arr((p.z for p in m.points), np.float64)),
         Case(FieldSpec("contact", "contact_states"), lambda m: _arr(m.contact_states, bool), "b"),
     ],
     LEG_COMMANDS: [
         *_header_cases(),
-        Case(FieldSpec("kp", "leg_commands.*.motor_commands.*.kp"),
-             lambda m: _arr((c.kp for leg in m.leg_commands for c in leg.motor_commands),
-                            np.float64)),
-        Case(FieldSpec("ff", "leg_commands.*.motor_commands.*.torque_ff"),
-             lambda m: _arr((c.torque_ff for leg in m.leg_commands for c in leg.motor_commands),
-                            np.float64)),
-        Case(FieldSpec("kd0", "leg_commands.0.motor_commands.*.kd"),
-             lambda m: _arr((c.kd for leg in m.leg_commands[:1] for c in leg.motor_commands),
-                            np.float64)),
-        Case(FieldSpec("fr", "leg_commands.*.header.frame_id", "str"),
-             lambda m: tuple(leg.header.frame_id for leg in m.leg_commands)),
+        Case(
+            FieldSpec("kp", "leg_commands.*.motor_commands.*.kp"),
+            lambda m: _arr(
+                (c.kp for leg in m.leg_commands for c in leg.motor_commands), np.float64
+            ),
+        ),
+        Case(
+            FieldSpec("ff", "leg_commands.*.motor_commands.*.torque_ff"),
+            lambda m: _arr(
+                (c.torque_ff for leg in m.leg_commands for c in leg.motor_commands), np.float64
+            ),
+        ),
+        Case(
+            FieldSpec("kd0", "leg_commands.0.motor_commands.*.kd"),
+            lambda m: _arr(
+                (c.kd for leg in m.leg_commands[:1] for c in leg.motor_commands), np.float64
+            ),
+        ),
+        Case(
+            FieldSpec("fr", "leg_commands.*.header.frame_id", "str"),
+            lambda m: tuple(leg.header.frame_id for leg in m.leg_commands),
+        ),
     ],
 }
 
@@ -174,8 +195,10 @@ def swapped(layout: Layout) -> Layout | None:
 def renamed(layout: Layout) -> Layout | None:
     """The same byte lengths and sizes, other string contents (the layout check reads them)."""
     texts = [layout.frame, *layout.strings]
-    other = ["z" * len(t.encode()) if t != "z" * len(t.encode()) else "y" * len(t.encode())
-             for t in texts]
+    other = [
+        "z" * len(t.encode()) if t != "z" * len(t.encode()) else "y" * len(t.encode())
+        for t in texts
+    ]
     if other == texts or not any(other):
         return None
     return Layout(other[0], tuple(other[1:]), layout.sizes)
@@ -186,20 +209,34 @@ def layouts(msgtype: str) -> st.SearchStrategy[Layout]:
         n = st.integers(0, 15)
         # position, velocity, effort (often the joint count, sometimes not), and feet.
         extra = 4 if msgtype == ROBOT_STATE else 3
-        return n.flatmap(lambda k: st.builds(
-            Layout, TEXT, st.lists(TEXT, min_size=k, max_size=k).map(tuple),
-            st.lists(st.sampled_from([k, k, 0, 4]) | st.integers(0, 15),
-                     min_size=extra, max_size=extra).map(tuple)))
+        return n.flatmap(
+            lambda k: st.builds(
+                Layout,
+                TEXT,
+                st.lists(TEXT, min_size=k, max_size=k).map(tuple),
+                st.lists(
+                    st.sampled_from([k, k, 0, 4]) | st.integers(0, 15),
+                    min_size=extra,
+                    max_size=extra,
+                ).map(tuple),
+            )
+        )
     if msgtype == GRF_ARRAY:
         return st.builds(Layout, TEXT, st.just(()), st.integers(0, 8).map(lambda k: (k,)))
     # LegCommandArray: motors per leg; leg header frame ids are the strings.
-    return st.lists(st.integers(0, 4), max_size=5).flatmap(lambda legs: st.builds(
-        Layout, TEXT, st.lists(TEXT, min_size=len(legs), max_size=len(legs)).map(tuple),
-        st.just(tuple(legs))))
+    return st.lists(st.integers(0, 4), max_size=5).flatmap(
+        lambda legs: st.builds(
+            Layout,
+            TEXT,
+            st.lists(TEXT, min_size=len(legs), max_size=len(legs)).map(tuple),
+            st.just(tuple(legs)),
+        )
+    )
 
 
-def build(flavor: str, msgtype: str, layout: Layout, rng: np.random.Generator,
-          pool: np.ndarray) -> object:
+def build(
+    flavor: str, msgtype: str, layout: Layout, rng: np.random.Generator, pool: np.ndarray
+) -> object:
     """A message of `layout`, with values drawn from `pool` (bit patterns kept)."""
     b = Builders(store_of(flavor))
 
@@ -213,22 +250,35 @@ def build(flavor: str, msgtype: str, layout: Layout, rng: np.random.Generator,
     stamp = int(rng.integers(0, 2**31 - 1)) * 10**9 + int(rng.integers(0, 10**9))
     if msgtype == JOINT_STATE:
         npos, nvel, neff = layout.sizes
-        return b.t[JOINT_STATE](header=b.header(stamp, layout.frame), name=list(layout.strings),
-                                position=vals(npos), velocity=vals(nvel), effort=vals(neff))
+        return b.t[JOINT_STATE](
+            header=b.header(stamp, layout.frame),
+            name=list(layout.strings),
+            position=vals(npos),
+            velocity=vals(nvel),
+            effort=vals(neff),
+        )
     if msgtype == ROBOT_STATE:
         npos, nvel, neff, nfeet = layout.sizes
-        msg = b.robot_state(stamp, layout.strings, vals(npos), vals(nvel), vals(neff),
-                            pose=vals(7).tolist(), twist=vals(6).tolist(),
-                            contact=rng.integers(0, 2, size=nfeet).astype(bool).tolist(),
-                            frame_id=layout.frame)
+        msg = b.robot_state(
+            stamp,
+            layout.strings,
+            vals(npos),
+            vals(nvel),
+            vals(neff),
+            pose=vals(7).tolist(),
+            twist=vals(6).tolist(),
+            contact=rng.integers(0, 2, size=nfeet).astype(bool).tolist(),
+            frame_id=layout.frame,
+        )
         for foot in msg.feet.feet:
             foot.position = b.vector3(vals(3))
         msg.traj_index = int(rng.integers(0, 2**32))
         return msg
     if msgtype == GRF_ARRAY:
         (n,) = layout.sizes
-        msg = b.grf_array(stamp, rng.integers(0, 2, size=n).astype(bool).tolist(),
-                          vals(3 * n), vals(3 * n))
+        msg = b.grf_array(
+            stamp, rng.integers(0, 2, size=n).astype(bool).tolist(), vals(3 * n), vals(3 * n)
+        )
         msg.header = b.header(stamp, layout.frame)
         return msg
     if layout.sizes == (3, 3, 3, 3):
@@ -240,15 +290,19 @@ def build(flavor: str, msgtype: str, layout: Layout, rng: np.random.Generator,
         for k, count in enumerate(layout.sizes):
             cmds = []
             for _ in range(count):
-                cmd = b.t["quad_msgs/msg/MotorCommand"](**{
-                    f: getattr(model, f) for f in model.__dataclass_fields__
-                    if not f.startswith("__")
-                })
+                cmd = b.t["quad_msgs/msg/MotorCommand"](
+                    **{
+                        f: getattr(model, f)
+                        for f in model.__dataclass_fields__
+                        if not f.startswith("__")
+                    }
+                )
                 cmd.kp, cmd.kd = (float(x) for x in vals32(2))
                 cmd.torque_ff = float(vals(1)[0])
                 cmds.append(cmd)
-            legs.append(b.t["quad_msgs/msg/LegCommand"](header=b.header(stamp + k),
-                                                         motor_commands=cmds))
+            legs.append(
+                b.t["quad_msgs/msg/LegCommand"](header=b.header(stamp + k), motor_commands=cmds)
+            )
         msg = b.t[LEG_COMMANDS](header=b.header(stamp), leg_commands=legs)
     for leg, frame in zip(msg.leg_commands, layout.strings, strict=False):
         leg.header = b.header(stamp, frame)
@@ -283,16 +337,16 @@ def batches(draw: st.DrawFn, flavor: str, msgtype: str, single: Layout | None = 
     picks = draw(st.lists(st.integers(0, len(shapes) - 1), min_size=1, max_size=24))
     seed = draw(st.integers(0, 2**32 - 1))
     rng = np.random.default_rng(seed)
-    raws = [serialize(flavor, build(flavor, msgtype, shapes[i], rng, pool), msgtype)
-            for i in picks]
+    raws = [serialize(flavor, build(flavor, msgtype, shapes[i], rng, pool), msgtype) for i in picks]
     return Batch(raws, draw(st.integers(1, 9)))
 
 
 # --- comparison -----------------------------------------------------------------------------------
 
 
-def decode(flavor: str, msgtype: str, raws: list[bytes], specs: tuple[FieldSpec, ...],
-           batch: int) -> TopicData:
+def decode(
+    flavor: str, msgtype: str, raws: list[bytes], specs: tuple[FieldSpec, ...], batch: int
+) -> TopicData:
     dec = TopicDecoder(store_of(flavor), msgtype, flavor == "ros2", specs, batch=batch)
     for i, raw in enumerate(raws):
         dec.add(1000 + i, raw)
@@ -417,8 +471,9 @@ def _joint_states(flavor: str, names_per_msg: list[list[str]], seed: int = 0) ->
     out = []
     for k, names in enumerate(names_per_msg):
         n = len(names)
-        msg = b.joint_state(10**9 + k, names, rng.normal(size=n), rng.normal(size=n),
-                            rng.normal(size=n))
+        msg = b.joint_state(
+            10**9 + k, names, rng.normal(size=n), rng.normal(size=n), rng.normal(size=n)
+        )
         out.append(serialize(flavor, msg, JOINT_STATE))
     return out
 
@@ -454,8 +509,9 @@ def test_swapped_array_sizes_are_caught(flavor: str) -> None:
     rng = np.random.default_rng(1)
     pool = rng.normal(size=16)
     lays = [Layout("", ("", ""), (3, 1)), Layout("", ("", ""), (1, 3))] * 3
-    raws = [serialize(flavor, build(flavor, LEG_COMMANDS, lay, rng, pool), LEG_COMMANDS)
-            for lay in lays]
+    raws = [
+        serialize(flavor, build(flavor, LEG_COMMANDS, lay, rng, pool), LEG_COMMANDS) for lay in lays
+    ]
     assert len({len(r) for r in raws}) == 1
     specs = tuple(c.spec for c in CASES[LEG_COMMANDS])
     data = decode(flavor, LEG_COMMANDS, raws, specs, batch=8192)
@@ -469,8 +525,9 @@ def test_bool_column_keeps_its_dtype(flavor: str) -> None:
     zeros = np.zeros(2)
 
     def robot_state(names: list[str], feet: tuple[bool, ...]) -> bytes:
-        return serialize(flavor, b.robot_state(1, names, zeros, zeros, zeros, contact=feet),
-                         ROBOT_STATE)
+        return serialize(
+            flavor, b.robot_state(1, names, zeros, zeros, zeros, contact=feet), ROBOT_STATE
+        )
 
     raws = [
         robot_state(["x", "y"], (True, False, True, True)),
@@ -484,8 +541,14 @@ def test_bool_column_keeps_its_dtype(flavor: str) -> None:
     assert data.fallback_messages == 2
     got = data.fields["c"]
     f = False
-    want = [[True, f, True, True], [f, f, f, f], [True, f, f, f], [True, f, f, f],
-            [True, True, f, f], [True, True, f, f]]
+    want = [
+        [True, f, True, True],
+        [f, f, f, f],
+        [True, f, f, f],
+        [True, f, f, f],
+        [True, True, f, f],
+        [True, True, f, f],
+    ]
     assert got.dtype == np.bool_, (got.dtype, got)
     np.testing.assert_array_equal(got, want)
 

@@ -25,8 +25,19 @@ from mboreplay.record import FORMATS, LogWriter
 from mboreplay.synthetic import planned_contact, write_synthetic_log
 from tests.conftest import log_path
 
-INFO_KEYS = {"path", "format", "profile", "duration_s", "start_ns", "topics", "joints", "legs",
-             "streams", "time_base", "warnings"}
+INFO_KEYS = {
+    "path",
+    "format",
+    "profile",
+    "duration_s",
+    "start_ns",
+    "topics",
+    "joints",
+    "legs",
+    "streams",
+    "time_base",
+    "warnings",
+}
 
 
 def _sha(path: Path) -> str:
@@ -39,8 +50,9 @@ def _sha(path: Path) -> str:
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "mboreplay", *args], capture_output=True,
-                          text=True, check=False)
+    return subprocess.run(
+        [sys.executable, "-m", "mboreplay", *args], capture_output=True, text=True, check=False
+    )
 
 
 @pytest.mark.parametrize("legacy", [False, True], ids=["joint_torques", "body_wrenches"])
@@ -68,14 +80,17 @@ def test_roundtrip_exact(synthetic_logs, fmt: str, legacy: bool) -> None:
         np.testing.assert_array_equal(s["command"].fields[f], w.streams["command"][f], err_msg=f)
     for f, arr in w.streams["body"].items():
         np.testing.assert_array_equal(s["body"].fields[f], arr, err_msg=f)
-    np.testing.assert_array_equal(s["truth_tau_ext"].fields["tau"], w.streams["truth_tau_ext"]["tau"])
+    np.testing.assert_array_equal(
+        s["truth_tau_ext"].fields["tau"], w.streams["truth_tau_ext"]["tau"]
+    )
     tc = w.streams["truth_contact"]
     np.testing.assert_array_equal(s["truth_contact"].fields["contact"], tc["contact"])
     np.testing.assert_array_equal(s["truth_contact"].fields["force"], tc["force"])
     # std_msgs/UInt8 has no header: its time is the log time, 150 µs after the stamp.
     assert s["mode"].time_base == "log"
     np.testing.assert_array_equal(
-        s["mode"].t, (w.streams["mode"]["t_ns"] + 150_000 - w.stamps_ns[0]) * 1e-9)
+        s["mode"].t, (w.streams["mode"]["t_ns"] + 150_000 - w.stamps_ns[0]) * 1e-9
+    )
     assert log.meta["truth_params"] == w.params
     counts = {t["name"].rsplit("robot_1/", 1)[1]: t["count"] for t in log.meta["topics"]}
     assert counts["state/ground_truth"] == len(w.q)
@@ -100,10 +115,12 @@ def test_planned_contact_from_local_plan(tmp_path: Path) -> None:
     # has no successor, so all its states (at +30, +60, +90 ms) follow.
     states = w.streams["local_plan"]["states"]
     t_plan = (plan_ns - w.stamps_ns[0]) * 1e-9
-    np.testing.assert_allclose(plan.t, np.concatenate([t_plan, t_plan[-1] + [0.03, 0.06, 0.09]]),
-                               rtol=0, atol=1e-12)
-    np.testing.assert_array_equal(plan.fields["contact"],
-                                  np.concatenate([states[:, 0], states[-1, 1:]]))
+    np.testing.assert_allclose(
+        plan.t, np.concatenate([t_plan, t_plan[-1] + [0.03, 0.06, 0.09]]), rtol=0, atol=1e-12
+    )
+    np.testing.assert_array_equal(
+        plan.fields["contact"], np.concatenate([states[:, 0], states[-1, 1:]])
+    )
     np.testing.assert_array_equal(plan.fields["contact"][: len(t_plan)], planned_contact(t_plan))
 
 
@@ -138,8 +155,11 @@ def test_state_joints_variant_and_namespace(tmp_path: Path) -> None:
         js = w.topic("/spirit_7/state/joints", "sensor_msgs/msg/JointState")
         for k in range(10):
             s = 10**18 + k * 2_000_000
-            w.write(js, s, b.joint_state(s, order if k % 2 else JOINT_NAMES,
-                                         q[::-1] if k % 2 else q, q, q))
+            w.write(
+                js,
+                s,
+                b.joint_state(s, order if k % 2 else JOINT_NAMES, q[::-1] if k % 2 else q, q, q),
+            )
     log = ingest(path, use_cache=False)
     assert log.meta["profile"] == "quad-sdk"
     assert log.joints == JOINT_NAMES
@@ -187,10 +207,28 @@ def test_default_csv_layout(tmp_path: Path) -> None:
     path = tmp_path / "run.csv"
     t = np.arange(50) * 0.002
     q = np.column_stack([np.sin(t), np.cos(t)])
-    header = ["time", "a.position", "a.velocity", "a.effort", "b.position", "b.velocity",
-              "b.effort", "FL.contact"]
-    rows = np.column_stack([t, q[:, 0], -q[:, 0], 2 * q[:, 0], q[:, 1], -q[:, 1], 2 * q[:, 1],
-                            (t > 0.05).astype(float)])
+    header = [
+        "time",
+        "a.position",
+        "a.velocity",
+        "a.effort",
+        "b.position",
+        "b.velocity",
+        "b.effort",
+        "FL.contact",
+    ]
+    rows = np.column_stack(
+        [
+            t,
+            q[:, 0],
+            -q[:, 0],
+            2 * q[:, 0],
+            q[:, 1],
+            -q[:, 1],
+            2 * q[:, 1],
+            (t > 0.05).astype(float),
+        ]
+    )
     np.savetxt(path, rows, delimiter=",", header=",".join(header), comments="", fmt="%.17g")
     log = ingest(path)
     assert log.meta["profile"] == "csv" and log.joints == ("a", "b")
@@ -212,13 +250,24 @@ def test_mapped_csv_shaped_like_kinova(tmp_path: Path) -> None:
         cols[f"Cur{i + 1}"] = cur[:, i]
         cols[f"Temp{i + 1}"] = np.full(n, 30.0)
     path = tmp_path / "RunTrajectory.csv"
-    np.savetxt(path, np.column_stack(list(cols.values())), delimiter=",",
-               header=",".join(cols), comments="", fmt="%.17g")
+    np.savetxt(
+        path,
+        np.column_stack(list(cols.values())),
+        delimiter=",",
+        header=",".join(cols),
+        comments="",
+        fmt="%.17g",
+    )
     kt = 0.11
-    toml = ['[profile]', 'base = "csv"', '[csv]', 'time = "Time"', 'time_scale = 0.001']
+    toml = ["[profile]", 'base = "csv"', "[csv]", 'time = "Time"', "time_scale = 0.001"]
     for i in range(j):
-        toml += [f'[csv.joints.joint_{i + 1}]', f'position = "Position{i + 1}"',
-                 f'velocity = "Velocity{i + 1}"', f'effort = "Cur{i + 1}"', f'effort_scale = {kt}']
+        toml += [
+            f"[csv.joints.joint_{i + 1}]",
+            f'position = "Position{i + 1}"',
+            f'velocity = "Velocity{i + 1}"',
+            f'effort = "Cur{i + 1}"',
+            f"effort_scale = {kt}",
+        ]
     profile = tmp_path / "arm.toml"
     profile.write_text("\n".join(toml))
     log = ingest(path, profile)
@@ -235,7 +284,9 @@ def test_real_kinova_csv(thirdparty: Path) -> None:
     header = path.read_text().splitlines()[0].split(",")
     first = np.array(path.read_text().splitlines()[1].split(","), dtype=float)
     assert log.joints == tuple(f"joint_{i}" for i in range(1, 8))
-    np.testing.assert_array_equal(log.q[0], first[[header.index(f"Position{i}") for i in range(1, 8)]])
+    np.testing.assert_array_equal(
+        log.q[0], first[[header.index(f"Position{i}") for i in range(1, 8)]]
+    )
     assert log.rate_hz == pytest.approx(1000.0, rel=1e-9)  # README: 1 kHz, Time = sample index
 
 
@@ -251,12 +302,26 @@ def test_real_panda_text_files(thirdparty: Path) -> None:
 def _twolink_profile(directory: Path) -> Path:
     """A TOML profile for the headerless ext_observer fixture (columns from its README)."""
     profile = directory / "twolink.toml"
-    profile.write_text("\n".join([
-        '[profile]', 'base = "csv"', '[csv]', 'header = false', 'time = "t"',
-        'columns = ["t", "q1", "q2", "qd1", "qd2", "tau1", "tau2"]',
-        '[csv.joints.joint1]', 'position = "q1"', 'velocity = "qd1"', 'effort = "tau1"',
-        '[csv.joints.joint2]', 'position = "q2"', 'velocity = "qd2"', 'effort = "tau2"',
-    ]))
+    profile.write_text(
+        "\n".join(
+            [
+                "[profile]",
+                'base = "csv"',
+                "[csv]",
+                "header = false",
+                'time = "t"',
+                'columns = ["t", "q1", "q2", "qd1", "qd2", "tau1", "tau2"]',
+                "[csv.joints.joint1]",
+                'position = "q1"',
+                'velocity = "qd1"',
+                'effort = "tau1"',
+                "[csv.joints.joint2]",
+                'position = "q2"',
+                'velocity = "qd2"',
+                'effort = "tau2"',
+            ]
+        )
+    )
     return profile
 
 
@@ -286,8 +351,14 @@ def test_real_joint_state_bag_matches_plain_rosbags(thirdparty: Path) -> None:
 
 def test_info_json_keys_on_every_thirdparty_log(thirdparty: Path, tmp_path: Path) -> None:
     cases = [
-        ([str(thirdparty / "ext_observer" / "input.csv"), "--profile",
-          str(_twolink_profile(tmp_path))], 0),
+        (
+            [
+                str(thirdparty / "ext_observer" / "input.csv"),
+                "--profile",
+                str(_twolink_profile(tmp_path)),
+            ],
+            0,
+        ),
         ([str(thirdparty / "plotjuggler" / "fake_joint_state.bag")], 0),
         ([str(thirdparty / "kinova_gen3" / "RunTrajectory1.csv"), "--profile", "kinova-gen3"], 0),
         ([str(thirdparty / "kinova_gen3" / "joint_2_trapez.csv"), "--profile", "kinova-gen3"], 0),
@@ -303,18 +374,25 @@ def test_info_json_keys_on_every_thirdparty_log(thirdparty: Path, tmp_path: Path
         assert "no joint data" in proc.stderr and "profiles tried" in proc.stderr
         listing = json.loads(_cli("info", "--topics", "--json", str(thirdparty / name)).stdout)
         assert listing["topics"] and all(t["decodes"] in (True, None) for t in listing["topics"])
-    fallback = json.loads(_cli("info", "--topics", "--json",
-                               str(thirdparty / "plotjuggler" / "rosbag2_test")).stdout)
+    fallback = json.loads(
+        _cli("info", "--topics", "--json", str(thirdparty / "plotjuggler" / "rosbag2_test")).stdout
+    )
     assert fallback["definitions"] == "fallback"
 
 
 def test_info_with_the_real_quad_sdk_urdf(thirdparty: Path, synthetic_logs) -> None:
     path, _ = synthetic_logs[("bag", False)]
-    proc = _cli("info", "--json", str(path), "--model", str(thirdparty / "quad-sdk" / "spirit.urdf"))
+    proc = _cli(
+        "info", "--json", str(path), "--model", str(thirdparty / "quad-sdk" / "spirit.urdf")
+    )
     assert proc.returncode == 0, proc.stderr
     rec = json.loads(proc.stdout)
-    assert rec["legs"] == {"FL": ["8", "0", "1"], "BL": ["9", "2", "3"],
-                           "FR": ["10", "4", "5"], "BR": ["11", "6", "7"]}
+    assert rec["legs"] == {
+        "FL": ["8", "0", "1"],
+        "BL": ["9", "2", "3"],
+        "FR": ["10", "4", "5"],
+        "BR": ["11", "6", "7"],
+    }
     assert rec["streams"]["joints"]["rate_hz"] == pytest.approx(500.0)
 
 

@@ -20,8 +20,9 @@ def test_yaml_roundtrip_and_apply(tmp_path: Path) -> None:
     heavier = phi[knee].copy()
     heavier[:4] *= 1.2  # 20 % more mass at the same COM: m and m·c scale together
     heavier[4:] *= 1.2
-    params = Params({knee: heavier}, {knee: JointParams(0.44, 0.02, 0.02)}, {knee: "lower0"},
-                    {"method": "test"})
+    params = Params(
+        {knee: heavier}, {knee: JointParams(0.44, 0.02, 0.02)}, {knee: "lower0"}, {"method": "test"}
+    )
     back = Params.load(params.save(tmp_path / "p.yaml"))
     np.testing.assert_array_equal(back.bodies[knee], heavier)
     assert back.joints[knee] == JointParams(0.44, 0.02, 0.02)
@@ -35,15 +36,16 @@ def test_yaml_roundtrip_and_apply(tmp_path: Path) -> None:
     g1 = changed.gravity(q)[robot.v_index[knee]]
     assert g1 == pytest.approx(1.2 * g0, rel=1e-12)
     inertia = changed.model.inertias[changed.model.getJointId(knee)]
-    assert inertia.mass == pytest.approx(1.2 * robot.model.inertias[
-        robot.model.getJointId(knee)].mass)
+    assert inertia.mass == pytest.approx(
+        1.2 * robot.model.inertias[robot.model.getJointId(knee)].mass
+    )
     assert isinstance(inertia, pin.Inertia)
 
 
 def test_bad_files_and_unknown_joints(tmp_path: Path) -> None:
     bad = tmp_path / "bad.yaml"
     bad.write_text("bodies: {x: {m: 1}}\n")
-    with pytest.raises(ConfigError, match="bad.yaml"):
+    with pytest.raises(ConfigError, match=r"bad\.yaml"):
         Params.load(bad)
     with pytest.raises(ConfigError, match="not found"):
         Params.load(tmp_path / "none.yaml")

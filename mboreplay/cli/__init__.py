@@ -1,5 +1,8 @@
-"""The `mboreplay` command line: a thin layer that parses options, calls one library
-function per command and prints its result (JSON on stdout, tables and progress on stderr)."""
+"""The `mboreplay` command line.
+
+A thin layer: each command parses options, calls one library function and prints its result
+(JSON on stdout; tables and progress on stderr).
+"""
 
 from __future__ import annotations
 
@@ -32,7 +35,9 @@ def _version(value: bool) -> None:
 @app.callback()
 def _root(
     debug: bool = typer.Option(False, "--debug", help="Show tracebacks on errors."),
-    config: Path = typer.Option(None, "--config", help="Configuration file (default ./mboreplay.toml)."),
+    config: Path = typer.Option(
+        None, "--config", help="Configuration file (default ./mboreplay.toml)."
+    ),
     version: bool = typer.Option(
         False, "--version", callback=_version, is_eager=True, help="Print the version."
     ),

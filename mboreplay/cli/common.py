@@ -84,15 +84,24 @@ def print_json(obj: Any) -> None:
 def progress_for(path: Path, what: str) -> Iterator[ProgressFn | None]:
     """A progress callback drawing a bar on stderr for large files, else None."""
     try:
-        size = path.stat().st_size if path.is_file() else sum(
-            p.stat().st_size for p in path.iterdir() if p.is_file())
+        size = (
+            path.stat().st_size
+            if path.is_file()
+            else sum(p.stat().st_size for p in path.iterdir() if p.is_file())
+        )
     except OSError:
         size = 0
     if size < PROGRESS_BYTES:
         yield None
         return
-    bar = Progress(TextColumn(f"{what} {path.name}"), BarColumn(), MofNCompleteColumn(),
-                   TimeElapsedColumn(), console=err_console, transient=True)
+    bar = Progress(
+        TextColumn(f"{what} {path.name}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=err_console,
+        transient=True,
+    )
     with bar:
         task = bar.add_task(what, total=None)
 

@@ -30,8 +30,10 @@ def summarize(log: JointLog, legs: dict[str, list[str]] | None = None) -> dict[s
         "legs": legs if legs is not None else meta.get("legs", {}),
         "streams": {
             "joints": {"count": len(log), "rate_hz": round(log.rate_hz, 3)},
-            **{name: {"count": len(s), "rate_hz": round(s.rate_hz, 3)}
-               for name, s in log.streams.items()},
+            **{
+                name: {"count": len(s), "rate_hz": round(s.rate_hz, 3)}
+                for name, s in log.streams.items()
+            },
         },
         "time_base": meta.get("time_base"),
         "warnings": list(meta.get("warnings", [])),
@@ -56,8 +58,13 @@ def _topic_table(rec: dict[str, Any]) -> None:
     err_console.print(f"[bold]{rec['path']}[/]  {rec['format']}  definitions {rec['definitions']}")
     table = Table("topic", "type", "count", "rate (Hz)", "decodes")
     for t in rec["topics"]:
-        table.add_row(t["name"], t["type"], str(t["count"]), f"{t['rate_hz']:.1f}",
-                      {True: "yes", False: "no", None: "-"}[t["decodes"]])
+        table.add_row(
+            t["name"],
+            t["type"],
+            str(t["count"]),
+            f"{t['rate_hz']:.1f}",
+            {True: "yes", False: "no", None: "-"}[t["decodes"]],
+        )
     err_console.print(table)
 
 
@@ -75,7 +82,9 @@ def _table(rec: dict[str, Any]) -> None:
         streams.add_row(name, str(s["count"]), f"{s['rate_hz']:.1f}")
     err_console.print(streams)
     if rec["legs"]:
-        err_console.print("legs: " + "  ".join(f"{k} {','.join(v)}" for k, v in rec["legs"].items()))
+        err_console.print(
+            "legs: " + "  ".join(f"{k} {','.join(v)}" for k, v in rec["legs"].items())
+        )
     else:
         err_console.print("joints: " + ", ".join(rec["joints"]))
     for w in rec["warnings"]:
@@ -86,9 +95,13 @@ def info(
     logs: list[Path] = typer.Argument(..., help="Log files or rosbag2 directories."),
     profile: str = typer.Option(None, "--profile", help="quad-sdk, joint-state, csv or FILE.toml."),
     model: str = typer.Option(None, "--model", help="Robot model name or URDF, to map joints."),
-    lock: list[str] = typer.Option([], "--lock", help="NAME=VALUE for a model joint the log lacks."),
+    lock: list[str] = typer.Option(
+        [], "--lock", help="NAME=VALUE for a model joint the log lacks."
+    ),
     msg_dir: list[Path] = typer.Option([], "--msg-dir", help="Extra .msg definitions."),
-    distro: str = typer.Option(None, "--distro", help="Fallback type store: noetic, humble, jazzy."),
+    distro: str = typer.Option(
+        None, "--distro", help="Fallback type store: noetic, humble, jazzy."
+    ),
     allow_partial: bool = typer.Option(False, "--allow-partial", help="Read a cut-off log."),
     no_cache: bool = typer.Option(False, "--no-cache", help="Decode again; ignore the cache."),
     topics: bool = typer.Option(False, "--topics", help="List the container's topics only."),
@@ -112,8 +125,15 @@ def info(
                 _topic_table(rec)
             continue
         with progress_for(path, "reading") as progress:
-            log = ingest(path, profile, allow_partial=allow_partial, msg_dirs=msg_dir,
-                         distro=distro, use_cache=not no_cache, progress=progress)
+            log = ingest(
+                path,
+                profile,
+                allow_partial=allow_partial,
+                msg_dirs=msg_dir,
+                distro=distro,
+                use_cache=not no_cache,
+                progress=progress,
+            )
         legs = None
         if model:
             from mboreplay.robot import model_for_log

@@ -69,8 +69,14 @@ def ingest(
     if profile is not None and profile.base == "csv":
         log = read_csv(path, profile)
     else:
-        log, profile = read_bag(path, profile, allow_partial=allow_partial, msg_dirs=dirs,
-                                distro=distro, progress=progress)
+        log, profile = read_bag(
+            path,
+            profile,
+            allow_partial=allow_partial,
+            msg_dirs=dirs,
+            distro=distro,
+            progress=progress,
+        )
     log.meta["path"] = str(path)
     log.meta["sha256"] = sha
     log.meta["cache"] = "miss"

@@ -1,5 +1,8 @@
-"""Bags and MCAP files → JointLog: one pass over the raw messages, decoding only what the
-profile needs, then time-base choice, repairs and assembly."""
+"""Bags and MCAP files → JointLog.
+
+One pass over the raw messages decodes only what the profile needs; then come the time-base
+choice, the repairs and the assembly.
+"""
 
 from __future__ import annotations
 
@@ -80,8 +83,9 @@ class _Assembler:
         self.warnings += warn
         return ns, base
 
-    def joints(self) -> tuple[np.ndarray, tuple[str, ...], np.ndarray, np.ndarray, np.ndarray,
-                              str, np.ndarray]:
+    def joints(
+        self,
+    ) -> tuple[np.ndarray, tuple[str, ...], np.ndarray, np.ndarray, np.ndarray, str, np.ndarray]:
         d = self.data["joints"]
         topic = self.topic_of["joints"]
         if len(d) == 0:
@@ -93,12 +97,21 @@ class _Assembler:
         if not names:
             raise LogFormatError(f"{self.path}: {topic} messages carry no joint names")
         arrays = [d.fields[k] for k in ("position", "velocity", "effort")]
-        arrays = [self._by_name(a, sets, codes, names, topic, k)
-                  for a, k in zip(arrays, ("position", "velocity", "effort"), strict=True)]
+        arrays = [
+            self._by_name(a, sets, codes, names, topic, k)
+            for a, k in zip(arrays, ("position", "velocity", "effort"), strict=True)
+        ]
         return ns, names, *arrays, base, codes
 
-    def _by_name(self, arr: np.ndarray, sets: list[tuple[str, ...]], codes: np.ndarray,
-                 names: tuple[str, ...], topic: str, what: str) -> np.ndarray:
+    def _by_name(
+        self,
+        arr: np.ndarray,
+        sets: list[tuple[str, ...]],
+        codes: np.ndarray,
+        names: tuple[str, ...],
+        topic: str,
+        what: str,
+    ) -> np.ndarray:
         """Columns in `names` order, whatever order each message listed its joints in."""
         n = len(names)
         if arr.shape[1] == 0:
@@ -119,16 +132,27 @@ class _Assembler:
             )
         return out
 
-    def stream(self, role: str, fields: dict[str, np.ndarray], columns: tuple[str, ...],
-               name: str | None = None, ns: np.ndarray | None = None,
-               base: str | None = None) -> Stream:
+    def stream(
+        self,
+        role: str,
+        fields: dict[str, np.ndarray],
+        columns: tuple[str, ...],
+        name: str | None = None,
+        ns: np.ndarray | None = None,
+        base: str | None = None,
+    ) -> Stream:
         if ns is None:
             ns, base = self.stamps(role)
         order, warn = timing.order_and_dedupe(ns, self.topic_of[role])
         self.warnings += warn
         t = (ns[order] - self.start_ns) * 1e-9
-        return Stream(t, {k: v[order] for k, v in fields.items()}, columns,
-                      self.topic_of[role], base or "header")
+        return Stream(
+            t,
+            {k: v[order] for k, v in fields.items()},
+            columns,
+            self.topic_of[role],
+            base or "header",
+        )
 
 
 def _per_joint(values: np.ndarray, width: int, what: str, topic: str) -> np.ndarray:
@@ -165,8 +189,14 @@ def _local_plan(asm: _Assembler, d: TopicData, n_legs: int) -> tuple[np.ndarray,
     return np.concatenate(times), np.concatenate(flags)
 
 
-def build(path: Path, source: Source, profile: Profile, roles: list[Role],
-          data: dict[str, TopicData], counters: dict[str, Any]) -> JointLog:
+def build(
+    path: Path,
+    source: Source,
+    profile: Profile,
+    roles: list[Role],
+    data: dict[str, TopicData],
+    counters: dict[str, Any],
+) -> JointLog:
     """Assemble a JointLog from decoded topics."""
     asm = _Assembler(path, data, roles)
     ns, names, q, qd, tau, base, _ = asm.joints()
@@ -197,29 +227,37 @@ def build(path: Path, source: Source, profile: Profile, roles: list[Role],
         if role in data and len(data[role]):
             c = data[role].fields["contact"].astype(bool)
             streams[role] = asm.stream(role, {"contact": c}, leg_names[: c.shape[1]])
-    if "contact_plan" not in streams and "contact_plan_local" in data and len(
-            data["contact_plan_local"]):
+    if (
+        "contact_plan" not in streams
+        and "contact_plan_local" in data
+        and len(data["contact_plan_local"])
+    ):
         d = data["contact_plan_local"]
         n_legs = d.fields["legs"].shape[1] if d.fields["legs"].ndim == 2 else 4
         p_ns, flags = _local_plan(asm, d, n_legs)
         if len(p_ns):
-            streams["contact_plan"] = asm.stream("contact_plan_local", {"contact": flags},
-                                                 leg_names[:n_legs], ns=p_ns, base="header")
+            streams["contact_plan"] = asm.stream(
+                "contact_plan_local", {"contact": flags}, leg_names[:n_legs], ns=p_ns, base="header"
+            )
     if "observer_logged" in data and len(data["observer_logged"]):
         d = data["observer_logged"]
-        tau_obs = _per_joint(d.fields["tau"], len(names), "joint_torques",
-                             asm.topic_of["observer_logged"])
+        tau_obs = _per_joint(
+            d.fields["tau"], len(names), "joint_torques", asm.topic_of["observer_logged"]
+        )
         streams["observer_logged"] = asm.stream("observer_logged", {"tau": tau_obs}, names)
     if "command" in data and len(data["command"]):
         d = data["command"]
-        cmd = {f: _per_joint(d.fields[f], len(names), f, asm.topic_of["command"])
-               for f in COMMAND_FIELDS}
+        cmd = {
+            f: _per_joint(d.fields[f], len(names), f, asm.topic_of["command"])
+            for f in COMMAND_FIELDS
+        }
         streams["command"] = asm.stream("command", cmd, names)
     if "truth_tau_ext" in data and len(data["truth_tau_ext"]):
         d = data["truth_tau_ext"]
         sets, codes = d.strings["names"]
-        truth = asm._by_name(d.fields["tau"], sets, codes, names, asm.topic_of["truth_tau_ext"],
-                             "effort")
+        truth = asm._by_name(
+            d.fields["tau"], sets, codes, names, asm.topic_of["truth_tau_ext"], "effort"
+        )
         streams["truth_tau_ext"] = asm.stream("truth_tau_ext", {"tau": truth}, names)
     if "truth_contact" in data and len(data["truth_contact"]):
         d = data["truth_contact"]
@@ -245,21 +283,25 @@ def build(path: Path, source: Source, profile: Profile, roles: list[Role],
         count = c.count if c else 0
         span_s = (c.last - c.first) * 1e-9 if c else 0.0
         rate = (count - 1) / span_s if span_s > 0 else 0.0
-        topics.append({"name": name, "type": info.msgtype, "count": count,
-                       "rate_hz": round(rate, 3)})
+        topics.append(
+            {"name": name, "type": info.msgtype, "count": count, "rate_hz": round(rate, 3)}
+        )
     fallback = sum(d.fallback_messages for d in data.values())
-    meta.update({
-        "format": source.format,
-        "definitions": source.definitions,
-        "topics": topics,
-        "time_base": base,
-        "gaps": gaps,
-        "legs": legs,
-        "sources": {k: v.source for k, v in streams.items()} | {"joints": asm.topic_of["joints"]},
-        "decoded_by_rosbags": fallback,
-        "partial": source.partial,
-        "warnings": asm.warnings,
-    })
+    meta.update(
+        {
+            "format": source.format,
+            "definitions": source.definitions,
+            "topics": topics,
+            "time_base": base,
+            "gaps": gaps,
+            "legs": legs,
+            "sources": {k: v.source for k, v in streams.items()}
+            | {"joints": asm.topic_of["joints"]},
+            "decoded_by_rosbags": fallback,
+            "partial": source.partial,
+            "warnings": asm.warnings,
+        }
+    )
     if source.partial:
         meta["warnings"].append(
             f"the log is cut off at byte {source.partial['offset']}: read the"
@@ -300,8 +342,11 @@ def survey(
     msg_dirs: Iterable[Path] = (),
     distro: str | None = None,
 ) -> dict[str, Any]:
-    """What a container holds, without a profile: topics, types, counts, rates, and whether
-    each topic's first message decodes with the type store (embedded or fallback)."""
+    """What a container holds, without a profile.
+
+    Topics, types, counts, rates, and whether each topic's first message decodes with the type
+    store (embedded or fallback).
+    """
     source = open_source(path, allow_partial=allow_partial, msg_dirs=msg_dirs, distro=distro)
     counters: dict[str, _Counter] = {}
     first: dict[str, bytes] = {}
@@ -322,8 +367,19 @@ def survey(
                 decodes = True
             except Exception:  # any decoder failure means "not decodable"; reported, not raised
                 decodes = False
-        topics.append({"name": name, "type": info.msgtype, "count": c.count,
-                       "rate_hz": round((c.count - 1) / span_s, 3) if span_s > 0 else 0.0,
-                       "decodes": decodes})
-    return {"path": str(path), "format": source.format, "definitions": source.definitions,
-            "topics": topics, "partial": source.partial}
+        topics.append(
+            {
+                "name": name,
+                "type": info.msgtype,
+                "count": c.count,
+                "rate_hz": round((c.count - 1) / span_s, 3) if span_s > 0 else 0.0,
+                "decodes": decodes,
+            }
+        )
+    return {
+        "path": str(path),
+        "format": source.format,
+        "definitions": source.definitions,
+        "topics": topics,
+        "partial": source.partial,
+    }

@@ -45,7 +45,7 @@ _U32 = struct.Struct("<I")
 
 @dataclass(frozen=True, slots=True)
 class FieldSpec:
-    """One requested column: `pattern` is a dotted path; `*` matches any one element index or field name.
+    """One requested column, by dotted path; `*` matches any one element index or field name.
 
     `kind` is "num" for numbers (the matched leaves are concatenated per message) or "str" for
     strings (a tuple of the matched strings per message).
@@ -392,8 +392,9 @@ class TopicDecoder:
                 values = np.concatenate(cols, axis=1) if len(cols) > 1 else cols[0]
             else:
                 values = np.zeros((len(grows), 0), dtype=self._dtype[spec.key])
-            self._pieces[spec.key].append(_Piece(grows, values.astype(self._dtype[spec.key],
-                                                                       copy=False)))
+            self._pieces[spec.key].append(
+                _Piece(grows, values.astype(self._dtype[spec.key], copy=False))
+            )
         return bad
 
     @staticmethod
@@ -402,7 +403,9 @@ class TopicDecoder:
         count = 1 if leaf.count is None else leaf.count
         width = dtype.itemsize * count
         block = np.ascontiguousarray(arr[:, leaf.offset : leaf.offset + width])
-        return block.view(dtype).reshape(len(arr), count).astype(dtype.newbyteorder("="), copy=False)
+        return (
+            block.view(dtype).reshape(len(arr), count).astype(dtype.newbyteorder("="), copy=False)
+        )
 
     def _slow(self, raws: list[bytes], rows: np.ndarray, base: int) -> None:
         """Decode rows with rosbags, one message at a time."""
@@ -423,7 +426,9 @@ class TopicDecoder:
                     value = tuple(str(v) for v in values)
                     table = self._str_values[spec.key]
                     code = table.setdefault(value, len(table))
-                    self._pieces[spec.key].append(_Piece(np.array([base + int(i)]), np.array([code])))
+                    self._pieces[spec.key].append(
+                        _Piece(np.array([base + int(i)]), np.array([code]))
+                    )
                 else:
                     dtype = self._dtype[spec.key]
                     flat = [np.atleast_1d(np.asarray(v)).astype(dtype) for v in values]

@@ -137,6 +137,7 @@ def _read_files(path: Path, profile: Profile, opts: dict[str, Any]) -> JointLog:
     files = opts.get("files", {})
     if not joints or "time" not in files:
         raise ProfileError(f"{profile.path}: layout 'files' needs csv.joints and csv.files.time")
+
     def values(name: str) -> np.ndarray:
         f = path / name
         if not f.is_file():
@@ -145,6 +146,7 @@ def _read_files(path: Path, profile: Profile, opts: dict[str, Any]) -> JointLog:
             return np.loadtxt(f, dtype=np.float64, ndmin=1)
         except ValueError as err:
             raise LogFormatError(f"{f}: not one number per line ({err})") from None
+
     t_s = values(files["time"]) * float(opts.get("time_scale", 1.0))
     cols = {}
     warnings: list[str] = []
@@ -163,9 +165,16 @@ def _read_files(path: Path, profile: Profile, opts: dict[str, Any]) -> JointLog:
     return _assemble(path, profile, t_s, joints, cols, {}, warnings, "text-files")
 
 
-def _assemble(path: Path, profile: Profile, t_s: np.ndarray, joints: tuple[str, ...],
-              cols: dict[str, np.ndarray], contact: dict[str, np.ndarray],
-              warnings: list[str], fmt: str) -> JointLog:
+def _assemble(
+    path: Path,
+    profile: Profile,
+    t_s: np.ndarray,
+    joints: tuple[str, ...],
+    cols: dict[str, np.ndarray],
+    contact: dict[str, np.ndarray],
+    warnings: list[str],
+    fmt: str,
+) -> JointLog:
     ns = np.round(t_s * 1e9).astype(np.int64)
     order, warn = timing.order_and_dedupe(ns, path.name)
     warnings += warn
@@ -181,8 +190,12 @@ def _assemble(path: Path, profile: Profile, t_s: np.ndarray, joints: tuple[str, 
     if contact:
         legs = tuple(contact)
         streams["contact_measured"] = Stream(
-            t.copy(), {"contact": np.stack([contact[k][order] for k in legs], axis=1)}, legs,
-            "csv", "log")
+            t.copy(),
+            {"contact": np.stack([contact[k][order] for k in legs], axis=1)},
+            legs,
+            "csv",
+            "log",
+        )
     meta = {
         "format": fmt,
         "profile": profile.name,
@@ -195,5 +208,13 @@ def _assemble(path: Path, profile: Profile, t_s: np.ndarray, joints: tuple[str, 
         "partial": None,
         "warnings": warnings,
     }
-    return JointLog(t, int(round(float(t_s[order[0]]) * 1e9)), joints, cols["position"][order],
-                    cols["velocity"][order], cols["effort"][order], streams, meta)
+    return JointLog(
+        t,
+        round(float(t_s[order[0]]) * 1e9),
+        joints,
+        cols["position"][order],
+        cols["velocity"][order],
+        cols["effort"][order],
+        streams,
+        meta,
+    )

@@ -10,8 +10,8 @@ from __future__ import annotations
 import hashlib
 import json
 import tomllib
-from importlib import resources
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -31,8 +31,12 @@ GRF_ARRAY = "quad_msgs/msg/GRFArray"
 ROBOT_PLAN = "quad_msgs/msg/RobotPlan"
 LEG_COMMANDS = "quad_msgs/msg/LegCommandArray"
 BODY_FORCE = "quad_msgs/msg/BodyForceEstimate"
-CONTACT_ARRAYS = ("std_msgs/msg/UInt8MultiArray", "std_msgs/msg/Int8MultiArray",
-                  "std_msgs/msg/ByteMultiArray", "std_msgs/msg/Int32MultiArray")
+CONTACT_ARRAYS = (
+    "std_msgs/msg/UInt8MultiArray",
+    "std_msgs/msg/Int8MultiArray",
+    "std_msgs/msg/ByteMultiArray",
+    "std_msgs/msg/Int32MultiArray",
+)
 _STAMP = (FieldSpec("sec", "header.stamp.sec"), FieldSpec("nsec", "header.stamp.nanosec"))
 
 
@@ -77,7 +81,9 @@ def load_profile(spec: str | Path) -> Profile:
     head = data.get("profile", {})
     base = head.get("base", "csv" if "csv" in data else "joint-state")
     if base not in BUILTIN:
-        raise ProfileError(f"{path}: profile.base is {base!r}; expected one of {', '.join(BUILTIN)}")
+        raise ProfileError(
+            f"{path}: profile.base is {base!r}; expected one of {', '.join(BUILTIN)}"
+        )
     options = {k: v for k, v in data.items() if k != "profile"}
     options.update({k: v for k, v in head.items() if k not in ("base", "name")})
     return Profile(head.get("name", path.stem), base, options, path)
@@ -114,7 +120,9 @@ def _role(store: Typestore, role: str, topic: TopicInfo, specs: tuple[FieldSpec,
     return Role(role, topic.name, topic.msgtype, _stamped(store, topic.msgtype, specs))
 
 
-def _find(topics: dict[str, TopicInfo], ns: str, suffix: str, types: tuple[str, ...]) -> TopicInfo | None:
+def _find(
+    topics: dict[str, TopicInfo], ns: str, suffix: str, types: tuple[str, ...]
+) -> TopicInfo | None:
     for name, info in topics.items():
         if info.msgtype not in types:
             continue
@@ -128,8 +136,10 @@ def _find(topics: dict[str, TopicInfo], ns: str, suffix: str, types: tuple[str, 
 def _namespaces(topics: dict[str, TopicInfo]) -> list[str]:
     found = []
     for name, info in topics.items():
-        for suffix, types in (("state/ground_truth", (ROBOT_STATE,)),
-                              ("state/joints", (JOINT_STATE,))):
+        for suffix, types in (
+            ("state/ground_truth", (ROBOT_STATE,)),
+            ("state/joints", (JOINT_STATE,)),
+        ):
             if info.msgtype in types and name.endswith("/" + suffix):
                 ns = name[: -len(suffix) - 1]
                 if ns not in found:
@@ -144,8 +154,10 @@ def plan_quad_sdk(
     opts = profile.options
     spaces = [opts["namespace"].rstrip("/")] if "namespace" in opts else _namespaces(topics)
     if not spaces:
-        return [], (f"no .../{TOPICS['ground_truth']} ({ROBOT_STATE}) or"
-                    f" .../{TOPICS['joints']} ({JOINT_STATE}) topic")
+        return [], (
+            f"no .../{TOPICS['ground_truth']} ({ROBOT_STATE}) or"
+            f" .../{TOPICS['joints']} ({JOINT_STATE}) topic"
+        )
     ns = spaces[0]
     roles: list[Role] = []
     gt = _find(topics, ns, TOPICS["ground_truth"], (ROBOT_STATE,))
@@ -170,16 +182,24 @@ def plan_quad_sdk(
     if grfs is not None:
         roles.append(_role(store, "contact_plan", grfs, (FieldSpec("contact", "contact_states"),)))
     if plan is not None:
-        roles.append(_role(store, "contact_plan_local", plan, (
-            FieldSpec("state_sec", "states.*.header.stamp.sec"),
-            FieldSpec("state_nsec", "states.*.header.stamp.nanosec"),
-            FieldSpec("contact", "states.*.feet.feet.*.contact"),
-            FieldSpec("legs", "states.0.feet.feet.*.contact"),
-        )))
+        roles.append(
+            _role(
+                store,
+                "contact_plan_local",
+                plan,
+                (
+                    FieldSpec("state_sec", "states.*.header.stamp.sec"),
+                    FieldSpec("state_nsec", "states.*.header.stamp.nanosec"),
+                    FieldSpec("contact", "states.*.feet.feet.*.contact"),
+                    FieldSpec("legs", "states.0.feet.feet.*.contact"),
+                ),
+            )
+        )
     measured = _find(topics, ns, TOPICS["state_grfs"], (GRF_ARRAY,))
     if measured is not None:
-        roles.append(_role(store, "contact_measured", measured,
-                           (FieldSpec("contact", "contact_states"),)))
+        roles.append(
+            _role(store, "contact_measured", measured, (FieldSpec("contact", "contact_states"),))
+        )
     force = _find(topics, ns, TOPICS["body_force"], (BODY_FORCE,))
     if force is not None:
         legacy = "body_wrenches" in _fields(store, force.msgtype)
@@ -187,16 +207,34 @@ def plan_quad_sdk(
         roles.append(_role(store, "observer_logged", force, (FieldSpec("tau", pattern),)))
     cmd = _find(topics, ns, TOPICS["joint_command"], (LEG_COMMANDS,))
     if cmd is not None:
-        roles.append(_role(store, "command", cmd, tuple(
-            FieldSpec(f, f"leg_commands.*.motor_commands.*.{f}") for f in COMMAND_FIELDS)))
+        roles.append(
+            _role(
+                store,
+                "command",
+                cmd,
+                tuple(FieldSpec(f, f"leg_commands.*.motor_commands.*.{f}") for f in COMMAND_FIELDS),
+            )
+        )
     truth = _find(topics, ns, TOPICS["truth_tau_ext"], (JOINT_STATE,))
     if truth is not None:
-        roles.append(_role(store, "truth_tau_ext", truth, (
-            FieldSpec("names", "name.*", "str"), FieldSpec("tau", "effort"))))
+        roles.append(
+            _role(
+                store,
+                "truth_tau_ext",
+                truth,
+                (FieldSpec("names", "name.*", "str"), FieldSpec("tau", "effort")),
+            )
+        )
     tc = _find(topics, ns, TOPICS["truth_contact"], (GRF_ARRAY,))
     if tc is not None:
-        roles.append(_role(store, "truth_contact", tc, (
-            FieldSpec("contact", "contact_states"), FieldSpec("force", "vectors.*.*"))))
+        roles.append(
+            _role(
+                store,
+                "truth_contact",
+                tc,
+                (FieldSpec("contact", "contact_states"), FieldSpec("force", "vectors.*.*")),
+            )
+        )
     mode = _find(topics, ns, TOPICS["mode"], ("std_msgs/msg/UInt8",))
     if mode is not None:
         roles.append(_role(store, "mode", mode, (FieldSpec("mode", "data"),)))
@@ -227,8 +265,14 @@ def plan_joint_state(
         name = opts.get(role)
         info = topics.get(name) if name else None
         if info is None and not name and role == "contact_measured":
-            info = next((t for t in topics.values() if "contact" in t.name
-                         and t.msgtype in (*CONTACT_ARRAYS, GRF_ARRAY)), None)
+            info = next(
+                (
+                    t
+                    for t in topics.values()
+                    if "contact" in t.name and t.msgtype in (*CONTACT_ARRAYS, GRF_ARRAY)
+                ),
+                None,
+            )
         if info is None:
             continue
         pattern = "contact_states" if info.msgtype == GRF_ARRAY else "data"

@@ -153,9 +153,7 @@ def open_source(
 # --- ROS 1 bags -------------------------------------------------------------------------
 
 
-def _open_bag1(
-    path: Path, allow_partial: bool, msg_dirs: list[Path], distro: str | None
-) -> Source:
+def _open_bag1(path: Path, allow_partial: bool, msg_dirs: list[Path], distro: str | None) -> Source:
     from rosbags.rosbag1 import Reader, ReaderError
 
     reader = Reader(path)
@@ -164,9 +162,7 @@ def _open_bag1(
     except ReaderError as err:
         return _scan_bag1(path, allow_partial, msg_dirs, distro, err)
     conns = reader.connections
-    topics = {
-        c.topic: TopicInfo(c.topic, c.msgtype, 0, cdr=False) for c in conns
-    }
+    topics = {c.topic: TopicInfo(c.topic, c.msgtype, 0, cdr=False) for c in conns}
     for c in conns:
         topics[c.topic].count = (topics[c.topic].count or 0) + c.msgcount
     embedded = [d for c in conns if (d := _rosbags_msgdef(c, "ros1"))]
@@ -242,11 +238,12 @@ def _scan_bag1(
                         inner = unchunk(compression, data)
                     except (OSError, ValueError, RuntimeError, EOFError) as err:
                         return (where, f"chunk cannot be decompressed: {err}")
-                    cut = parse_records(io.BytesIO(inner), base + start if plain else where,
-                                        plain)
+                    cut = parse_records(io.BytesIO(inner), base + start if plain else where, plain)
                     if cut is None and len(data) < dlen:
-                        cut = (base + start + len(data) if plain else where,
-                               "chunk data ends early")
+                        cut = (
+                            base + start + len(data) if plain else where,
+                            "chunk data ends early",
+                        )
                     if cut is not None:
                         return cut
                     continue
@@ -290,9 +287,7 @@ def _scan_bag1(
 # --- rosbag2 ----------------------------------------------------------------------------
 
 
-def _open_bag2(
-    path: Path, allow_partial: bool, msg_dirs: list[Path], distro: str | None
-) -> Source:
+def _open_bag2(path: Path, allow_partial: bool, msg_dirs: list[Path], distro: str | None) -> Source:
     from rosbags.rosbag2 import Reader, ReaderError
 
     try:

@@ -11,8 +11,9 @@ import numpy as np
 GAP_FACTOR = 2.5
 
 
-def stamps_ns(sec: np.ndarray | None, nsec: np.ndarray | None, log_ns: np.ndarray,
-              what: str) -> tuple[np.ndarray, str, list[str]]:
+def stamps_ns(
+    sec: np.ndarray | None, nsec: np.ndarray | None, log_ns: np.ndarray, what: str
+) -> tuple[np.ndarray, str, list[str]]:
     """Header stamps where the messages have them, else the log's receive times.
 
     Returns (ns, time base "header" or "log", warnings). Messages whose header stamp is zero
@@ -27,8 +28,9 @@ def stamps_ns(sec: np.ndarray | None, nsec: np.ndarray | None, log_ns: np.ndarra
     warnings = []
     if unset.any():
         ns = np.where(unset, log_ns, ns)
-        warnings.append(f"{what}: {int(unset.sum())} messages with an unset header stamp "
-                        "took their log time")
+        warnings.append(
+            f"{what}: {int(unset.sum())} messages with an unset header stamp took their log time"
+        )
     return ns, "header", warnings
 
 

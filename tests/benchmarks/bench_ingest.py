@@ -202,17 +202,23 @@ def main(argv: list[str] | None = None) -> int:
         root = Path(tmp)
         suffix = {"bag": ".bag", "mcap-ros1": ".mcap", "mcap-ros2": ".mcap"}.get(fmt, "")
         path = root / f"robot_state{suffix}"
-        print(f"log: {n} {MSGTYPE} messages, {len(JOINT_NAMES)} joints, {RATE_HZ} Hz,"
-              f" topic {TOPIC}, format {fmt}")
+        print(
+            f"log: {n} {MSGTYPE} messages, {len(JOINT_NAMES)} joints, {RATE_HZ} Hz,"
+            f" topic {TOPIC}, format {fmt}"
+        )
         t0 = time.perf_counter()
         write_log(path, fmt, samples)
         write_s = time.perf_counter() - t0
         size = sum(f.stat().st_size for f in log_files(path))
-        print(f"written in {write_s:.1f} s ({n / write_s:,.0f} msg/s), {size / 2**20:.1f} MiB"
-              " (not part of the comparison)")
+        print(
+            f"written in {write_s:.1f} s ({n / write_s:,.0f} msg/s), {size / 2**20:.1f} MiB"
+            " (not part of the comparison)"
+        )
         warm_page_cache(path)
-        print(f"timings: best of {args.repeats} runs each, after one untimed warm-up read of the"
-              " whole file (OS page cache warm)")
+        print(
+            f"timings: best of {args.repeats} runs each, after one untimed warm-up read of the"
+            " whole file (OS page cache warm)"
+        )
 
         base_s, count = best_of(args.repeats, lambda: baseline_loop(path, fmt, store))
         if count != n:
@@ -223,8 +229,10 @@ def main(argv: list[str] | None = None) -> int:
         assert isinstance(cold, JointLog)
         problems += check_log(cold, "cold ingest", samples)
         if cold.meta.get("decoded_by_rosbags"):
-            print(f"note: {cold.meta['decoded_by_rosbags']} messages were decoded by rosbags"
-                  " (not the columnar fast path)")
+            print(
+                f"note: {cold.meta['decoded_by_rosbags']} messages were decoded by rosbags"
+                " (not the columnar fast path)"
+            )
 
         runs = iter(range(args.repeats))
         saved_env = os.environ.get("MBOREPLAY_CACHE_DIR")
@@ -268,10 +276,14 @@ def main(argv: list[str] | None = None) -> int:
     print(f"ingest_cold / baseline (speed ratio, msg/s over msg/s): {cold_ratio:.2f}")
     print(f"ingest_cold_empty_cache / baseline (speed ratio): {base_s / miss_s:.2f}")
     print(f"baseline_time / cache_time: {cache_ratio:.1f}")
-    print(f"target 'cold at least as fast as the baseline loop': "
-          f"{'MET' if cold_ratio >= COLD_TARGET else 'NOT MET'} ({cold_ratio:.2f}x)")
-    print(f"target 'cache at least 20x faster than the baseline loop': "
-          f"{'MET' if cache_ratio >= CACHE_TARGET else 'NOT MET'} ({cache_ratio:.1f}x)")
+    print(
+        f"target 'cold at least as fast as the baseline loop': "
+        f"{'MET' if cold_ratio >= COLD_TARGET else 'NOT MET'} ({cold_ratio:.2f}x)"
+    )
+    print(
+        f"target 'cache at least 20x faster than the baseline loop': "
+        f"{'MET' if cache_ratio >= CACHE_TARGET else 'NOT MET'} ({cache_ratio:.1f}x)"
+    )
     print(f"peak RSS: {peak_rss_mib():.0f} MiB (whole process, for information)")
     if problems:
         print("\nCORRECTNESS FAILURES:", file=sys.stderr)
