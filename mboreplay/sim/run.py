@@ -1,0 +1,266 @@
+"""One bench run: the control loop at 500 Hz over physics at 2 kHz, logged as Quad-SDK topics.
+
+The log holds what the robot records (state/ground_truth, control/joint_command, control/grfs,
+local_plan, body_force/joint_torques, control/mode) and the truth beside it
+(ground_truth/obstacle_joint_torques, ground_truth/obstacle_contact, ground_truth/params).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mboreplay import __version__
+from mboreplay.errors import ConfigError
+from mboreplay.quadsdk import JOINT_NAMES, TOPICS, Builders
+from mboreplay.record import Format, LogWriter
+from mboreplay.sim.controller import CONTROLLERS, ControllerConfig, TrotController
+from mboreplay.sim.gait import Gait
+from mboreplay.sim.obstacles import SCENARIOS
+from mboreplay.sim.online_mbo import OnlineMBO
+from mboreplay.sim.plant import PHYSICS_DT_S, build_plant
+from mboreplay.sim.sensors import SensorNoise, Sensors, electrical_power_w
+from mboreplay.sim.truth import draw_truth
+
+CONTROL_HZ = 500
+MBO_EVERY = 2  # ticks: 250 Hz
+PLAN_EVERY = 10  # ticks: 50 Hz local plan (Quad-SDK: 333 Hz), horizon 4 × 0.03 s
+PLAN_HORIZON = 4
+PLAN_DT_S = 0.03
+TORQUE_LIMIT = np.tile([21.0, 21.0, 32.0], 4)
+SPEED_LIMIT = np.tile([37.7, 37.7, 25.1], 4)
+START_NS = 1_700_000_000_000_000_000
+NAMESPACE = "/robot_1"
+#: Mode values of control/mode (std_msgs/UInt8).
+MODE_READY = 1
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """Everything that determines a run (and so its log, bit for bit)."""
+
+    scenario: str = "free"
+    controller: str = "default"
+    duration_s: float = 8.0
+    seed: int = 0
+    truth_seed: int = 1
+    speed_mps: float = 0.5
+    period_s: float = 0.54
+    noise: SensorNoise = SensorNoise()
+
+    def check(self) -> None:
+        """Raise ConfigError for unknown names or impossible values."""
+        if self.scenario not in SCENARIOS:
+            raise ConfigError(f"unknown scenario {self.scenario!r}; known: {', '.join(SCENARIOS)}")
+        if self.controller not in CONTROLLERS:
+            raise ConfigError(
+                f"unknown controller {self.controller!r}; known: {', '.join(CONTROLLERS)}"
+            )
+        if not 0 < self.duration_s <= 600:
+            raise ConfigError(f"--duration {self.duration_s}: expected 0 < S ≤ 600 seconds")
+        if not 0.2 <= self.period_s <= 2.0:
+            raise ConfigError(f"--period {self.period_s}: expected 0.2 to 2 s")
+
+
+def motor_torque(cmd_torque: np.ndarray, qd: np.ndarray) -> np.ndarray:
+    """Torque limits, and no drive beyond the speed limit (the motor's back-EMF)."""
+    tau = np.clip(cmd_torque, -TORQUE_LIMIT, TORQUE_LIMIT)
+    beyond = (np.abs(qd) > SPEED_LIMIT) & (tau * qd > 0)
+    return np.where(beyond, 0.0, tau)
+
+
+def simulate(opts: RunOptions, out: str | Path, fmt: Format = "bag") -> dict[str, Any]:
+    """Run the bench and write the log to `out`; return the run's summary."""
+    opts.check()
+    wall0 = time.perf_counter()
+    truth = draw_truth(opts.truth_seed)
+    obstacles = SCENARIOS[opts.scenario]
+    stand = opts.scenario == "excitation"
+    plant = build_plant(truth, obstacles, stand=stand)
+    m, d = plant.model, plant.data
+    gait = Gait(period_s=opts.period_s)
+    cfg = ControllerConfig.named(opts.controller, speed_mps=opts.speed_mps)
+    ctrl = TrotController(cfg, gait)
+    mbo = OnlineMBO()
+    sensors = Sensors(opts.noise, opts.seed)
+    q0 = ctrl.stand_pose()
+    d.qpos[plant.leg_qpos] = q0
+    if len(plant.torso_qpos):
+        d.qpos[plant.torso_qpos[1]] = cfg.body_height_m
+    import mujoco
+
+    mujoco.mj_forward(m, d)
+    substeps = round(1.0 / (CONTROL_HZ * PHYSICS_DT_S))
+    n_ticks = round(opts.duration_s * CONTROL_HZ)
+    tau_applied = np.zeros(12)
+    tau_hat = np.zeros(12)
+    x0 = float(d.qpos[plant.torso_qpos[0]]) if len(plant.torso_qpos) else 0.0
+    xs, vs, powers, touching = (np.zeros(n_ticks) for _ in range(4))
+    params_text = json.dumps(
+        {
+            **truth.to_dict(),
+            "obstacles": [ob.to_dict() for ob in obstacles],
+            "scenario": opts.scenario,
+            "controller": opts.controller,
+            "seed": opts.seed,
+            "sensors": opts.noise.to_dict(),
+            "observer": mbo.config(),
+            "local_plan": {
+                "rate_hz": CONTROL_HZ / PLAN_EVERY,
+                "horizon": PLAN_HORIZON,
+                "timestep_s": PLAN_DT_S,
+            },
+            "physics_hz": 1.0 / PHYSICS_DT_S,
+            "tool": f"mboreplay {__version__}",
+        }
+    )
+    with LogWriter(out, fmt, compression="lz4" if fmt == "bag" else None) as w:
+        b = Builders(w.store)
+        top = {
+            k: w.topic(f"{NAMESPACE}/{v}", t)
+            for k, v, t in (
+                ("gt", TOPICS["ground_truth"], "quad_msgs/msg/RobotState"),
+                ("cmd", TOPICS["joint_command"], "quad_msgs/msg/LegCommandArray"),
+                ("grfs", TOPICS["control_grfs"], "quad_msgs/msg/GRFArray"),
+                ("plan", TOPICS["local_plan"], "quad_msgs/msg/RobotPlan"),
+                ("force", TOPICS["body_force"], "quad_msgs/msg/BodyForceEstimate"),
+                ("mode", TOPICS["mode"], "std_msgs/msg/UInt8"),
+                ("truth", TOPICS["truth_tau_ext"], "sensor_msgs/msg/JointState"),
+                ("tcon", TOPICS["truth_contact"], "quad_msgs/msg/GRFArray"),
+                ("params", TOPICS["truth_params"], "std_msgs/msg/String"),
+            )
+        }
+        w.write(top["params"], START_NS, b.string(params_text))
+        for tick in range(n_ticks):
+            t = tick / CONTROL_HZ
+            stamp = START_NS + round(t * 1e9)
+            q_true = d.qpos[plant.leg_qpos].copy()
+            qd_true = d.qvel[plant.leg_dof].copy()
+            q_m, qd_m, effort = sensors.joints(q_true, qd_true, tau_applied)
+            if len(plant.torso_qpos):
+                bx, bz = d.qpos[plant.torso_qpos]
+                bvx, bvz = d.qvel[plant.torso_dof]
+            else:
+                bx, bz, bvx, bvz = 0.0, 0.0, 0.0, 0.0
+            body_m = sensors.body(bx, bz, bvx, bvz)
+            stance = gait.stance(t)
+            if tick % MBO_EVERY == 0:
+                lo = gait.last_liftoff(t)
+                window = ~stance & (t - np.nan_to_num(lo, nan=-1.0) < mbo.window_s)
+                tau_hat = mbo.update(q_m, qd_m, effort, window)
+                w.write(top["force"], stamp, b.body_force_estimate(stamp, tau_hat))
+            cmd, planned = ctrl.command(t, q_m, qd_m, body_m, tau_hat)
+            tau_sum = np.zeros(12)
+            for _ in range(substeps):
+                q_now = d.qpos[plant.leg_qpos]
+                qd_now = d.qvel[plant.leg_dof]
+                tau_applied = motor_torque(cmd.torque(q_now, qd_now), qd_now)
+                d.qfrc_applied[plant.leg_dof] = tau_applied
+                plant.step()
+                tau_sum += tau_applied
+            tau_ext, contact, force = plant.obstacle_truth()
+            xs[tick], vs[tick] = bx, bvx
+            powers[tick] = electrical_power_w(tau_sum / substeps, qd_true)
+            touching[tick] = contact.any()
+            pose = (body_m[0], 0.0, body_m[1], 0.0, 0.0, 0.0, 1.0)
+            twist = (body_m[2], 0.0, body_m[3], 0.0, 0.0, 0.0)
+            w.write(
+                top["gt"],
+                stamp,
+                b.robot_state(
+                    stamp, JOINT_NAMES, q_m, qd_m, effort, pose=pose, twist=twist, contact=planned
+                ),
+            )
+            w.write(
+                top["cmd"],
+                stamp,
+                b.leg_command_array(
+                    stamp,
+                    kp=cmd.kp,
+                    kd=cmd.kd,
+                    pos_setpoint=cmd.pos_setpoint,
+                    vel_setpoint=cmd.vel_setpoint,
+                    torque_ff=cmd.torque_ff,
+                ),
+            )
+            w.write(top["grfs"], stamp, b.grf_array(stamp, planned))
+            w.write(
+                top["truth"],
+                stamp,
+                b.joint_state(stamp, JOINT_NAMES, np.zeros(12), np.zeros(12), tau_ext),
+            )
+            w.write(top["tcon"], stamp, b.grf_array(stamp, contact, forces=force))
+            if tick % PLAN_EVERY == 0:
+                horizon = t + np.arange(PLAN_HORIZON) * PLAN_DT_S
+                states = np.array([gait.stance(float(h)) for h in horizon])
+                stamps = START_NS + np.round(horizon * 1e9).astype(np.int64)
+                w.write(top["plan"], stamp, b.robot_plan(stamp, stamps, states))
+            if tick % CONTROL_HZ == 0:
+                w.write(top["mode"], stamp, b.uint8(MODE_READY))
+    return summarize(
+        opts, plant, ctrl, xs - x0, vs, powers, touching.astype(bool), time.perf_counter() - wall0
+    )
+
+
+def summarize(
+    opts: RunOptions,
+    plant: Any,
+    ctrl: TrotController,
+    x: np.ndarray,
+    v: np.ndarray,
+    power: np.ndarray,
+    touching: np.ndarray,
+    wall_s: float,
+) -> dict[str, Any]:
+    """The JSON summary of a run: distance, obstacles cleared, power and speed, retractions."""
+    m, d = plant.model, plant.data
+    dt = 1.0 / CONTROL_HZ
+    walking = np.arange(len(x)) * dt > 1.5  # after the start-up ramp
+    torso_x = x[-1] if len(x) else 0.0
+    cleared = 0
+    for ob, dof in zip(plant.obstacles, plant.bar_dof, strict=True):
+        deflection = np.hypot(*d.qpos[m.jnt_qposadr[m.dof_jntid[dof]]]) if len(dof) else 0.0
+        rear_toe_x = torso_x - 0.30
+        if rear_toe_x > ob.x + 0.03 and deflection < 0.05:
+            cleared += 1
+    window = round(1.0 / dt)
+    stuck_at = None
+    if len(v) > window:
+        mean_v = np.convolve(v, np.ones(window) / window, mode="valid")
+        slow = np.flatnonzero((mean_v < 0.05) & walking[window - 1 :])
+        stuck_at = round(float((slow[0] + window - 1) * dt), 3) if len(slow) else None
+    free = walking & ~_near(touching, round(0.5 / dt))
+    near = walking & _near(touching, round(0.5 / dt))
+
+    def mean(a: np.ndarray, mask: np.ndarray) -> float | None:
+        return round(float(a[mask].mean()), 3) if mask.any() else None
+
+    total = len(plant.obstacles)
+    return {
+        "scenario": opts.scenario,
+        "controller": opts.controller,
+        "duration_s": opts.duration_s,
+        "distance_m": round(float(torso_x), 4),
+        "obstacles": {"total": total, "cleared": cleared},
+        "success": bool(cleared == total) if total else stuck_at is None,
+        "stuck_at_s": stuck_at,
+        "power_free_w": mean(power, free),
+        "power_obstacles_w": mean(power, near),
+        "speed_free_mps": mean(v, free),
+        "speed_obstacles_mps": mean(v, near),
+        "retractions_per_leg": dict(zip(("FL", "BL", "FR", "BR"), ctrl.retractions(), strict=True)),
+        "wall_s": round(wall_s, 3),
+    }
+
+
+def _near(flags: np.ndarray, width: int) -> np.ndarray:
+    """Samples within `width` samples of a True flag."""
+    if not flags.any():
+        return np.zeros_like(flags)
+    kernel = np.ones(2 * width + 1)
+    return np.convolve(flags.astype(float), kernel, mode="same") > 0
