@@ -15,6 +15,7 @@ from mboreplay import __version__
 from mboreplay.cli import common
 from mboreplay.cli.config import config_show
 from mboreplay.cli.info import info
+from mboreplay.cli.simulate import simulate
 
 app = typer.Typer(
     name="mboreplay",
@@ -48,6 +49,7 @@ def _root(
 
 
 app.command("info")(info)
+app.command("simulate")(simulate)
 config_app = typer.Typer(help="Configuration.", no_args_is_help=True)
 config_app.command("show")(config_show)
 app.add_typer(config_app, name="config")

@@ -78,10 +78,12 @@ class ControllerConfig:
 
     @property
     def knee_forward(self) -> bool:
+        """Whether the legs bend the other way (DOMAIN.md §5)."""
         return self.name == "knee-forward"
 
     @classmethod
     def named(cls, name: str, **kw: float) -> ControllerConfig:
+        """The configuration of a named controller (`CONTROLLERS`)."""
         if name not in CONTROLLERS:
             raise ValueError(name)
         cfg = cls(name=name, **kw)
@@ -136,7 +138,7 @@ class TrotController:
         progress = self.gait.swing_progress(t)
         for i, leg in enumerate(self.legs):
             sl = slice(3 * i, 3 * i + 3)
-            qi, qdi = q[sl], qd[sl]
+            qi = q[sl]
             if stance[i]:
                 if not leg.was_stance or leg.anchor_x is None:
                     leg.anchor_x = x + leg.geom.abad_pos[0] + fk(leg.geom, qi)[0]

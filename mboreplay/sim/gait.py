@@ -32,10 +32,12 @@ class Gait:
 
     @property
     def swing_s(self) -> float:
+        """Swing duration (s)."""
         return (1 - self.duty) * self.period_s
 
     @property
     def stance_s(self) -> float:
+        """Stance duration (s)."""
         return self.duty * self.period_s
 
     def swing_progress(self, t: float) -> np.ndarray:

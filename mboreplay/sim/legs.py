@@ -26,10 +26,12 @@ class LegGeometry:
 
     @property
     def front(self) -> bool:
+        """A front leg (FL, FR)."""
         return self.index in (0, 2)
 
     @property
     def left(self) -> bool:
+        """A left leg (FL, BL)."""
         return self.index in (0, 1)
 
     @property

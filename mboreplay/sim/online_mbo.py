@@ -61,8 +61,11 @@ class OnlineMBO:
         effort: np.ndarray,
         in_reset_window: np.ndarray,
     ) -> np.ndarray:
-        """One tick with log-convention q, q̇, effort (12, Quad-SDK order); returns r (observer
-        convention) — the estimate published on body_force/joint_torques."""
+        """One tick with log-convention q, q̇ and effort (12, Quad-SDK order).
+
+        Returns r in the observer convention: the estimate published on
+        body_force/joint_torques.
+        """
         model, data = self._model, self._data
         qv = np.zeros(model.nq)
         vv = np.zeros(model.nv)

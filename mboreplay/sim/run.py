@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -51,7 +51,7 @@ class RunOptions:
     truth_seed: int = 1
     speed_mps: float = 0.5
     period_s: float = 0.54
-    noise: SensorNoise = SensorNoise()
+    noise: SensorNoise = field(default_factory=SensorNoise)
 
     def check(self) -> None:
         """Raise ConfigError for unknown names or impossible values."""

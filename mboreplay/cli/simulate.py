@@ -1,0 +1,49 @@
+"""`mboreplay simulate`: run the MuJoCo bench and write a labelled Quad-SDK log."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from mboreplay.cli.common import err_console, print_json
+
+
+def simulate(
+    scenario: str = typer.Argument(
+        ..., help="free, bungee, soft, rope, rigid, mixed, wire, excitation."
+    ),
+    controller: str = typer.Option(
+        "default",
+        "--controller",
+        help="default, high-step, knee-forward, always-retract, underbrush.",
+    ),
+    duration: float = typer.Option(8.0, "--duration", help="Simulated seconds."),
+    seed: int = typer.Option(0, "--seed", help="Sensor-noise seed."),
+    truth_seed: int = typer.Option(1, "--truth-seed", help="Seed of the true parameters."),
+    speed: float = typer.Option(0.5, "--speed", help="Commanded speed, m/s."),
+    period: float = typer.Option(0.54, "--period", help="Gait period, s."),
+    fmt: str = typer.Option("bag", "--format", help="bag (ROS 1) or mcap (rosbag2 MCAP)."),
+    out: Path = typer.Option(..., "--out", help="Output log path."),
+    as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON on stdout."),
+) -> None:
+    """Simulate Spirit walking into obstacles; log it with ground truth."""
+    from mboreplay.errors import ConfigError
+    from mboreplay.sim.run import RunOptions
+    from mboreplay.sim.run import simulate as run
+
+    formats = {"bag": "bag", "mcap": "rosbag2-mcap"}
+    if fmt not in formats:
+        raise ConfigError(f"--format {fmt!r}: expected bag or mcap")
+    opts = RunOptions(scenario, controller, duration, seed, truth_seed, speed, period)
+    summary = run(opts, out, formats[fmt])  # type: ignore[arg-type]
+    summary["out"] = str(out)
+    if as_json:
+        print_json(summary)
+        return
+    obstacles = summary["obstacles"]
+    err_console.print(
+        f"{out}: {scenario} / {controller}, {summary['distance_m']:.2f} m in {duration:g} s, "
+        f"cleared {obstacles['cleared']}/{obstacles['total']}, "
+        f"stuck at {summary['stuck_at_s']} s, wall {summary['wall_s']:.1f} s"
+    )

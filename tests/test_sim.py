@@ -1,0 +1,153 @@
+"""The simulation bench: its truth is right, its runs are deterministic, its logs ingest."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from mboreplay.ingest import ingest
+from mboreplay.sim.legs import LegGeometry, fk, ik
+from mboreplay.sim.obstacles import Obstacle
+from mboreplay.sim.plant import build_plant
+from mboreplay.sim.run import RunOptions, simulate
+from mboreplay.sim.truth import draw_truth
+
+ALL_STREAMS = {
+    "body",
+    "contact_plan",
+    "observer_logged",
+    "command",
+    "truth_tau_ext",
+    "truth_contact",
+    "mode",
+}
+
+
+def test_obstacle_torques_equal_constraint_forces() -> None:
+    """Jᵀ·F from the contact forces equals MuJoCo's own constraint torque on the legs.
+
+    With no joint friction loss and no active joint limit, qfrc_constraint on the leg joints
+    is exactly the contacts' torque; with the legs off the ground (a stand), only the bar
+    touches them. Agreement to 1e-12 Nm is float round-off.
+    """
+    bar = Obstacle("bar", "bungee", 0.15, 0.40)  # across both front shins
+    plant = build_plant(draw_truth(3), (bar,), stand=True, friction=False)
+    m, d = plant.model, plant.data
+    q = np.tile([0.0, 0.76, 1.52], 4)
+    d.qpos[plant.leg_qpos] = q
+    for _ in range(400):
+        d.qfrc_applied[plant.leg_dof] = 30 * (q - d.qpos[plant.leg_qpos]) - d.qvel[plant.leg_dof]
+        plant.step()
+    mujoco.mj_forward(m, d)
+    tau, contact, force = plant.obstacle_truth()
+    assert contact.tolist() == [True, False, True, False]
+    assert np.abs(tau).max() > 0.05  # the bar really pushes
+    np.testing.assert_allclose(tau, d.qfrc_constraint[plant.leg_dof], rtol=0, atol=1e-12)
+    # In the observer convention (hip sign −1) an obstacle ahead gives positive hip and knee
+    # torques (DOMAIN.md §3), and the bar pushes the shin backwards.
+    assert -tau[1] > 0 and tau[2] > 0 and force[0, 0] < 0
+
+
+def test_leg_kinematics_match_pinocchio() -> None:
+    from mboreplay.robot import RobotModel
+
+    robot = RobotModel.load("spirit")
+    rng = np.random.default_rng(0)
+    for i, leg in enumerate(("FL", "BL", "FR", "BR")):
+        geom = LegGeometry(i)
+        for _ in range(20):
+            qs = np.array([rng.uniform(-0.5, 0.5), rng.uniform(0.2, 1.5), rng.uniform(0.4, 2.5)])
+            q = np.zeros(robot.nq)
+            for name, v in zip(robot.legs[leg], qs, strict=True):
+                q[robot.q_index[name]] = v
+            np.testing.assert_allclose(
+                fk(geom, qs), robot.foot_position(q, leg) - geom.abad_pos, atol=1e-12
+            )
+            np.testing.assert_allclose(ik(geom, fk(geom, qs)), qs, atol=1e-9)
+            back = ik(geom, fk(geom, qs), knee_forward=True)
+            assert back[2] < 0
+            np.testing.assert_allclose(fk(geom, back), fk(geom, qs), atol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def free_runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, dict]:
+    base = tmp_path_factory.mktemp("sim")
+    opts = RunOptions("free", duration_s=1.5, seed=4, truth_seed=2)
+    a, b = base / "a.bag", base / "b.bag"
+    summary = simulate(opts, a)
+    simulate(opts, b)
+    return a, b, summary
+
+
+def test_free_run_truth_is_zero_and_streams_present(free_runs) -> None:
+    a, _, summary = free_runs
+    log = ingest(a, use_cache=False)
+    assert set(log.streams) >= ALL_STREAMS
+    assert not log.streams["truth_tau_ext"].fields["tau"].any()
+    assert not log.streams["truth_contact"].fields["contact"].any()
+    assert log.rate_hz == pytest.approx(500.0, rel=1e-6)
+    assert log.streams["observer_logged"].rate_hz == pytest.approx(250.0, rel=1e-6)
+    params = log.meta["truth_params"]
+    assert params["truth_seed"] == 2 and params["observer"]["gain"] == 25.0
+    assert summary["obstacles"] == {"total": 0, "cleared": 0}
+
+
+def test_runs_are_deterministic(free_runs) -> None:
+    a, b, _ = free_runs
+    la, lb = ingest(a, use_cache=False), ingest(b, use_cache=False)
+    for name in ("q", "qd", "tau"):
+        np.testing.assert_array_equal(getattr(la, name), getattr(lb, name))
+    np.testing.assert_array_equal(
+        la.streams["observer_logged"].fields["tau"], lb.streams["observer_logged"].fields["tau"]
+    )
+
+
+def test_simulate_cli_json_and_bad_names(tmp_path: Path) -> None:
+    out = tmp_path / "x.mcap"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "mboreplay",
+            "simulate",
+            "free",
+            "--duration",
+            "0.3",
+            "--format",
+            "mcap",
+            "--out",
+            str(out),
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout)
+    assert {
+        "distance_m",
+        "obstacles",
+        "success",
+        "stuck_at_s",
+        "power_free_w",
+        "power_obstacles_w",
+        "speed_free_mps",
+        "speed_obstacles_mps",
+        "retractions_per_leg",
+        "wall_s",
+    } <= set(summary)
+    assert ingest(out, use_cache=False).meta["format"] == "rosbag2-mcap"
+    bad = subprocess.run(
+        [sys.executable, "-m", "mboreplay", "simulate", "swamp", "--out", str(tmp_path / "y.bag")],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert bad.returncode == 2 and "swamp" in bad.stderr and "bungee" in bad.stderr
