@@ -17,7 +17,14 @@ from mboreplay.sim.gait import Gait
 from mboreplay.sim.legs import LegGeometry, fk, ik, jacobian
 
 GRAVITY = 9.81
+#: The most horizontal force the stance legs push with, as a fraction of the weight. A free
+#: robot cannot push harder without pitching over (the paper's F_max < μ·m·g); the gantry
+#: would otherwise let it drag any cord along.
+PUSH_FRACTION = 0.25
 TOE_RADIUS_M = 0.02
+#: The swing path ends this far above the ground, so the toe meets it after planned touchdown
+#: (under stance control) rather than during the last milliseconds of swing.
+TOUCHDOWN_CLEARANCE_M = 0.01
 STANCE_KP = np.array([10.0, 10.0, 10.0])
 STANCE_KD = np.array([0.4, 0.4, 0.4])
 SWING_KP = np.array([25.0, 35.0, 35.0])
@@ -135,6 +142,8 @@ class TrotController:
         self._last_t = t
         self._speed_integral = float(np.clip(self._speed_integral + (v_des - vx) * dt, -0.5, 0.5))
         fx = self.cfg.mass_kg * (6.0 * (v_des - vx) + 8.0 * self._speed_integral)
+        fx_max = PUSH_FRACTION * self.cfg.mass_kg * GRAVITY
+        fx = float(np.clip(fx, -fx_max, fx_max))
         progress = self.gait.swing_progress(t)
         for i, leg in enumerate(self.legs):
             sl = slice(3 * i, 3 * i + 3)
@@ -182,7 +191,7 @@ class TrotController:
                 self._retract_command(cmd, sl, qi)
                 continue
             foothold = self._nominal(leg.geom, vx * self.gait.stance_s / 2 + 0.05 * (vx - v_des))
-            foothold[2] = TOE_RADIUS_M - z
+            foothold[2] = TOE_RADIUS_M + TOUCHDOWN_CLEARANCE_M - z
             p, pdot = self._swing_path(leg, s, foothold)
             q_des = ik(leg.geom, p, self.cfg.knee_forward)
             eps = 1e-4

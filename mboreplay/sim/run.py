@@ -20,6 +20,7 @@ from mboreplay.errors import ConfigError
 from mboreplay.quadsdk import JOINT_NAMES, TOPICS, Builders
 from mboreplay.record import Format, LogWriter
 from mboreplay.sim.controller import CONTROLLERS, ControllerConfig, TrotController
+from mboreplay.sim.excitation import ExcitationController
 from mboreplay.sim.gait import Gait
 from mboreplay.sim.obstacles import SCENARIOS
 from mboreplay.sim.online_mbo import OnlineMBO
@@ -86,9 +87,10 @@ def simulate(opts: RunOptions, out: str | Path, fmt: Format = "bag") -> dict[str
     gait = Gait(period_s=opts.period_s)
     cfg = ControllerConfig.named(opts.controller, speed_mps=opts.speed_mps)
     ctrl = TrotController(cfg, gait)
+    exciter = ExcitationController(opts.seed) if stand else None
     mbo = OnlineMBO()
     sensors = Sensors(opts.noise, opts.seed)
-    q0 = ctrl.stand_pose()
+    q0 = exciter.stand_pose() if exciter else ctrl.stand_pose()
     d.qpos[plant.leg_qpos] = q0
     if len(plant.torso_qpos):
         d.qpos[plant.torso_qpos[1]] = cfg.body_height_m
@@ -148,13 +150,16 @@ def simulate(opts: RunOptions, out: str | Path, fmt: Format = "bag") -> dict[str
             else:
                 bx, bz, bvx, bvz = 0.0, 0.0, 0.0, 0.0
             body_m = sensors.body(bx, bz, bvx, bvz)
-            stance = gait.stance(t)
+            stance = gait.stance(t) if exciter is None else np.zeros(4, dtype=bool)
             if tick % MBO_EVERY == 0:
                 lo = gait.last_liftoff(t)
                 window = ~stance & (t - np.nan_to_num(lo, nan=-1.0) < mbo.window_s)
                 tau_hat = mbo.update(q_m, qd_m, effort, window)
                 w.write(top["force"], stamp, b.body_force_estimate(stamp, tau_hat))
-            cmd, planned = ctrl.command(t, q_m, qd_m, body_m, tau_hat)
+            if exciter is None:
+                cmd, planned = ctrl.command(t, q_m, qd_m, body_m, tau_hat)
+            else:
+                cmd, planned = exciter.command(t), stance
             tau_sum = np.zeros(12)
             for _ in range(substeps):
                 q_now = d.qpos[plant.leg_qpos]
@@ -195,7 +200,7 @@ def simulate(opts: RunOptions, out: str | Path, fmt: Format = "bag") -> dict[str
                 b.joint_state(stamp, JOINT_NAMES, np.zeros(12), np.zeros(12), tau_ext),
             )
             w.write(top["tcon"], stamp, b.grf_array(stamp, contact, forces=force))
-            if tick % PLAN_EVERY == 0:
+            if tick % PLAN_EVERY == 0 and exciter is None:
                 horizon = t + np.arange(PLAN_HORIZON) * PLAN_DT_S
                 states = np.array([gait.stance(float(h)) for h in horizon])
                 stamps = START_NS + np.round(horizon * 1e9).astype(np.int64)
