@@ -91,9 +91,10 @@ class LogWriter:
             plugin = StoragePlugin.MCAP if self.fmt.endswith("mcap") else StoragePlugin.SQLITE3
             writer = Bag2Writer(self._tmp, version=9, storage_plugin=plugin)
             if compression:
-                writer.set_compression(
-                    CompressionMode.MESSAGE, CompressionFormat[compression.upper()]
-                )
+                # MCAP storage compresses whole chunks (much smaller); sqlite3 per message.
+                mcap = plugin == StoragePlugin.MCAP
+                mode = CompressionMode.STORAGE if mcap else CompressionMode.MESSAGE
+                writer.set_compression(mode, CompressionFormat[compression.upper()])
             writer.open()
             return writer
         from mcap.writer import CompressionType

@@ -151,3 +151,49 @@ def test_simulate_cli_json_and_bad_names(tmp_path: Path) -> None:
         check=False,
     )
     assert bad.returncode == 2 and "swamp" in bad.stderr and "bungee" in bad.stderr
+
+
+def _filtered_truth(log, gait_period_s: float = 0.54) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The obstacle truth (observer convention) at the observer's ticks, passed through the
+    observer's own first-order filter (K_O = 25 at 250 Hz, zeroed in the 30 ms re-zero window),
+    so the comparison measures estimation error, not the filter's known lag."""
+    from mboreplay.sim.gait import Gait
+
+    gait = Gait(period_s=gait_period_s)
+    ob, tr = log.streams["observer_logged"], log.streams["truth_tau_ext"]
+    truth = tr.fields["tau"][np.searchsorted(tr.t, ob.t)] * np.tile([1, -1, 1], 4)
+    prog = np.array([gait.swing_progress(t) for t in ob.t])
+    lift = np.array([gait.last_liftoff(t) for t in ob.t])
+    lp = np.zeros_like(truth)
+    for k in range(1, len(ob.t)):
+        lp[k] = lp[k - 1] + 25.0 / 250.0 * (truth[k - 1] - lp[k - 1])
+        window = ~np.isnan(prog[k]) & (ob.t[k] - np.nan_to_num(lift[k], nan=-1.0) < 0.03)
+        lp[k, np.repeat(window, 3)] = 0.0
+    return truth, lp, prog
+
+
+@pytest.mark.slow
+def test_online_mbo_tracks_the_truth_on_a_cord(tmp_path: Path) -> None:
+    """The robot's own estimator, fed noisy sensors and the URDF prior, follows the obstacle
+    torque in swing. Free-swing error on this bench is 0.1–0.3 Nm RMS (sensor noise, ±20 %
+    parameter error, torso motion); 0.5 Nm bounds it while the cord gives > 1 Nm RMS."""
+    path = tmp_path / "cord.bag"
+    simulate(RunOptions("bungee", "default", duration_s=5.0, seed=1, truth_seed=1), path)
+    log = ingest(path, use_cache=False)
+    truth, lp, prog = _filtered_truth(log)
+    est = log.streams["observer_logged"].fields["tau"]
+    t = log.streams["observer_logged"].t
+    checked = 0
+    for leg in range(4):
+        cols = slice(3 * leg + 1, 3 * leg + 3)  # hip and knee
+        # Mid-swing: after the re-zero window has settled, before touchdown.
+        swing = (t > 1.5) & (prog[:, leg] > 0.15) & (prog[:, leg] < 0.9)
+        touching = swing & (np.abs(truth[:, 3 * leg + 1]) > 0.5)
+        if touching.sum() < 50:
+            continue
+        checked += 1
+        signal = np.sqrt((truth[touching, cols] ** 2).mean(axis=0))
+        error = np.sqrt(((est[touching, cols] - lp[touching, cols]) ** 2).mean(axis=0))
+        assert (signal > 1.0).all(), signal
+        assert (error < 0.5).all(), (leg, error, signal)
+    assert checked >= 1  # a front leg met the cord

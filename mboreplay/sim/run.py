@@ -75,8 +75,14 @@ def motor_torque(cmd_torque: np.ndarray, qd: np.ndarray) -> np.ndarray:
     return np.where(beyond, 0.0, tau)
 
 
-def simulate(opts: RunOptions, out: str | Path, fmt: Format = "bag") -> dict[str, Any]:
-    """Run the bench and write the log to `out`; return the run's summary."""
+def simulate(
+    opts: RunOptions, out: str | Path, fmt: Format = "bag", compression: str | None = None
+) -> dict[str, Any]:
+    """Run the bench and write the log to `out`; return the run's summary.
+
+    `compression` defaults to LZ4 chunks for ROS 1 bags and none for rosbag2; the sample logs
+    use BZ2 (smaller, slower to read).
+    """
     opts.check()
     wall0 = time.perf_counter()
     truth = draw_truth(opts.truth_seed)
@@ -121,7 +127,9 @@ def simulate(opts: RunOptions, out: str | Path, fmt: Format = "bag") -> dict[str
             "tool": f"mboreplay {__version__}",
         }
     )
-    with LogWriter(out, fmt, compression="lz4" if fmt == "bag" else None) as w:
+    if compression is None and fmt == "bag":
+        compression = "lz4"
+    with LogWriter(out, fmt, compression=compression) as w:
         b = Builders(w.store)
         top = {
             k: w.topic(f"{NAMESPACE}/{v}", t)
@@ -228,17 +236,21 @@ def summarize(
     walking = np.arange(len(x)) * dt > 1.5  # after the start-up ramp
     torso_x = x[-1] if len(x) else 0.0
     cleared = 0
-    for ob, dof in zip(plant.obstacles, plant.bar_dof, strict=True):
+    rear_toe_x = torso_x - 0.30
+    for ob, dof, broken in zip(plant.obstacles, plant.bar_dof, plant.broken, strict=True):
         deflection = np.hypot(*d.qpos[m.jnt_qposadr[m.dof_jntid[dof]]]) if len(dof) else 0.0
-        rear_toe_x = torso_x - 0.30
-        if rear_toe_x > ob.x + 0.03 and deflection < 0.05:
+        # Cleared: every leg is past it, and it is back near rest (not dragged along), or broke.
+        if rear_toe_x > ob.x + 0.03 and (broken or deflection < 0.05):
             cleared += 1
     window = round(1.0 / dt)
     stuck_at = None
-    if len(v) > window:
+    on_stand = len(plant.torso_qpos) == 0
+    if len(v) > window and not on_stand:
         mean_v = np.convolve(v, np.ones(window) / window, mode="valid")
-        slow = np.flatnonzero((mean_v < 0.05) & walking[window - 1 :])
-        stuck_at = round(float((slow[0] + window - 1) * dt), 3) if len(slow) else None
+        moving = np.flatnonzero((mean_v >= 0.05) | ~walking[window - 1 :])
+        last = moving[-1] + 1 if len(moving) else 0
+        if last < len(mean_v):  # slow from `last` to the end: stuck for good
+            stuck_at = round(float((last + window - 1) * dt), 3)
     free = walking & ~_near(touching, round(0.5 / dt))
     near = walking & _near(touching, round(0.5 / dt))
 
