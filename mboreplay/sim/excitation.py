@@ -32,9 +32,8 @@ class ExcitationController:
     def __post_init__(self) -> None:
         rng = np.random.default_rng(self.seed)
         raw = rng.uniform(0.3, 1.0, (12, HARMONICS)) / np.arange(1, HARMONICS + 1)
-        # sin(arg) − sin(phase) spans twice a coefficient, so the coefficients of a joint sum
-        # to half its allowed excursion: the worst case stays inside it.
-        self.coeffs = raw / raw.sum(axis=1, keepdims=True) * AMPLITUDE[:, None] / 2
+        # The coefficients of a joint sum to its allowed excursion: the worst case stays inside.
+        self.coeffs = raw / raw.sum(axis=1, keepdims=True) * AMPLITUDE[:, None]
         self.phases = rng.uniform(0, 2 * np.pi, (12, HARMONICS))
 
     def reference(self, t: float) -> tuple[np.ndarray, np.ndarray]:
@@ -43,8 +42,8 @@ class ExcitationController:
         arg = w[None, :] * t + self.phases
         fade = min(t, 1.0)
         dfade = 1.0 if t < 1.0 else 0.0
-        # sin(arg) − sin(phase) starts every joint at the centre with zero offset.
-        shape = (self.coeffs * (np.sin(arg) - np.sin(self.phases))).sum(axis=1)
+        # The fade-in starts every joint at the centre, at rest.
+        shape = (self.coeffs * np.sin(arg)).sum(axis=1)
         dshape = (self.coeffs * w[None, :] * np.cos(arg)).sum(axis=1)
         return CENTRE + fade * shape, fade * dshape + dfade * shape
 

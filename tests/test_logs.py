@@ -1,0 +1,46 @@
+"""The shipped sample logs: each is small, ingests with the quad-sdk profile, and has every
+stream the bench records (ground truth included)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mboreplay.ingest import ingest
+
+LOGS = Path(__file__).resolve().parents[1] / "logs"
+BENCH = ("free.bag", "bungee.bag", "bungee_default.bag", "mixed.mcap", "wire.bag",
+         "excitation.bag")
+STREAMS = {"body", "contact_plan", "observer_logged", "command", "truth_tau_ext",
+           "truth_contact", "mode"}
+
+
+def _size(path: Path) -> int:
+    return sum(p.stat().st_size for p in path.rglob("*")) if path.is_dir() else path.stat().st_size
+
+
+@pytest.mark.parametrize("name", BENCH)
+def test_sample_log(name: str) -> None:
+    path = LOGS / name
+    assert _size(path) <= 5_000_000
+    log = ingest(path, use_cache=False)
+    assert log.meta["profile"] == "quad-sdk"
+    assert set(log.streams) >= STREAMS
+    assert log.rate_hz == pytest.approx(500.0, rel=1e-6)
+    params = log.meta["truth_params"]
+    assert params["truth_seed"] == 1 and "bodies" in params["params"]
+    scenario = params["scenario"]
+    contact = log.streams["truth_contact"].fields["contact"]
+    # Obstacle truth is non-zero exactly when the scenario has obstacles the legs can meet.
+    assert contact.any() == (scenario not in ("free", "excitation"))
+    if scenario == "excitation":
+        assert not log.streams["contact_plan"].fields["contact"].any()  # feet in the air
+        assert np.ptp(log.q, axis=0).min() > 0.3  # every joint is excited
+
+
+def test_all_samples_about_20_mb() -> None:
+    total = sum(_size(p) for p in LOGS.iterdir() if p.name != "make_logs.py"
+                and not p.name.endswith(".md"))
+    assert total <= 25_000_000
