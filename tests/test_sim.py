@@ -197,3 +197,86 @@ def test_online_mbo_tracks_the_truth_on_a_cord(tmp_path: Path) -> None:
         assert (signal > 1.0).all(), signal
         assert (error < 0.5).all(), (leg, error, signal)
     assert checked >= 1  # a front leg met the cord
+
+
+@pytest.mark.parametrize("fmt", ["bag", "mcap-ros2"])
+def test_recorder_templates_equal_real_serialization(tmp_path: Path, fmt: str) -> None:
+    """Every templated message is byte-identical to rosbags' serialization of the same values."""
+    from mboreplay.quadsdk import JOINT_NAMES
+    from mboreplay.record import LogWriter
+    from mboreplay.sim.recorder import Recorder
+
+    rng = np.random.default_rng(5)
+    q, qd, eff, kp, kd, pos, vel, ff, tau = rng.normal(size=(9, 12))
+    contact = np.array([True, False, False, True])
+    force = rng.normal(size=(4, 3))
+    body = rng.normal(size=4)
+    stamp = 1_700_000_123_456_789_012
+    with LogWriter(tmp_path / ("x.bag" if fmt == "bag" else "x.mcap"), fmt) as w:
+        rec, b = Recorder(w, "/robot_1"), None
+        from mboreplay.quadsdk import Builders
+
+        b = Builders(w.store)
+        cases = [
+            (
+                rec.templates["quad_msgs/msg/RobotState"].fill(
+                    {
+                        "joints.position": q,
+                        "joints.velocity": qd,
+                        "joints.effort": eff,
+                        "body.pose.position.x": body[0],
+                        "body.pose.position.z": body[1],
+                        "body.pose.orientation.w": 1.0,
+                        "body.twist.linear.x": body[2],
+                        "body.twist.linear.z": body[3],
+                        "feet.feet.*.contact": contact,
+                    },
+                    stamp,
+                ),
+                b.robot_state(
+                    stamp,
+                    JOINT_NAMES,
+                    q,
+                    qd,
+                    eff,
+                    contact=contact,
+                    pose=(body[0], 0, body[1], 0, 0, 0, 1),
+                    twist=(body[2], 0, body[3], 0, 0, 0),
+                ),
+                "quad_msgs/msg/RobotState",
+            ),
+            (
+                rec.templates["quad_msgs/msg/LegCommandArray"].fill(
+                    {
+                        f"leg_commands.*.motor_commands.*.{k}": v
+                        for k, v in (
+                            ("kp", kp),
+                            ("kd", kd),
+                            ("pos_setpoint", pos),
+                            ("vel_setpoint", vel),
+                            ("torque_ff", ff),
+                        )
+                    },
+                    stamp,
+                ),
+                b.leg_command_array(
+                    stamp, kp=kp, kd=kd, pos_setpoint=pos, vel_setpoint=vel, torque_ff=ff
+                ),
+                "quad_msgs/msg/LegCommandArray",
+            ),
+            (
+                rec.templates["quad_msgs/msg/GRFArray"].fill(
+                    {"contact_states": contact, "vectors.*.*": force}, stamp
+                ),
+                b.grf_array(stamp, contact, forces=force),
+                "quad_msgs/msg/GRFArray",
+            ),
+            (
+                rec.templates["sensor_msgs/msg/JointState"].fill({"effort": tau}, stamp),
+                b.joint_state(stamp, JOINT_NAMES, np.zeros(12), np.zeros(12), tau),
+                "sensor_msgs/msg/JointState",
+            ),
+        ]
+        for raw, msg, msgtype in cases:
+            # kp and kd are float32 in MotorCommand: both paths round them the same way.
+            assert raw == w.serialize(msg, msgtype), msgtype

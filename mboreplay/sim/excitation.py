@@ -54,5 +54,6 @@ class ExcitationController:
     def command(self, t: float) -> Command:
         """Position-control commands tracking the reference."""
         q, qd = self.reference(t)
-        return Command(kp=KP.copy(), kd=KD.copy(), pos_setpoint=q, vel_setpoint=qd,
-                       torque_ff=np.zeros(12))
+        return Command(
+            kp=KP.copy(), kd=KD.copy(), pos_setpoint=q, vel_setpoint=qd, torque_ff=np.zeros(12)
+        )

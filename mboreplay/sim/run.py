@@ -17,7 +17,6 @@ import numpy as np
 
 from mboreplay import __version__
 from mboreplay.errors import ConfigError
-from mboreplay.quadsdk import JOINT_NAMES, TOPICS, Builders
 from mboreplay.record import Format, LogWriter
 from mboreplay.sim.controller import CONTROLLERS, ControllerConfig, TrotController
 from mboreplay.sim.excitation import ExcitationController
@@ -25,6 +24,7 @@ from mboreplay.sim.gait import Gait
 from mboreplay.sim.obstacles import SCENARIOS
 from mboreplay.sim.online_mbo import OnlineMBO
 from mboreplay.sim.plant import PHYSICS_DT_S, build_plant
+from mboreplay.sim.recorder import Recorder
 from mboreplay.sim.sensors import SensorNoise, Sensors, electrical_power_w
 from mboreplay.sim.truth import draw_truth
 
@@ -130,22 +130,8 @@ def simulate(
     if compression is None and fmt == "bag":
         compression = "lz4"
     with LogWriter(out, fmt, compression=compression) as w:
-        b = Builders(w.store)
-        top = {
-            k: w.topic(f"{NAMESPACE}/{v}", t)
-            for k, v, t in (
-                ("gt", TOPICS["ground_truth"], "quad_msgs/msg/RobotState"),
-                ("cmd", TOPICS["joint_command"], "quad_msgs/msg/LegCommandArray"),
-                ("grfs", TOPICS["control_grfs"], "quad_msgs/msg/GRFArray"),
-                ("plan", TOPICS["local_plan"], "quad_msgs/msg/RobotPlan"),
-                ("force", TOPICS["body_force"], "quad_msgs/msg/BodyForceEstimate"),
-                ("mode", TOPICS["mode"], "std_msgs/msg/UInt8"),
-                ("truth", TOPICS["truth_tau_ext"], "sensor_msgs/msg/JointState"),
-                ("tcon", TOPICS["truth_contact"], "quad_msgs/msg/GRFArray"),
-                ("params", TOPICS["truth_params"], "std_msgs/msg/String"),
-            )
-        }
-        w.write(top["params"], START_NS, b.string(params_text))
+        rec = Recorder(w, NAMESPACE)
+        rec.params(START_NS, params_text)
         for tick in range(n_ticks):
             t = tick / CONTROL_HZ
             stamp = START_NS + round(t * 1e9)
@@ -163,7 +149,7 @@ def simulate(
                 lo = gait.last_liftoff(t)
                 window = ~stance & (t - np.nan_to_num(lo, nan=-1.0) < mbo.window_s)
                 tau_hat = mbo.update(q_m, qd_m, effort, window)
-                w.write(top["force"], stamp, b.body_force_estimate(stamp, tau_hat))
+                rec.observer(stamp, tau_hat)
             if exciter is None:
                 cmd, planned = ctrl.command(t, q_m, qd_m, body_m, tau_hat)
             else:
@@ -180,41 +166,16 @@ def simulate(
             xs[tick], vs[tick] = bx, bvx
             powers[tick] = electrical_power_w(tau_sum / substeps, qd_true)
             touching[tick] = contact.any()
-            pose = (body_m[0], 0.0, body_m[1], 0.0, 0.0, 0.0, 1.0)
-            twist = (body_m[2], 0.0, body_m[3], 0.0, 0.0, 0.0)
-            w.write(
-                top["gt"],
-                stamp,
-                b.robot_state(
-                    stamp, JOINT_NAMES, q_m, qd_m, effort, pose=pose, twist=twist, contact=planned
-                ),
-            )
-            w.write(
-                top["cmd"],
-                stamp,
-                b.leg_command_array(
-                    stamp,
-                    kp=cmd.kp,
-                    kd=cmd.kd,
-                    pos_setpoint=cmd.pos_setpoint,
-                    vel_setpoint=cmd.vel_setpoint,
-                    torque_ff=cmd.torque_ff,
-                ),
-            )
-            w.write(top["grfs"], stamp, b.grf_array(stamp, planned))
-            w.write(
-                top["truth"],
-                stamp,
-                b.joint_state(stamp, JOINT_NAMES, np.zeros(12), np.zeros(12), tau_ext),
-            )
-            w.write(top["tcon"], stamp, b.grf_array(stamp, contact, forces=force))
+            rec.robot_state(stamp, q_m, qd_m, effort, body_m, planned)
+            rec.command(stamp, cmd.kp, cmd.kd, cmd.pos_setpoint, cmd.vel_setpoint, cmd.torque_ff)
+            rec.planned_contact(stamp, planned)
+            rec.truth(stamp, tau_ext, contact, force)
             if tick % PLAN_EVERY == 0 and exciter is None:
                 horizon = t + np.arange(PLAN_HORIZON) * PLAN_DT_S
                 states = np.array([gait.stance(float(h)) for h in horizon])
-                stamps = START_NS + np.round(horizon * 1e9).astype(np.int64)
-                w.write(top["plan"], stamp, b.robot_plan(stamp, stamps, states))
+                rec.plan(stamp, START_NS + np.round(horizon * 1e9).astype(np.int64), states)
             if tick % CONTROL_HZ == 0:
-                w.write(top["mode"], stamp, b.uint8(MODE_READY))
+                rec.mode(stamp, MODE_READY)
     return summarize(
         opts, plant, ctrl, xs - x0, vs, powers, touching.astype(bool), time.perf_counter() - wall0
     )
