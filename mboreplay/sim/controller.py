@@ -84,8 +84,12 @@ class ControllerConfig:
     mass_kg: float = 13.3
 
     @property
-    def knee_forward(self) -> bool:
-        """Whether the legs bend the other way (DOMAIN.md §5)."""
+    def reversed(self) -> bool:
+        """Knees pointing forwards.
+
+        As the paper notes, for Spirit's symmetric legs this is walking backwards, so the torso
+        is turned round and walks along its own −x.
+        """
         return self.name == "knee-forward"
 
     @classmethod
@@ -111,9 +115,7 @@ class TrotController:
 
     def stand_pose(self) -> np.ndarray:
         """Joint angles (12) with every toe under its hip on the ground at the body height."""
-        return np.concatenate(
-            [ik(leg.geom, self._nominal(leg.geom, 0.0), self.cfg.knee_forward) for leg in self.legs]
-        )
+        return np.concatenate([ik(leg.geom, self._nominal(leg.geom, 0.0)) for leg in self.legs])
 
     def _nominal(self, geom: LegGeometry, x: float) -> np.ndarray:
         return np.array([x, geom.hip_offset, TOE_RADIUS_M - self.cfg.body_height_m])
@@ -121,7 +123,7 @@ class TrotController:
     def speed_target(self, t: float) -> float:
         """Commanded speed, ramped up over a second after the gait starts."""
         ramp = np.clip((t - self.gait.start_s) / 1.0, 0.0, 1.0)
-        return float(self.cfg.speed_mps * ramp)
+        return float(self.cfg.speed_mps * ramp) * (-1.0 if self.cfg.reversed else 1.0)
 
     def command(
         self,
@@ -131,7 +133,10 @@ class TrotController:
         body: np.ndarray,
         tau_hat: np.ndarray | None = None,
     ) -> tuple[Command, np.ndarray]:
-        """Commands and planned contact; `body` is (x, z, vx, vz), `tau_hat` the online MBO."""
+        """Commands and planned contact.
+
+        `body` is (x, z, vx, vz) along the torso's own axes; `tau_hat` the online MBO.
+        """
         x, z, vx, vz = body
         cmd = Command()
         stance = self.gait.stance(t)
@@ -163,7 +168,7 @@ class TrotController:
                 )
                 target = self._nominal(leg.geom, leg.anchor_x - x - leg.geom.abad_pos[0])
                 target[2] = TOE_RADIUS_M - z
-                cmd.pos_setpoint[sl] = ik(leg.geom, target, self.cfg.knee_forward)
+                cmd.pos_setpoint[sl] = ik(leg.geom, target)
                 cmd.kp[sl], cmd.kd[sl] = STANCE_KP, STANCE_KD
                 cmd.torque_ff[sl] = -jacobian(leg.geom, qi).T @ f
                 continue
@@ -193,9 +198,9 @@ class TrotController:
             foothold = self._nominal(leg.geom, vx * self.gait.stance_s / 2 + 0.05 * (vx - v_des))
             foothold[2] = TOE_RADIUS_M + TOUCHDOWN_CLEARANCE_M - z
             p, pdot = self._swing_path(leg, s, foothold)
-            q_des = ik(leg.geom, p, self.cfg.knee_forward)
+            q_des = ik(leg.geom, p)
             eps = 1e-4
-            q_ahead = ik(leg.geom, p + eps * pdot, self.cfg.knee_forward)
+            q_ahead = ik(leg.geom, p + eps * pdot)
             cmd.pos_setpoint[sl] = q_des
             cmd.vel_setpoint[sl] = (q_ahead - q_des) / eps
             cmd.kp[sl], cmd.kd[sl] = SWING_KP, SWING_KD

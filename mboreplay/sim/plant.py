@@ -97,8 +97,13 @@ def build_plant(
     stand: bool = False,
     stand_height_m: float = 0.6,
     friction: bool = True,
+    reversed_torso: bool = False,
 ) -> Plant:
-    """Compile the plant: the true URDF, joint friction and armature, gantry or stand, floor."""
+    """Compile the plant: the true URDF, joint friction and armature, gantry or stand, floor.
+
+    `reversed_torso` turns the torso round (yaw π): its slide joints then measure along the
+    torso's own x, which points along the world's −x.
+    """
     spec = mujoco.MjSpec.from_string(truth.urdf)
     spec.option.timestep = PHYSICS_DT_S
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
@@ -110,6 +115,8 @@ def build_plant(
         joint.damping = [truth.friction_d[name] if friction else 0.0, 0.0, 0.0]
     torso = spec.body("body")
     torso.pos = [0.0, 0.0, stand_height_m if stand else 0.0]
+    if reversed_torso:
+        torso.quat = [0.0, 0.0, 0.0, 1.0]
     if not stand:
         torso.add_joint(name="gantry_x", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[1, 0, 0])
         torso.add_joint(name="gantry_z", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 0, 1])

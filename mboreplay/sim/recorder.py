@@ -66,8 +66,13 @@ class Recorder:
         effort: np.ndarray,
         body: np.ndarray,
         contact: np.ndarray,
+        heading: float = 1.0,
     ) -> None:
-        """state/ground_truth: joints, body (x, z, vx, vz; level torso), planned contact."""
+        """state/ground_truth: joints, body pose and twist in the world, planned contact.
+
+        `body` is (x, z, vx, vz) along the torso's axes; `heading` −1 for a turned-round
+        torso (yaw π), whose x runs along the world's −x.
+        """
         self._put(
             "ground_truth",
             ROBOT_STATE,
@@ -76,10 +81,11 @@ class Recorder:
                 "joints.position": q,
                 "joints.velocity": qd,
                 "joints.effort": effort,
-                "body.pose.position.x": body[0],
+                "body.pose.position.x": heading * body[0],
                 "body.pose.position.z": body[1],
-                "body.pose.orientation.w": 1.0,
-                "body.twist.linear.x": body[2],
+                "body.pose.orientation.w": 1.0 if heading > 0 else 0.0,
+                "body.pose.orientation.z": 0.0 if heading > 0 else 1.0,
+                "body.twist.linear.x": heading * body[2],
                 "body.twist.linear.z": body[3],
                 "feet.feet.*.contact": contact,
             },

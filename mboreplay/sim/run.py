@@ -88,10 +88,11 @@ def simulate(
     truth = draw_truth(opts.truth_seed)
     obstacles = SCENARIOS[opts.scenario]
     stand = opts.scenario == "excitation"
-    plant = build_plant(truth, obstacles, stand=stand)
-    m, d = plant.model, plant.data
     gait = Gait(period_s=opts.period_s)
     cfg = ControllerConfig.named(opts.controller, speed_mps=opts.speed_mps)
+    plant = build_plant(truth, obstacles, stand=stand, reversed_torso=cfg.reversed)
+    m, d = plant.model, plant.data
+    heading = -1.0 if cfg.reversed else 1.0  # world x per unit of the torso's slide
     ctrl = TrotController(cfg, gait)
     exciter = ExcitationController(opts.seed) if stand else None
     mbo = OnlineMBO()
@@ -107,7 +108,7 @@ def simulate(
     n_ticks = round(opts.duration_s * CONTROL_HZ)
     tau_applied = np.zeros(12)
     tau_hat = np.zeros(12)
-    x0 = float(d.qpos[plant.torso_qpos[0]]) if len(plant.torso_qpos) else 0.0
+    x0 = heading * float(d.qpos[plant.torso_qpos[0]]) if len(plant.torso_qpos) else 0.0
     xs, vs, powers, touching = (np.zeros(n_ticks) for _ in range(4))
     params_text = json.dumps(
         {
@@ -163,10 +164,10 @@ def simulate(
                 plant.step()
                 tau_sum += tau_applied
             tau_ext, contact, force = plant.obstacle_truth()
-            xs[tick], vs[tick] = bx, bvx
+            xs[tick], vs[tick] = heading * bx, heading * bvx
             powers[tick] = electrical_power_w(tau_sum / substeps, qd_true)
             touching[tick] = contact.any()
-            rec.robot_state(stamp, q_m, qd_m, effort, body_m, planned)
+            rec.robot_state(stamp, q_m, qd_m, effort, body_m, planned, heading)
             rec.command(stamp, cmd.kp, cmd.kd, cmd.pos_setpoint, cmd.vel_setpoint, cmd.torque_ff)
             rec.planned_contact(stamp, planned)
             rec.truth(stamp, tau_ext, contact, force)
