@@ -11,10 +11,16 @@ import pytest
 from mboreplay.ingest import ingest
 
 LOGS = Path(__file__).resolve().parents[1] / "logs"
-BENCH = ("free.bag", "bungee.bag", "bungee_default.bag", "mixed.mcap", "wire.bag",
-         "excitation.bag")
-STREAMS = {"body", "contact_plan", "observer_logged", "command", "truth_tau_ext",
-           "truth_contact", "mode"}
+BENCH = ("free.bag", "bungee.bag", "bungee_default.bag", "mixed.mcap", "wire.bag", "excitation.bag")
+STREAMS = {
+    "body",
+    "contact_plan",
+    "observer_logged",
+    "command",
+    "truth_tau_ext",
+    "truth_contact",
+    "mode",
+}
 
 
 def _size(path: Path) -> int:
@@ -41,6 +47,25 @@ def test_sample_log(name: str) -> None:
 
 
 def test_all_samples_about_20_mb() -> None:
-    total = sum(_size(p) for p in LOGS.iterdir() if p.name != "make_logs.py"
-                and not p.name.endswith(".md"))
+    total = sum(
+        _size(p) for p in LOGS.iterdir() if p.name != "make_logs.py" and not p.name.endswith(".md")
+    )
     assert total <= 25_000_000
+
+
+def test_a_sample_regenerates_identically(tmp_path: Path) -> None:
+    """logs/make_logs.py reproduces the committed arrays (here for the shortest bench log)."""
+    import subprocess
+    import sys
+
+    subprocess.run(
+        [sys.executable, str(LOGS / "make_logs.py"), "--out", str(tmp_path), "wire.bag"],
+        check=True,
+        capture_output=True,
+    )
+    old, new = ingest(LOGS / "wire.bag", use_cache=False), ingest(tmp_path / "wire.bag")
+    for name in ("q", "qd", "tau"):
+        np.testing.assert_array_equal(getattr(new, name), getattr(old, name))
+    for stream in ("observer_logged", "truth_tau_ext", "command"):
+        for key, arr in old.streams[stream].fields.items():
+            np.testing.assert_array_equal(new.streams[stream].fields[key], arr)

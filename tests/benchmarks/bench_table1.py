@@ -1,6 +1,6 @@
 """Table I on the bench: four bungee cords, each strategy over several seeds.
 
-Run: python tests/benchmarks/bench_table1.py [--seeds 3] [--duration 10] [--jobs 2]
+Run: python tests/benchmarks/bench_table1.py [--seeds 3] [--duration 14] [--jobs 2]
 Prints the simulated table beside the paper's (DOMAIN.md §5) and checks the ordering the
 issue asks for. Slow (about a minute per run per core), so it is a benchmark, not a test.
 """
@@ -42,7 +42,7 @@ def _mean(rows: list[dict[str, Any]], key: str) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--seeds", type=int, default=3)
-    parser.add_argument("--duration", type=float, default=10.0)
+    parser.add_argument("--duration", type=float, default=14.0)
     parser.add_argument("--jobs", type=int, default=2)
     args = parser.parse_args()
     results: dict[str, list[dict[str, Any]]] = {s: [] for s in STRATEGIES}
