@@ -280,3 +280,25 @@ def test_recorder_templates_equal_real_serialization(tmp_path: Path, fmt: str) -
         for raw, msg, msgtype in cases:
             # kp and kd are float32 in MotorCommand: both paths round them the same way.
             assert raw == w.serialize(msg, msgtype), msgtype
+
+
+def test_vectorised_support_forces_match_the_obstacle_laws() -> None:
+    """Plant.support_forces (all bars at once) equals Obstacle.force (one bar) for each kind."""
+    from mboreplay.sim.obstacles import SCENARIOS
+
+    bars = (
+        *SCENARIOS["bungee"][:2],
+        *SCENARIOS["rope"],
+        *SCENARIOS["soft"][:1],
+        *SCENARIOS["wire"][:1],
+    )
+    plant = build_plant(draw_truth(None), bars)
+    rng = np.random.default_rng(2)
+    m, d = plant.model, plant.data
+    for _ in range(20):
+        for dof in plant.bar_dof:
+            d.qpos[m.jnt_qposadr[m.dof_jntid[dof]]] = rng.normal(0, 0.1, 2)
+        got = plant.support_forces()
+        for j, ob in enumerate(bars):
+            want = ob.force(d.qpos[m.jnt_qposadr[m.dof_jntid[plant.bar_dof[j]]]])
+            np.testing.assert_array_equal(got[j], want)  # bit for bit: logs must not change

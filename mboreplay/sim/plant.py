@@ -40,22 +40,52 @@ class Plant:
     leg_of_body: dict[int, int] = field(default_factory=dict)
     broken: list[bool] = field(default_factory=list)
 
+    def __post_init__(self) -> None:
+        m = self.model
+        springs = [i for i, dof in enumerate(self.bar_dof) if len(dof)]
+        self._springs = np.array(springs, dtype=int)
+        obs = [self.obstacles[i] for i in springs]
+        self._qadr = np.array(
+            [m.jnt_qposadr[m.dof_jntid[self.bar_dof[i]]] for i in springs], dtype=int
+        ).reshape(-1, 2)
+        self._dof = np.array([self.bar_dof[i] for i in springs], dtype=int).reshape(-1, 2)
+        self._k1 = np.array([o.k1 for o in obs])
+        self._k2 = np.array([o.k2 for o in obs])
+        self._knee = np.array([o.knee_m for o in obs])
+        self._slack = np.array([o.slack_m for o in obs])
+        self._rope = np.array([o.kind == "rope" for o in obs], dtype=bool)
+        self._break = np.array([o.break_n for o in obs])
+        self._intact = np.ones(len(obs), dtype=bool)
+
+    def support_forces(self) -> np.ndarray:
+        """Support force (N, xz) on each sprung bar, by its kind's law (Obstacle.force)."""
+        defl = self.data.qpos[self._qadr]
+        d = np.hypot(defl[:, 0], defl[:, 1])
+        rope = self._k1 * np.maximum(0.0, d - self._slack)
+        soft = np.where(
+            d <= self._knee, self._k1 * d, self._k1 * self._knee + self._k2 * (d - self._knee)
+        )
+        magnitude = np.where(self._rope, rope, soft)
+        # Same operation order as Obstacle.force, so the two agree bit for bit.
+        safe = np.where(d > 1e-12, d, 1.0)
+        force = (-magnitude)[:, None] * defl / safe[:, None]
+        force[d <= 1e-12] = 0.0
+        return force
+
     def step(self) -> None:
         """One physics step, with the obstacle support forces applied first."""
         m, d = self.model, self.data
-        for i, (ob, dof) in enumerate(zip(self.obstacles, self.bar_dof, strict=True)):
-            if len(dof) == 0:
-                continue
-            if self.broken[i]:
-                d.qfrc_applied[dof] = 0.0
-                continue
-            f = ob.force(d.qpos[m.jnt_qposadr[m.dof_jntid[dof]]])
-            if np.hypot(*f) > ob.break_n:
+        if len(self._springs):
+            force = self.support_forces()
+            snapped = self._intact & (np.hypot(force[:, 0], force[:, 1]) > self._break)
+            for j in np.flatnonzero(snapped):  # a wire breaks: no spring, no collision
+                i = self._springs[j]
+                self._intact[j] = False
                 self.broken[i] = True
                 m.geom_contype[self.bar_geom[i]] = 0
                 m.geom_conaffinity[self.bar_geom[i]] = 0
-                f = np.zeros(2)
-            d.qfrc_applied[dof] = f
+            force[~self._intact] = 0.0
+            d.qfrc_applied[self._dof] = force
         mujoco.mj_step(m, d)
 
     def obstacle_truth(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
