@@ -38,11 +38,17 @@ PARAM_NAMES: tuple[str, ...] = (
 
 @dataclass
 class JointParams:
-    """Coulomb friction c (Nm), viscous friction d (Nm·s/rad), armature (kg·m²)."""
+    """Coulomb friction c (Nm), viscous friction d (Nm·s/rad), armature (kg·m²).
+
+    `offset` (Nm) is a constant torque (a torque-sensor bias, or the asymmetric part of the
+    Coulomb friction) that identification can fit on request: τ_m = … + offset. It is
+    written to a file only when nonzero.
+    """
 
     c: float = 0.0
     d: float = 0.0
     armature: float | None = None
+    offset: float = 0.0
 
 
 @dataclass
@@ -80,6 +86,7 @@ class Params:
                     "c": float(p.c),
                     "d": float(p.d),
                     "armature": None if p.armature is None else float(p.armature),
+                    **({"offset": float(p.offset)} if p.offset else {}),
                 }
                 for j, p in self.joints.items()
             },
@@ -99,6 +106,7 @@ class Params:
                     float(e.get("c", 0.0)),
                     float(e.get("d", 0.0)),
                     None if e.get("armature") is None else float(e["armature"]),
+                    float(e.get("offset", 0.0)),
                 )
                 for j, e in (data.get("joints") or {}).items()
             }

@@ -14,6 +14,7 @@ import typer
 from mboreplay import __version__
 from mboreplay.cli import common
 from mboreplay.cli.config import config_show
+from mboreplay.cli.identify import identify
 from mboreplay.cli.info import info
 from mboreplay.cli.simulate import simulate
 
@@ -49,6 +50,7 @@ def _root(
 
 
 app.command("info")(info)
+app.command("identify")(identify)
 app.command("simulate")(simulate)
 config_app = typer.Typer(help="Configuration.", no_args_is_help=True)
 config_app.command("show")(config_show)

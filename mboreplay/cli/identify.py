@@ -1,0 +1,243 @@
+"""`mboreplay identify`: physically consistent inertial, friction and armature identification.
+
+A thin layer over identification.identify: logs in; a summary, validation, a parameter file
+and a URDF out.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import typer
+from rich.table import Table
+
+from mboreplay.cli.common import STATE, err_console, print_json, progress_for
+from mboreplay.cli.info import parse_locks
+from mboreplay.config import pick
+from mboreplay.errors import ConfigError
+from mboreplay.ingest import ingest
+from mboreplay.log import JointLog
+
+
+def _read(
+    paths: list[Path],
+    profile: str | None,
+    msg_dirs: list[Path],
+    distro: str | None,
+    allow_partial: bool,
+    use_cache: bool,
+) -> list[JointLog]:
+    logs = []
+    for path in paths:
+        with progress_for(path, "reading") as progress:
+            logs.append(
+                ingest(
+                    path,
+                    profile,
+                    allow_partial=allow_partial,
+                    msg_dirs=msg_dirs,
+                    distro=distro,
+                    use_cache=use_cache,
+                    progress=progress,
+                )
+            )
+    return logs
+
+
+def _fmt(v: float | None, spec: str = ".4g") -> str:
+    return "-" if v is None or not np.isfinite(v) else format(v, spec)
+
+
+def _tables(rec: dict[str, Any]) -> None:
+    """Human-readable summary on stderr."""
+    solver = rec["solver"]
+    err_console.print(
+        f"[bold]{rec['method']}[/]  model {rec['model']}  samples {rec['samples']['train']} train"
+        f" / {rec['samples']['test']} test  rank {rec['rank']} of {rec['parameters']}  "
+        f"cond {rec['cond']:.3g}  γ {_fmt(rec['gamma'], '.3g')}  {solver['name']} "
+        f"{solver['status']} {solver['seconds']:.2f} s  "
+        f"{'consistent' if rec['consistent'] else '[red]NOT consistent[/]'}"
+    )
+    joints = Table(
+        "joint",
+        "σ Nm",
+        "RMSE",
+        "NRMSE",
+        "test RMSE",
+        "test NRMSE",
+        "c Nm",
+        "d Nms/rad",
+        "arm kgm²",
+        title="joints (RMSE in Nm; train, then test)",
+        title_justify="left",
+    )
+    test = rec["test"] or {"rmse_nm": {}, "nrmse": {}}
+    for j, sigma in rec["noise_nm"].items():
+        fr = rec["friction"].get(j, {})
+        joints.add_row(
+            j,
+            _fmt(sigma, ".3f"),
+            _fmt(rec["train"]["rmse_nm"][j], ".3f"),
+            _fmt(rec["train"]["nrmse"][j], ".3f"),
+            _fmt(test["rmse_nm"].get(j), ".3f"),
+            _fmt(test["nrmse"].get(j), ".3f"),
+            _fmt(fr.get("c"), ".3f"),
+            _fmt(fr.get("d"), ".3f"),
+            _fmt(rec["armature"].get(j), ".2e"),
+        )
+    err_console.print(joints)
+    bodies = Table(
+        "body",
+        "link",
+        "m kg",
+        "COM m",
+        "λmin J",
+        "identifiable",
+        title="bodies (by joint; COM in the joint frame)",
+        title_justify="left",
+    )
+    for b, body in rec["bodies"].items():
+        com = " ".join(f"{v:+.3f}" for v in body["com"])
+        bad = b in rec["inconsistent_bodies"]
+        bodies.add_row(
+            b,
+            body["link"],
+            _fmt(body["mass"], ".3f"),
+            com,
+            ("[red]" if bad else "") + _fmt(rec["min_eig"][b], ".1e"),
+            f"{len(rec['identifiable'][b])}/10",
+        )
+    err_console.print(bodies)
+    if len(rec["methods"]) > 1:
+        cmp = Table(
+            "method",
+            "γ",
+            "consistent",
+            "test NRMSE",
+            "train NRMSE",
+            "s",
+            title="methods (mean NRMSE over joints)",
+            title_justify="left",
+        )
+        for m, r in rec["methods"].items():
+            if "error" in r:
+                cmp.add_row(m, "-", f"[red]failed: {r['error']}[/]", "-", "-", "-")
+                continue
+            te = [v for v in (r["test"] or {"nrmse": {}})["nrmse"].values() if v is not None]
+            tr = [v for v in r["train"]["nrmse"].values() if v is not None]
+            bad = r["inconsistent_bodies"]
+            cmp.add_row(
+                m,
+                _fmt(r["gamma"], ".2g"),
+                "yes" if r["consistent"] else f"[red]no: {', '.join(bad)}[/]",
+                _fmt(float(np.mean(te)) if te else None, ".4f"),
+                _fmt(float(np.mean(tr)), ".4f"),
+                f"{r['solver']['seconds']:.2f}",
+            )
+        err_console.print(cmp)
+    for w in rec["warnings"]:
+        err_console.print(f"[yellow]warning:[/] {w}")
+
+
+def identify(
+    logs: list[Path] = typer.Argument(..., help="Logs to identify from."),
+    model: str = typer.Option(None, "--model", help="Robot model name or URDF path."),
+    method: str = typer.Option(
+        "geometric", "--method", help="geometric, lmi, euclidean, ols, or all (compares them)."
+    ),
+    validate: list[Path] = typer.Option([], "--validate", help="A validation log (repeat)."),
+    holdout: float = typer.Option(0.0, "--holdout", help="Test on the last fraction F of logs."),
+    friction: str = typer.Option(
+        "coulomb-viscous", "--friction", help="coulomb-viscous, coulomb-viscous-offset or none."
+    ),
+    armature: bool = typer.Option(
+        True, "--armature/--no-armature", help="Identify the armature (else use the model's)."
+    ),
+    tie: bool = typer.Option(
+        False, "--tie/--no-tie", help="One friction and armature per joint type across legs."
+    ),
+    gamma: float = typer.Option(None, "--gamma", help="Fixed γ (default: the discrepancy rule)."),
+    filter_kind: str = typer.Option("butter", "--filter", help="butter or savgol."),
+    cutoff: float = typer.Option(10.0, "--cutoff", help="Low-pass cutoff, Hz (butter)."),
+    window: float = typer.Option(0.1, "--window", help="Savitzky-Golay window, s."),
+    decimate: float = typer.Option(50.0, "--decimate", help="Rate kept after filtering, Hz."),
+    v_min: float = typer.Option(0.05, "--v-min", help="Drop rows slower than this, rad/s."),
+    ellipsoids: bool = typer.Option(
+        False, "--ellipsoids", help="Bounding ellipsoids from the URDF geometry."
+    ),
+    solver: str = typer.Option("CLARABEL", "--solver", help="CLARABEL or SCS."),
+    allow_inaccurate: bool = typer.Option(
+        False, "--allow-inaccurate", help="Accept optimal_inaccurate solves (with a warning)."
+    ),
+    out: Path = typer.Option(None, "--out", help="Write the parameters (YAML)."),
+    urdf_out: Path = typer.Option(None, "--urdf-out", help="Write a URDF with them."),
+    profile: str = typer.Option(None, "--profile", help="quad-sdk, joint-state, csv or FILE.toml."),
+    lock: list[str] = typer.Option([], "--lock", help="NAME=VALUE: a model joint the log lacks."),
+    msg_dir: list[Path] = typer.Option([], "--msg-dir", help="Extra .msg definitions."),
+    distro: str = typer.Option(None, "--distro", help="Fallback type store: noetic, humble..."),
+    allow_partial: bool = typer.Option(False, "--allow-partial", help="Read a cut-off log."),
+    no_cache: bool = typer.Option(False, "--no-cache", help="Decode again; ignore the cache."),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON on stdout."),
+) -> None:
+    """Identify inertial, friction and armature parameters (physically consistent)."""
+    from identification.options import FilterSpec, IdentifyOptions
+
+    cfg = STATE.config
+    profile = pick(profile, cfg, "ingest", "profile")
+    msg_dir = [Path(d) for d in pick(msg_dir, cfg, "ingest", "msg_dirs")]
+    distro = pick(distro, cfg, "ingest", "distro")
+    allow_partial = allow_partial or cfg["ingest"]["allow_partial"]
+    use_cache = not (no_cache or not cfg["ingest"]["cache"])
+    model = pick(model, cfg, "model", "name")
+    locks = {**cfg["model"]["lock"], **parse_locks(lock)}
+    options = IdentifyOptions(
+        method=method,
+        friction=friction,
+        armature=armature,
+        tie=tie,
+        gamma=gamma,
+        holdout=holdout,
+        v_min=v_min,
+        ellipsoids=ellipsoids,
+        solver=solver.upper(),
+        allow_inaccurate=allow_inaccurate,
+        filter=FilterSpec(
+            kind=filter_kind, cutoff_hz=cutoff, window_s=window, decimate_hz=decimate
+        ),
+    )
+    from identification.identify import identify as run_identification
+    from identification.urdf_out import write_urdf
+    from mboreplay.robot import model_for_log
+
+    train = _read(logs, profile, msg_dir, distro, allow_partial, use_cache)
+    tests = _read(validate, profile, msg_dir, distro, allow_partial, use_cache)
+    if not model:
+        if train[0].meta.get("profile") == "quad-sdk":
+            model = "spirit"
+        else:
+            raise ConfigError(
+                f"{logs[0]}: no robot model for a {train[0].meta.get('profile')} log; give "
+                "--model NAME or a URDF path"
+            )
+    robot = model_for_log(model, train[0], lock=locks)
+    result = run_identification(train, robot, options, validate=tests)
+    rec = result.to_dict()
+    params = result.params()
+    if out is not None:
+        rec["out"] = str(params.save(out))
+    if urdf_out is not None:
+        written = write_urdf(robot, params, urdf_out)
+        rec["urdf_out"] = {
+            "path": str(written.path),
+            "bodies": written.bodies,
+            "attached": written.attached,
+            "max_error": written.max_error,
+            "warnings": written.warnings,
+        }
+        rec["warnings"] += written.warnings
+    if as_json:
+        print_json(rec)
+    else:
+        _tables(rec)
