@@ -16,6 +16,7 @@ from mboreplay.cli import common
 from mboreplay.cli.config import config_show
 from mboreplay.cli.identify import identify
 from mboreplay.cli.info import info
+from mboreplay.cli.replay import replay
 from mboreplay.cli.simulate import simulate
 
 app = typer.Typer(
@@ -52,6 +53,7 @@ def _root(
 app.command("info")(info)
 app.command("identify")(identify)
 app.command("simulate")(simulate)
+app.command("replay")(replay)
 config_app = typer.Typer(help="Configuration.", no_args_is_help=True)
 config_app.command("show")(config_show)
 app.add_typer(config_app, name="config")

@@ -148,7 +148,11 @@ def simulate(
             stance = gait.stance(t) if exciter is None else np.zeros(4, dtype=bool)
             if tick % MBO_EVERY == 0:
                 lo = gait.last_liftoff(t)
-                window = ~stance & (t - np.nan_to_num(lo, nan=-1.0) < mbo.window_s)
+                # Compare in integer ns: lift-off + 30 ms can fall exactly on a tick, and a
+                # float comparison would break that tie by rounding (inside on some swings,
+                # outside on others); an exact tie counts as outside, as in the replay.
+                lo_ns = np.round(np.nan_to_num(lo, nan=-1.0) * 1e9).astype(np.int64)
+                window = ~stance & (round(t * 1e9) - lo_ns < round(mbo.window_s * 1e9))
                 tau_hat = mbo.update(q_m, qd_m, effort, window)
                 rec.observer(stamp, tau_hat)
             if exciter is None:

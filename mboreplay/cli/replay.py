@@ -1,0 +1,120 @@
+"""`mboreplay replay`: the momentum observer replayed on a log, per reset policy."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import typer
+from rich.table import Table
+
+from mboreplay.cli.common import STATE, err_console, print_json, progress_for
+from mboreplay.cli.info import parse_locks
+from mboreplay.config import pick
+from mboreplay.errors import ConfigError
+from mboreplay.ingest import ingest
+
+
+def parse_values(text: str | None, what: str) -> float | list[float] | None:
+    """"25" → 25.0; "25,30,35" → [25.0, 30.0, 35.0]; None stays None."""
+    if text is None:
+        return None
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ConfigError(f"{what} {text!r}: expected a number or comma-separated numbers"
+                          ) from None
+    if not values:
+        raise ConfigError(f"{what} {text!r}: no value")
+    return values[0] if len(values) == 1 else values
+
+
+def _fmt(x: Any) -> str:
+    return "-" if x is None else f"{x:.4f}"
+
+
+def _table(rec: dict[str, Any]) -> None:
+    err_console.print(
+        f"[bold]{rec['path']}[/]  model {rec['model']}  preset {rec['preset']}  "
+        f"{rec['samples']} points at {rec['rate_hz']:.1f} Hz  phases {rec['phase_source']}  "
+        f"restarts {rec['restarts']}  out {rec['out']}"
+    )
+    logged, truth = rec["vs_logged"], rec["vs_truth"]
+    for pol in rec["policies"]:
+        table = Table("joint", "vs logged RMS", "vs logged max", "vs truth swing RMS",
+                      "vs truth stance RMS", title=f"policy {pol}", title_justify="left")
+        for j in rec["joints"]:
+            lg = logged["policies"][pol][j] if logged else {}
+            tr = truth["policies"][pol][j] if truth else {}
+            table.add_row(j, _fmt(lg.get("rms")), _fmt(lg.get("max_abs")),
+                          _fmt(tr.get("swing_rms")), _fmt(tr.get("stance_rms")))
+        err_console.print(table)
+    bias = rec["early_swing_bias"]
+    if bias:
+        parts = "  ".join(f"{p} {_fmt(v)}" for p, v in bias["policies"].items())
+        err_console.print(f"early-swing bias (mean |τ̂|, Nm, {bias['window_ms'][0]:g}–"
+                          f"{bias['window_ms'][1]:g} ms after lift-off, {bias['swings']} "
+                          f"swings, {bias['basis']}): {parts}")
+    for w in rec["warnings"]:
+        err_console.print(f"[yellow]warning:[/] {w}")
+
+
+def replay(
+    log: Path = typer.Argument(..., help="Log file or rosbag2 directory."),
+    model: str = typer.Option(None, "--model", help="Robot model name or URDF (Quad-SDK logs: "
+                              "spirit)."),
+    params: str = typer.Option(None, "--params", help="Parameter YAML, or 'truth' for the "
+                               "true parameters a bench log records."),
+    preset: str = typer.Option("exact", "--preset", help="exact (every sample, exact "
+                               "discretisation) or quad-sdk (the robot's 250 Hz estimator)."),
+    reset: str = typer.Option(None, "--reset", help="Reset policies, comma-separated: none, "
+                              "swing, match (default: all three for legged robots)."),
+    gain: str = typer.Option(None, "--gain", help="K_O in 1/s: one value, one per leg joint, "
+                             "or one per joint."),
+    window_ms: float = typer.Option(None, "--window-ms", help="Swing re-zeroing window "
+                                    "(default 30 ms)."),
+    phases: str = typer.Option(None, "--phases", help="plan, measured or inferred (default: "
+                               "the best the log has)."),
+    signs: str = typer.Option(None, "--signs", help="Observer sign vector (e.g. 1,-1,1 per "
+                              "leg joint)."),
+    torque_factor: str = typer.Option(None, "--torque-factor", help="τ = factor·signs·effort "
+                                      "(quad-sdk default: the log's, else 0.546,0.546,1.092)."),
+    out: Path = typer.Option(None, "--out", help="Write FILE.parquet, .csv, .npz or .mcap."),
+    profile: str = typer.Option(None, "--profile", help="quad-sdk, joint-state, csv or FILE.toml."),
+    lock: list[str] = typer.Option([], "--lock",
+                                   help="NAME=VALUE for a model joint the log lacks."),
+    msg_dir: list[Path] = typer.Option([], "--msg-dir", help="Extra .msg definitions."),
+    distro: str = typer.Option(None, "--distro",
+                               help="Fallback type store: noetic, humble, jazzy."),
+    allow_partial: bool = typer.Option(False, "--allow-partial", help="Read a cut-off log."),
+    no_cache: bool = typer.Option(False, "--no-cache", help="Decode again; ignore the cache."),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON on stdout."),
+) -> None:
+    """Replay the momentum observer on a log, with and without swing re-zeroing."""
+    from mboreplay.replay import replay as run_replay
+    from mboreplay.replay import write_output
+
+    cfg = STATE.config
+    profile = pick(profile, cfg, "ingest", "profile")
+    msg_dir = [Path(d) for d in pick(msg_dir, cfg, "ingest", "msg_dirs")]
+    distro = pick(distro, cfg, "ingest", "distro")
+    allow_partial = allow_partial or cfg["ingest"]["allow_partial"]
+    no_cache = no_cache or not cfg["ingest"]["cache"]
+    model = pick(model, cfg, "model", "name")
+    locks = {**cfg["model"]["lock"], **parse_locks(lock)}
+    policies = None if reset is None else [p.strip() for p in reset.split(",") if p.strip()]
+    with progress_for(log, "reading") as progress:
+        data = ingest(log, profile, allow_partial=allow_partial, msg_dirs=msg_dir,
+                      distro=distro, use_cache=not no_cache, progress=progress)
+    result = run_replay(
+        data, model, params=params, preset=preset, policies=policies,
+        gain=parse_values(gain, "--gain"), window_ms=window_ms, phases=phases,
+        signs=parse_values(signs, "--signs"),
+        torque_factor=parse_values(torque_factor, "--torque-factor"), lock=locks,
+    )
+    written = write_output(result, out) if out is not None else None
+    rec = result.to_dict(written)
+    if as_json:
+        print_json(rec)
+    else:
+        _table(rec)

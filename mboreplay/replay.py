@@ -1,0 +1,556 @@
+"""Observer replay of a log: the library function behind `mboreplay replay`, its metrics, exports.
+
+`replay(log, ...)` resolves the model (Spirit for Quad-SDK logs), applies parameters (a file, or
+the true ones a bench log records), finds the gait phases, runs the observer for every reset
+policy (mboreplay.observer) and scores the result:
+
+- `vs_logged`: against the robot's own observer (stream `observer_logged`), in the robot's sign
+  convention (Quad-SDK's for 3-joint legs);
+- `vs_truth`: against the simulator's external torque (stream `truth_tau_ext`, log convention),
+  converted to the replay's output convention, split into swing and stance;
+- `early_swing_bias`: the mean |τ̂| 30–130 ms after lift-off, on swings the truth says are
+  contact-free (all swings when the log has no truth): how much stance torque leaks into swing.
+
+Comparisons skip a warm-up of 10/K_O after the start and after every restart, where a replay
+that cannot know the robot's initial state may still differ from it.
+
+`write_output(result, path)` writes the table (`.parquet`, `.csv`, `.npz`) or an MCAP file
+(`.mcap`) with the estimates and phases as ROS 2 topics on the input's time base.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from mboreplay.errors import ConfigError, MboreplayError, ModelMismatchError
+from mboreplay.observer import (
+    QUAD_SDK_SIGNS,
+    Estimate,
+    Friction,
+    make_config,
+    observe,
+    per_joint,
+)
+from mboreplay.phases import TOL_S, Phases, detect_phases, latest_at_or_before
+
+if TYPE_CHECKING:
+    from collections.abc import Mapping, Sequence
+
+    from identification.params import Params
+    from mboreplay.log import JointLog
+    from mboreplay.robot import RobotModel
+
+__all__ = [
+    "ReplayError",
+    "ReplayResult",
+    "compare_logged",
+    "compare_truth",
+    "early_swing_bias",
+    "replay",
+    "resolve_params",
+    "write_output",
+]
+
+#: early_swing_bias window after lift-off, s.
+BIAS_WINDOW_S = (0.030, 0.130)
+WARMUP_TIME_CONSTANTS = 10.0
+TABLE_SUFFIXES = (".parquet", ".csv", ".npz")
+OUTPUT_SUFFIXES = (*TABLE_SUFFIXES, ".mcap")
+TOPIC_PREFIX = "/mboreplay/tau_ext/"
+PHASES_TOPIC = "/mboreplay/phases"
+
+
+class ReplayError(MboreplayError):
+    """The replay's inputs or outputs are unusable (missing truth, unwritable output, ...)."""
+
+
+@dataclass
+class ReplayResult:
+    """An observer replay and its scores."""
+
+    log_path: str | None
+    model: str
+    params: str | None
+    estimate: Estimate
+    phases: Phases | None
+    legs: dict[str, list[str]]
+    vs_logged: dict[str, Any] | None
+    vs_truth: dict[str, Any] | None
+    early_swing_bias: dict[str, Any] | None
+    start_ns: int
+    torque_factor_source: str
+    warnings: list[str]
+
+    def table(self) -> dict[str, np.ndarray]:
+        """Columns: `time` (s from the log start), then `tau_ext.<policy>.<joint>` (Nm)."""
+        est = self.estimate
+        cols: dict[str, np.ndarray] = {"time": est.t}
+        for pol, values in est.tau_ext.items():
+            for j, name in enumerate(est.joints):
+                cols[f"tau_ext.{pol}.{name}"] = values[:, j]
+        return cols
+
+    def to_dict(self, out: str | Path | None = None) -> dict[str, Any]:
+        """The stable JSON record of `mboreplay replay`."""
+        est = self.estimate
+        cfg = est.config
+        end = float(est.t[-1]) if len(est.t) else 0.0
+        return {
+            "path": self.log_path,
+            "model": self.model,
+            "params": self.params,
+            "joints": list(est.joints),
+            "legs": self.legs,
+            "preset": cfg.preset,
+            "policies": list(cfg.policies),
+            "samples": len(est.t),
+            "rate_hz": round(est.rate_hz, 3),
+            "grid": est.grid,
+            "phase_source": self.phases.source if self.phases else None,
+            "phases": self.phases.summary(end) if self.phases else None,
+            "gaps": [[round(a, 9), round(b, 9)] for a, b in est.gaps],
+            "restarts": len(est.restarts),
+            "observer": {**cfg.to_dict(), "torque_factor_source": self.torque_factor_source},
+            "out": None if out is None else str(out),
+            "vs_logged": self.vs_logged,
+            "vs_truth": self.vs_truth,
+            "early_swing_bias": self.early_swing_bias,
+            "warnings": list(self.warnings),
+        }
+
+
+# ------------------------------------------------------------------------------ inputs
+def resolve_params(spec: str | Path | Params | None, log: JointLog) -> tuple[Params | None,
+                                                                               str | None]:
+    """Parameters from a YAML file, or "truth": those a bench log records; with a label."""
+    from identification.params import Params
+
+    if spec is None:
+        return None, None
+    if isinstance(spec, Params):
+        return spec, str(spec.provenance.get("source", "given"))
+    if str(spec) == "truth":
+        where = log.meta.get("path", "the log")
+        truth = log.meta.get("truth_params")
+        if not isinstance(truth, dict) or not isinstance(truth.get("params"), dict):
+            found = "none" if truth is None else (
+                f"keys {sorted(truth)}" if isinstance(truth, dict) else "text that is not JSON")
+            raise ReplayError(f"{where}: --params truth needs the true parameters a bench log "
+                              f"records (ground_truth/params JSON with a 'params' entry); "
+                              f"found {found}")
+        return Params.from_dict(truth["params"], f"{where}: truth_params"), "truth"
+    return Params.load(spec), str(spec)
+
+
+def _model(spec: str | Path | RobotModel | None, log: JointLog,
+           lock: Mapping[str, float] | None) -> RobotModel:
+    from mboreplay.robot import RobotModel, model_for_log
+
+    if isinstance(spec, RobotModel):
+        if set(spec.joint_names) != set(log.joints):
+            raise ModelMismatchError(
+                f"{log.meta.get('path', 'the log')}: model {spec.name!r} moves joints "
+                f"{sorted(spec.joint_names)}, the log has {sorted(log.joints)}")
+        return spec
+    if spec is None:
+        if log.meta.get("profile") != "quad-sdk":
+            raise ConfigError(f"{log.meta.get('path', 'the log')}: give --model (a name or a "
+                              f"URDF); only Quad-SDK logs default to spirit. Log joints: "
+                              f"{list(log.joints)[:12]}")
+        spec = "spirit"
+    return model_for_log(spec, log, lock=lock)
+
+
+def _logged_torque_factor(log: JointLog) -> Any:
+    truth = log.meta.get("truth_params")
+    if isinstance(truth, dict) and isinstance(truth.get("observer"), dict):
+        return truth["observer"].get("torque_factor")
+    return None
+
+
+def replay(
+    log: JointLog,
+    model: str | Path | RobotModel | None = None,
+    *,
+    params: str | Path | Params | None = None,
+    preset: str = "exact",
+    policies: Sequence[str] | None = None,
+    gain: Any = None,
+    window_ms: float | None = None,
+    phases: str | None = None,
+    signs: Any = None,
+    torque_factor: Any = None,
+    lock: Mapping[str, float] | None = None,
+    ticks: str = "auto",
+) -> ReplayResult:
+    """Replay the observer on a log for a set of reset policies, and score it.
+
+    `gain` (K_O, 1/s), `signs` and `torque_factor` take a scalar, one value per leg joint
+    (abad, hip, knee), one per joint (the log's order) or a joint → value mapping. `phases` is
+    plan, measured or inferred (default: the best the log has). `params` is a YAML file,
+    "truth" or a Params; its inertias and armature change the model, and with the exact preset
+    its friction is compensated.
+    """
+    warnings: list[str] = []
+    robot = _model(model, log, lock)
+    warnings.extend(robot.warnings)
+    prm, prm_label = resolve_params(params, log)
+    friction = None
+    if prm is not None:
+        robot = prm.apply(robot)
+        if preset == "exact":
+            c, d = prm.friction(tuple(log.joints))
+            friction = Friction(-c, -d, "params")
+        else:
+            warnings.append("--params changes the model only; preset quad-sdk keeps the "
+                            "robot's friction compensation")
+    legs = {k: list(v) for k, v in robot.legs.items()}
+    factor_source = "option" if torque_factor is not None else "preset default"
+    if preset == "quad-sdk" and torque_factor is None:
+        logged = _logged_torque_factor(log)
+        if logged is not None:
+            torque_factor, factor_source = logged, "log (truth_params.observer)"
+        else:
+            factor_source = "Quad-SDK default"
+    wanted = None if policies is None else list(policies)
+    ph = None
+    if robot.is_legged or phases is not None:
+        ph = detect_phases(log, robot, phases)
+    if wanted is None:
+        wanted = ["none", "swing", "match"] if ph is not None else ["none"]
+    cfg = make_config(
+        preset, log.joints, robot.legs, gain=gain, signs=signs, torque_factor=torque_factor,
+        friction=friction, policies=wanted,
+        window_s=None if window_ms is None else window_ms * 1e-3,
+        quad_sdk_signs=log.meta.get("profile") == "quad-sdk",
+    )
+    est = observe(log, robot, cfg, ph, ticks=ticks)
+    if est.restarts.size > 1:
+        warnings.append(f"{len(est.gaps)} gaps in the joint samples: the observer restarted "
+                        f"after each (longest {max(b - a for a, b in est.gaps):.3f} s)")
+    return ReplayResult(
+        log_path=log.meta.get("path"),
+        model=robot.name,
+        params=prm_label,
+        estimate=est,
+        phases=ph,
+        legs=legs,
+        vs_logged=compare_logged(est, log, robot.legs),
+        vs_truth=compare_truth(est, log),
+        early_swing_bias=early_swing_bias(est, ph, log),
+        start_ns=int(log.start_ns),
+        torque_factor_source=factor_source,
+        warnings=warnings,
+    )
+
+
+# ------------------------------------------------------------------------------ metrics
+def _warm(est: Estimate, times: np.ndarray) -> np.ndarray:
+    """True where `times` are at least 10/K_O after the latest restart."""
+    if len(est.t) == 0:
+        return np.zeros(len(times), dtype=bool)
+    warm = WARMUP_TIME_CONSTANTS / float(np.min(est.config.gain))
+    starts = est.t[est.restarts]
+    idx = latest_at_or_before(starts, times)
+    ok = idx >= 0
+    ok[ok] = times[ok] >= starts[idx[ok]] + warm - TOL_S
+    return ok
+
+
+def _columns(stream_cols: Sequence[str], joints: Sequence[str], what: str) -> list[int]:
+    missing = [j for j in joints if j not in stream_cols]
+    if missing:
+        raise ReplayError(f"stream {what} lacks joints {missing}; it has {list(stream_cols)}")
+    return [list(stream_cols).index(j) for j in joints]
+
+
+def _rms(x: np.ndarray) -> float | None:
+    x = x[np.isfinite(x)]
+    return round(float(np.sqrt(np.mean(x * x))), 9) if x.size else None
+
+
+def compare_logged(est: Estimate, log: JointLog,
+                   legs: Mapping[str, Sequence[str]]) -> dict[str, Any] | None:
+    """Per policy and joint, RMS and max |Δ| against `observer_logged` (robot's convention)."""
+    stream = log.stream("observer_logged")
+    if stream is None or len(stream) == 0 or len(est.t) == 0:
+        return None
+    cols = _columns(stream.columns, est.joints, "observer_logged")
+    logged = np.asarray(stream.fields["tau"], dtype=float)[:, cols]
+    three = bool(legs) and {len(v) for v in legs.values()} == {3}
+    robot_signs = per_joint(QUAD_SDK_SIGNS if three else 1.0, est.joints, legs, "signs")
+    flip = robot_signs * est.config.signs  # ours (est.config.signs) → the robot's convention
+    idx = latest_at_or_before(est.t, stream.t)
+    same = bool(np.all(idx >= 0)) and bool(np.all(np.abs(est.t[np.maximum(idx, 0)] - stream.t)
+                                                 <= TOL_S))
+    keep = (idx >= 0) & _warm(est, stream.t)
+    keep[keep] &= est.valid[idx[keep]]
+    out: dict[str, Any] = {
+        "convention": "the robot's observer: Quad-SDK signs (+1, -1, +1)" if three
+        else "the robot's observer: log signs",
+        "aligned": "same ticks" if same else "latest replay point at or before each logged one",
+        "warmup_s": WARMUP_TIME_CONSTANTS / float(np.min(est.config.gain)),
+        "samples": int(keep.sum()),
+        "policies": {},
+    }
+    for pol, values in est.tau_ext.items():
+        diff = values[idx[keep]] * flip - logged[keep]
+        out["policies"][pol] = {
+            name: {"rms": _rms(diff[:, j]),
+                   "max_abs": round(float(np.max(np.abs(diff[:, j]))), 9) if len(diff) else None}
+            for j, name in enumerate(est.joints)}
+    return out
+
+
+def _filtered(est: Estimate, truth: np.ndarray) -> np.ndarray:
+    """The truth (on the replay's grid) through the observer's ideal filter r' = K(τ − r).
+
+    Exact for a piecewise-linear τ; it starts from 0 (obstacle torques are 0 at the start).
+    """
+    from mboreplay.observer import _foh_coefficients, _scan
+
+    k = est.config.gain[:, None]
+    dt = np.diff(est.t)[None, :]
+    x = k * dt
+    phi1, phi2 = _foh_coefficients(x)
+    b1 = dt * phi2
+    tau = truth.T
+    f = k * ((dt * phi1 - b1) * tau[:, :-1] + b1 * tau[:, 1:])
+    return _scan(x, f, np.zeros(len(k))).T
+
+
+def compare_truth(est: Estimate, log: JointLog) -> dict[str, Any] | None:
+    """Per policy and joint, RMS error against `truth_tau_ext` in swing, in stance and overall.
+
+    The truth (log convention) is converted to the replay's output convention (× signs) and
+    held from its latest sample at or before each replay point. `swing_rms_filtered` compares
+    in swing with the truth passed through the observer's own first-order filter (1/K_O), i.e.
+    the error beyond the filter's designed lag.
+    """
+    stream = log.stream("truth_tau_ext")
+    if stream is None or len(stream) == 0 or len(est.t) == 0:
+        return None
+    cols = _columns(stream.columns, est.joints, "truth_tau_ext")
+    truth = np.asarray(stream.fields["tau"], dtype=float)[:, cols] * est.config.signs
+    idx = latest_at_or_before(stream.t, est.t)
+    keep = (idx >= 0) & est.valid & _warm(est, est.t)
+    rows = np.flatnonzero(keep)
+    ref = truth[idx[rows]]
+    held = truth[np.maximum(idx, 0)] * (idx >= 0)[:, None]
+    ref_filtered = _filtered(est, held)[rows]
+    stance_of: dict[int, np.ndarray] = {}  # joint column → stance at the compared points
+    for leg, joints in est.legs.items():
+        for name in joints:
+            stance_of[est.joints.index(name)] = est.stance[leg][rows]
+    out: dict[str, Any] = {
+        "convention": "observer: log × signs",
+        "warmup_s": WARMUP_TIME_CONSTANTS / float(np.min(est.config.gain)),
+        "samples": len(rows),
+        "policies": {},
+    }
+    for pol, values in est.tau_ext.items():
+        err = values[rows] - ref
+        err_f = values[rows] - ref_filtered
+        rec = {}
+        for j, name in enumerate(est.joints):
+            stance = stance_of.get(j)
+            rec[name] = {
+                "swing_rms": _rms(err[~stance, j]) if stance is not None else None,
+                "stance_rms": _rms(err[stance, j]) if stance is not None else None,
+                "all_rms": _rms(err[:, j]),
+                "swing_rms_filtered": _rms(err_f[~stance, j]) if stance is not None else None,
+            }
+        out["policies"][pol] = rec
+    return out
+
+
+def early_swing_bias(est: Estimate, phases: Phases | None,
+                     log: JointLog) -> dict[str, Any] | None:
+    """Per policy, the mean |τ̂| (Nm) 30–130 ms after lift-off, over the leg's joints.
+
+    Swings are those the truth says are contact-free (no `truth_contact` in [lift-off,
+    lift-off + 130 ms), or a zero `truth_tau_ext` there); all swings when there is no truth.
+    The window stops at the next touchdown.
+    """
+    legs = est.legs
+    if phases is None or not legs or len(est.t) == 0:
+        return None
+    lo_s, hi_s = BIAS_WINDOW_S
+    contact = log.stream("truth_contact")
+    truth_tau = log.stream("truth_tau_ext")
+    basis = "all swings (the log has no truth)"
+    if contact is not None and len(contact):
+        basis = "swings that truth_contact says are contact-free"
+    elif truth_tau is not None and len(truth_tau):
+        basis = "swings where truth_tau_ext is zero"
+    picks: dict[str, list[np.ndarray]] = {leg: [] for leg in legs}
+    used = total = 0
+    for leg, joints in legs.items():
+        swings = phases.legs[leg].swings()
+        for lo, td in swings:
+            total += 1
+            end = lo + hi_s if np.isnan(td) else min(lo + hi_s, td)
+            if basis.startswith("swings that") and contact is not None:
+                if leg not in contact.columns:
+                    continue
+                c = np.asarray(contact.fields["contact"], dtype=bool)[:, contact.columns.index(leg)]
+                a, b = np.searchsorted(contact.t, [lo - TOL_S, lo + hi_s - TOL_S])
+                held = latest_at_or_before(contact.t, np.array([lo]))[0]
+                if c[a:b].any() or (held >= 0 and c[held]):
+                    continue
+            elif basis.startswith("swings where") and truth_tau is not None:
+                cols = _columns(truth_tau.columns, joints, "truth_tau_ext")
+                a, b = np.searchsorted(truth_tau.t, [lo - TOL_S, lo + hi_s - TOL_S])
+                if np.any(np.abs(np.asarray(truth_tau.fields["tau"])[a:b][:, cols]) > 1e-9):
+                    continue
+            a, b = np.searchsorted(est.t, [lo + lo_s - TOL_S, end - TOL_S])
+            pts = np.arange(a, b)
+            pts = pts[est.valid[pts]]
+            if len(pts) == 0:
+                continue
+            used += 1
+            picks[leg].append(pts)
+    out: dict[str, Any] = {"window_ms": [lo_s * 1e3, hi_s * 1e3], "basis": basis,
+                           "swings": used, "swings_total": total, "policies": {},
+                           "per_joint": {}}
+    for pol, values in est.tau_ext.items():
+        sums: dict[str, float] = {}
+        counts: dict[str, int] = {}
+        for leg, joints in legs.items():
+            if not picks[leg]:
+                continue
+            pts = np.concatenate(picks[leg])
+            for name in joints:
+                j = est.joints.index(name)
+                sums[name] = float(np.sum(np.abs(values[pts, j])))
+                counts[name] = len(pts)
+        n = sum(counts.values())
+        out["policies"][pol] = round(sum(sums.values()) / n, 9) if n else None
+        out["per_joint"][pol] = {k: round(sums[k] / counts[k], 9) for k in sums}
+    return out
+
+
+# ------------------------------------------------------------------------------ exports
+def write_output(result: ReplayResult, path: str | Path) -> Path:
+    """Write the table (.parquet, .csv, .npz) or an MCAP log (.mcap), atomically."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in OUTPUT_SUFFIXES:
+        raise ReplayError(f"{path}: unknown output type {suffix or '(none)'}; use one of "
+                          f"{', '.join(OUTPUT_SUFFIXES)}")
+    if suffix == ".mcap":
+        return _write_mcap(result, path)
+    table = result.table()
+    if suffix == ".parquet":
+        try:
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+        except ImportError:
+            raise ReplayError(f"{path}: writing Parquet needs pyarrow, which is not installed; "
+                              "pip install pyarrow, or write .csv or .npz") from None
+
+        def parquet(tmp: Path) -> None:
+            meta = {b"mboreplay": json.dumps(result.to_dict(path), default=str).encode()}
+            tab = pa.table(table).replace_schema_metadata(meta)
+            pq.write_table(tab, tmp)
+
+        return _atomic(path, parquet)
+    if suffix == ".csv":
+        names = list(table)
+        data = np.column_stack([table[n] for n in names])
+
+        def csv(tmp: Path) -> None:
+            np.savetxt(tmp, data, delimiter=",", header=",".join(names), comments="",
+                       fmt="%.17g")
+
+        return _atomic(path, csv)
+
+    def npz(tmp: Path) -> None:
+        with tmp.open("wb") as f:
+            np.savez(f, allow_pickle=False, **table)
+
+    return _atomic(path, npz)
+
+
+def _atomic(path: Path, write: Any) -> Path:
+    """Run `write(tmp)` on a temporary file beside `path`, then rename it into place."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+class _Template:
+    """One serialised message whose stamp and a few byte ranges are rewritten per message."""
+
+    def __init__(self, raw: bytes) -> None:
+        self.raw = np.frombuffer(raw, dtype=np.uint8)
+
+    def fill(self, n: int) -> np.ndarray:
+        """N copies, one row each."""
+        return np.tile(self.raw, (n, 1))
+
+
+def _stamp_bytes(stamps_ns: np.ndarray) -> np.ndarray:
+    """CDR little-endian builtin_interfaces/Time (int32 sec, uint32 nanosec) as n × 8 bytes."""
+    out = np.empty((len(stamps_ns), 2), dtype="<u4")
+    out[:, 0] = (stamps_ns // 1_000_000_000).astype("<i4").view("<u4")
+    out[:, 1] = stamps_ns % 1_000_000_000
+    return out.view(np.uint8).reshape(len(stamps_ns), 8)
+
+
+def _write_mcap(result: ReplayResult, path: Path) -> Path:
+    """Estimates as sensor_msgs/JointState per policy, phases as quad_msgs/GRFArray.
+
+    Messages are serialised once by rosbags as templates; per message only the header stamp
+    and the values change, so their bytes are patched in place (checked against rosbags in the
+    tests). Stamps and log times are start_ns + t, the input's time base.
+    """
+    from mboreplay.quadsdk import Builders
+    from mboreplay.record import LogWriter
+
+    est = result.estimate
+    keep = np.flatnonzero(est.valid)
+    stamps = result.start_ns + np.round(est.t[keep] * 1e9).astype(np.int64)
+    nj = len(est.joints)
+    with LogWriter(path, "mcap-ros2") as w:
+        b = Builders(w.store)
+        for pol, values in est.tau_ext.items():
+            topic = w.topic(f"{TOPIC_PREFIX}{pol}", "sensor_msgs/msg/JointState")
+            msg = b.joint_state(0, est.joints, np.zeros(0), np.zeros(0), np.zeros(nj))
+            raw = w.serialize(msg, topic.msgtype)
+            rows = _Template(raw).fill(len(keep))
+            rows[:, 4:12] = _stamp_bytes(stamps)
+            rows[:, len(raw) - 8 * nj:] = np.ascontiguousarray(
+                values[keep], dtype="<f8").view(np.uint8).reshape(len(keep), 8 * nj)
+            for i, ns in enumerate(stamps.tolist()):
+                w.write_raw(topic, ns, rows[i].tobytes())
+        if result.phases is not None and est.stance:
+            legs = list(est.stance)
+            topic = w.topic(PHASES_TOPIC, "quad_msgs/msg/GRFArray")
+            off = w.serialize(b.grf_array(0, [False] * len(legs)), topic.msgtype)
+            on = w.serialize(b.grf_array(0, [True] * len(legs)), topic.msgtype)
+            where = np.flatnonzero(np.frombuffer(off, np.uint8) != np.frombuffer(on, np.uint8))
+            if len(where) != len(legs):
+                raise ReplayError("cannot locate contact_states in a GRFArray message")
+            rows = _Template(off).fill(len(keep))
+            rows[:, 4:12] = _stamp_bytes(stamps)
+            stance = np.column_stack([est.stance[leg][keep] for leg in legs])
+            rows[:, where] = stance.astype(np.uint8)
+            for i, ns in enumerate(stamps.tolist()):
+                w.write_raw(topic, ns, rows[i].tobytes())
+    return path
