@@ -108,6 +108,8 @@ def simulate(
     n_ticks = round(opts.duration_s * CONTROL_HZ)
     tau_applied = np.zeros(12)
     tau_hat = np.zeros(12)
+    was_stance = np.ones(4, dtype=bool)
+    lift_ns = np.full(4, np.iinfo(np.int64).min // 2, dtype=np.int64)
     x0 = heading * float(d.qpos[plant.torso_qpos[0]]) if len(plant.torso_qpos) else 0.0
     xs, vs, powers, touching = (np.zeros(n_ticks) for _ in range(4))
     params_text = json.dumps(
@@ -146,13 +148,12 @@ def simulate(
                 bx, bz, bvx, bvz = 0.0, 0.0, 0.0, 0.0
             body_m = sensors.body(bx, bz, bvx, bvz)
             stance = gait.stance(t) if exciter is None else np.zeros(4, dtype=bool)
+            # Lift-off as the estimator sees it: the first tick whose planned contact is swing
+            # (the same rule as the replay's), not the gait's continuous lift-off time.
+            lift_ns = np.where(was_stance & ~stance, stamp, lift_ns)
+            was_stance = stance
             if tick % MBO_EVERY == 0:
-                lo = gait.last_liftoff(t)
-                # Compare in integer ns: lift-off + 30 ms can fall exactly on a tick, and a
-                # float comparison would break that tie by rounding (inside on some swings,
-                # outside on others); an exact tie counts as outside, as in the replay.
-                lo_ns = np.round(np.nan_to_num(lo, nan=-1.0) * 1e9).astype(np.int64)
-                window = ~stance & (round(t * 1e9) - lo_ns < round(mbo.window_s * 1e9))
+                window = ~stance & (stamp - lift_ns < round(mbo.window_s * 1e9))
                 tau_hat = mbo.update(q_m, qd_m, effort, window)
                 rec.observer(stamp, tau_hat)
             if exciter is None:
