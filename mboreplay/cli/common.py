@@ -109,3 +109,56 @@ def progress_for(path: Path, what: str) -> Iterator[ProgressFn | None]:
             bar.update(task, completed=done, total=total)
 
         yield update
+
+
+@dataclass
+class ReadChoices:
+    """How to read logs and load the model: the flags, layered over the configuration."""
+
+    profile: str | None
+    msg_dirs: list[Path]
+    distro: str | None
+    allow_partial: bool
+    use_cache: bool
+    model: str | None
+    locks: dict[str, float]
+
+
+def read_choices(
+    profile: str | None,
+    msg_dir: list[Path],
+    distro: str | None,
+    allow_partial: bool,
+    no_cache: bool,
+    model: str | None,
+    lock: list[str],
+) -> ReadChoices:
+    """The shared read options of every command that reads logs (each flag overrides a key)."""
+    from mboreplay.config import pick
+
+    cfg = STATE.config
+    return ReadChoices(
+        profile=pick(profile, cfg, "ingest", "profile"),
+        msg_dirs=[Path(d) for d in pick(msg_dir, cfg, "ingest", "msg_dirs")],
+        distro=pick(distro, cfg, "ingest", "distro"),
+        allow_partial=allow_partial or cfg["ingest"]["allow_partial"],
+        use_cache=not (no_cache or not cfg["ingest"]["cache"]),
+        model=pick(model, cfg, "model", "name"),
+        locks={**cfg["model"]["lock"], **parse_locks(lock)},
+    )
+
+
+def parse_locks(values: list[str]) -> dict[str, float]:
+    """`name=value` pairs from repeated --lock options."""
+    from mboreplay.errors import ConfigError
+
+    locks = {}
+    for item in values:
+        name, sep, value = item.partition("=")
+        try:
+            locks[name.strip()] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep or not name.strip():
+            raise ConfigError(f"--lock {item!r}: expected NAME=VALUE with VALUE in rad or m")
+    return locks

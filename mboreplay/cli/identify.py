@@ -13,9 +13,7 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from mboreplay.cli.common import STATE, err_console, print_json, progress_for
-from mboreplay.cli.info import parse_locks
-from mboreplay.config import pick
+from mboreplay.cli.common import err_console, print_json, progress_for, read_choices
 from mboreplay.errors import ConfigError
 from mboreplay.ingest import ingest
 from mboreplay.log import JointLog
@@ -184,14 +182,9 @@ def identify(
     """Identify inertial, friction and armature parameters (physically consistent)."""
     from identification.options import FilterSpec, IdentifyOptions
 
-    cfg = STATE.config
-    profile = pick(profile, cfg, "ingest", "profile")
-    msg_dir = [Path(d) for d in pick(msg_dir, cfg, "ingest", "msg_dirs")]
-    distro = pick(distro, cfg, "ingest", "distro")
-    allow_partial = allow_partial or cfg["ingest"]["allow_partial"]
-    use_cache = not (no_cache or not cfg["ingest"]["cache"])
-    model = pick(model, cfg, "model", "name")
-    locks = {**cfg["model"]["lock"], **parse_locks(lock)}
+    ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock)
+    profile, msg_dir, distro = ch.profile, ch.msg_dirs, ch.distro
+    allow_partial, use_cache, model, locks = ch.allow_partial, ch.use_cache, ch.model, ch.locks
     options = IdentifyOptions(
         method=method,
         friction=friction,

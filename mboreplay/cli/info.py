@@ -8,9 +8,7 @@ from typing import Any
 import typer
 from rich.table import Table
 
-from mboreplay.cli.common import STATE, err_console, print_json, progress_for
-from mboreplay.config import pick
-from mboreplay.errors import ConfigError
+from mboreplay.cli.common import err_console, print_json, progress_for, read_choices
 from mboreplay.ingest import ingest
 from mboreplay.ingest.bag import survey
 from mboreplay.log import JointLog
@@ -38,20 +36,6 @@ def summarize(log: JointLog, legs: dict[str, list[str]] | None = None) -> dict[s
         "time_base": meta.get("time_base"),
         "warnings": list(meta.get("warnings", [])),
     }
-
-
-def parse_locks(values: list[str]) -> dict[str, float]:
-    """`name=value` pairs from repeated --lock options."""
-    locks = {}
-    for item in values:
-        name, sep, value = item.partition("=")
-        try:
-            locks[name.strip()] = float(value)
-        except ValueError:
-            sep = ""
-        if not sep or not name.strip():
-            raise ConfigError(f"--lock {item!r}: expected NAME=VALUE with VALUE in rad or m")
-    return locks
 
 
 def _topic_table(rec: dict[str, Any]) -> None:
@@ -108,14 +92,9 @@ def info(
     as_json: bool = typer.Option(False, "--json", help="Print JSON on stdout."),
 ) -> None:
     """Show a log's topics, joints, legs, streams and rates."""
-    cfg = STATE.config
-    profile = pick(profile, cfg, "ingest", "profile")
-    msg_dir = [Path(d) for d in pick(msg_dir, cfg, "ingest", "msg_dirs")]
-    distro = pick(distro, cfg, "ingest", "distro")
-    allow_partial = allow_partial or cfg["ingest"]["allow_partial"]
-    no_cache = no_cache or not cfg["ingest"]["cache"]
-    model = pick(model, cfg, "model", "name")
-    locks = {**cfg["model"]["lock"], **parse_locks(lock)}
+    ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock)
+    profile, msg_dir, distro = ch.profile, ch.msg_dirs, ch.distro
+    allow_partial, no_cache, model, locks = ch.allow_partial, not ch.use_cache, ch.model, ch.locks
     records = []
     for path in logs:
         if topics:

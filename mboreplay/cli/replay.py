@@ -8,9 +8,7 @@ from typing import Any
 import typer
 from rich.table import Table
 
-from mboreplay.cli.common import STATE, err_console, print_json, progress_for
-from mboreplay.cli.info import parse_locks
-from mboreplay.config import pick
+from mboreplay.cli.common import err_console, print_json, progress_for, read_choices
 from mboreplay.errors import ConfigError
 from mboreplay.ingest import ingest
 
@@ -94,14 +92,9 @@ def replay(
     from mboreplay.replay import replay as run_replay
     from mboreplay.replay import write_output
 
-    cfg = STATE.config
-    profile = pick(profile, cfg, "ingest", "profile")
-    msg_dir = [Path(d) for d in pick(msg_dir, cfg, "ingest", "msg_dirs")]
-    distro = pick(distro, cfg, "ingest", "distro")
-    allow_partial = allow_partial or cfg["ingest"]["allow_partial"]
-    no_cache = no_cache or not cfg["ingest"]["cache"]
-    model = pick(model, cfg, "model", "name")
-    locks = {**cfg["model"]["lock"], **parse_locks(lock)}
+    ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock)
+    profile, msg_dir, distro = ch.profile, ch.msg_dirs, ch.distro
+    allow_partial, no_cache, model, locks = ch.allow_partial, not ch.use_cache, ch.model, ch.locks
     policies = None if reset is None else [p.strip() for p in reset.split(",") if p.strip()]
     with progress_for(log, "reading") as progress:
         data = ingest(log, profile, allow_partial=allow_partial, msg_dirs=msg_dir,
