@@ -18,8 +18,6 @@ the identified ones. Friction is not written: the parameter file holds it.
 
 from __future__ import annotations
 
-import os
-import tempfile
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -37,6 +35,7 @@ from identification.inertia import (
     urdf_inertial,
 )
 from identification.params import Params
+from mboreplay.atomic import write_atomically
 from mboreplay.robot import RobotModel
 
 #: Relative agreement of the reloaded parameters with the identified ones (17-digit floats
@@ -211,16 +210,13 @@ def write_urdf(robot: RobotModel, params: Params, path: str | Path) -> UrdfWrite
                 f"{moving[jname]!r} and those links have no <inertial>"
             )
     _write_armature(root, params, robot)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
+
+    def write(tmp: Path) -> None:
+        with tmp.open("wb") as f:
             tree.write(f, encoding="utf-8", xml_declaration=True)
-        report.max_error = _verify(tmp, robot, params)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        report.max_error = _verify(tmp, robot, params)  # checked before it replaces `path`
+
+    write_atomically(path, write)
     return report
 
 

@@ -8,8 +8,6 @@ in the log's own sign convention.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from mboreplay.atomic import write_atomically
 from mboreplay.errors import LogFormatError
 
 #: Streams a profile may fill, and what their columns are.
@@ -137,16 +136,12 @@ class JointLog:
             for fname, arr in s.fields.items():
                 arrays[f"stream.{name}.{fname}"] = arr
         arrays["header"] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as f:
+
+        def npz(tmp: Path) -> None:
+            with tmp.open("wb") as f:
                 np.savez(f, allow_pickle=False, **arrays)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        return path
+
+        return write_atomically(path, npz)
 
     @classmethod
     def load(cls, path: str | Path) -> JointLog:

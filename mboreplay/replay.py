@@ -21,14 +21,13 @@ that cannot know the robot's initial state may still differ from it.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from mboreplay.atomic import write_atomically
 from mboreplay.errors import ConfigError, MboreplayError, ModelMismatchError
 from mboreplay.observer import (
     QUAD_SDK_SIGNS,
@@ -127,8 +126,9 @@ class ReplayResult:
 
 
 # ------------------------------------------------------------------------------ inputs
-def resolve_params(spec: str | Path | Params | None, log: JointLog) -> tuple[Params | None,
-                                                                               str | None]:
+def resolve_params(
+    spec: str | Path | Params | None, log: JointLog
+) -> tuple[Params | None, str | None]:
     """Parameters from a YAML file, or "truth": those a bench log records; with a label."""
     from identification.params import Params
 
@@ -140,30 +140,41 @@ def resolve_params(spec: str | Path | Params | None, log: JointLog) -> tuple[Par
         where = log.meta.get("path", "the log")
         truth = log.meta.get("truth_params")
         if not isinstance(truth, dict) or not isinstance(truth.get("params"), dict):
-            found = "none" if truth is None else (
-                f"keys {sorted(truth)}" if isinstance(truth, dict) else "text that is not JSON")
-            raise ReplayError(f"{where}: --params truth needs the true parameters a bench log "
-                              f"records (ground_truth/params JSON with a 'params' entry); "
-                              f"found {found}")
+            found = (
+                "none"
+                if truth is None
+                else (
+                    f"keys {sorted(truth)}" if isinstance(truth, dict) else "text that is not JSON"
+                )
+            )
+            raise ReplayError(
+                f"{where}: --params truth needs the true parameters a bench log "
+                f"records (ground_truth/params JSON with a 'params' entry); "
+                f"found {found}"
+            )
         return Params.from_dict(truth["params"], f"{where}: truth_params"), "truth"
     return Params.load(spec), str(spec)
 
 
-def _model(spec: str | Path | RobotModel | None, log: JointLog,
-           lock: Mapping[str, float] | None) -> RobotModel:
+def _model(
+    spec: str | Path | RobotModel | None, log: JointLog, lock: Mapping[str, float] | None
+) -> RobotModel:
     from mboreplay.robot import RobotModel, model_for_log
 
     if isinstance(spec, RobotModel):
         if set(spec.joint_names) != set(log.joints):
             raise ModelMismatchError(
                 f"{log.meta.get('path', 'the log')}: model {spec.name!r} moves joints "
-                f"{sorted(spec.joint_names)}, the log has {sorted(log.joints)}")
+                f"{sorted(spec.joint_names)}, the log has {sorted(log.joints)}"
+            )
         return spec
     if spec is None:
         if log.meta.get("profile") != "quad-sdk":
-            raise ConfigError(f"{log.meta.get('path', 'the log')}: give --model (a name or a "
-                              f"URDF); only Quad-SDK logs default to spirit. Log joints: "
-                              f"{list(log.joints)[:12]}")
+            raise ConfigError(
+                f"{log.meta.get('path', 'the log')}: give --model (a name or a "
+                f"URDF); only Quad-SDK logs default to spirit. Log joints: "
+                f"{list(log.joints)[:12]}"
+            )
         spec = "spirit"
     return model_for_log(spec, log, lock=lock)
 
@@ -209,8 +220,10 @@ def replay(
             c, d = prm.friction(tuple(log.joints))
             friction = Friction(-c, -d, "params")
         else:
-            warnings.append("--params changes the model only; preset quad-sdk keeps the "
-                            "robot's friction compensation")
+            warnings.append(
+                "--params changes the model only; preset quad-sdk keeps the "
+                "robot's friction compensation"
+            )
     legs = {k: list(v) for k, v in robot.legs.items()}
     factor_source = "option" if torque_factor is not None else "preset default"
     if preset == "quad-sdk" and torque_factor is None:
@@ -226,15 +239,23 @@ def replay(
     if wanted is None:
         wanted = ["none", "swing", "match"] if ph is not None else ["none"]
     cfg = make_config(
-        preset, log.joints, robot.legs, gain=gain, signs=signs, torque_factor=torque_factor,
-        friction=friction, policies=wanted,
+        preset,
+        log.joints,
+        robot.legs,
+        gain=gain,
+        signs=signs,
+        torque_factor=torque_factor,
+        friction=friction,
+        policies=wanted,
         window_s=None if window_ms is None else window_ms * 1e-3,
         quad_sdk_signs=log.meta.get("profile") == "quad-sdk",
     )
     est = observe(log, robot, cfg, ph, ticks=ticks)
     if est.restarts.size > 1:
-        warnings.append(f"{len(est.gaps)} gaps in the joint samples: the observer restarted "
-                        f"after each (longest {max(b - a for a, b in est.gaps):.3f} s)")
+        warnings.append(
+            f"{len(est.gaps)} gaps in the joint samples: the observer restarted "
+            f"after each (longest {max(b - a for a, b in est.gaps):.3f} s)"
+        )
     return ReplayResult(
         log_path=log.meta.get("path"),
         model=robot.name,
@@ -276,8 +297,9 @@ def _rms(x: np.ndarray) -> float | None:
     return round(float(np.sqrt(np.mean(x * x))), 9) if x.size else None
 
 
-def compare_logged(est: Estimate, log: JointLog,
-                   legs: Mapping[str, Sequence[str]]) -> dict[str, Any] | None:
+def compare_logged(
+    est: Estimate, log: JointLog, legs: Mapping[str, Sequence[str]]
+) -> dict[str, Any] | None:
     """Per policy and joint, RMS and max |Δ| against `observer_logged` (robot's convention)."""
     stream = log.stream("observer_logged")
     if stream is None or len(stream) == 0 or len(est.t) == 0:
@@ -288,12 +310,14 @@ def compare_logged(est: Estimate, log: JointLog,
     robot_signs = per_joint(QUAD_SDK_SIGNS if three else 1.0, est.joints, legs, "signs")
     flip = robot_signs * est.config.signs  # ours (est.config.signs) → the robot's convention
     idx = latest_at_or_before(est.t, stream.t)
-    same = bool(np.all(idx >= 0)) and bool(np.all(np.abs(est.t[np.maximum(idx, 0)] - stream.t)
-                                                 <= TOL_S))
+    same = bool(np.all(idx >= 0)) and bool(
+        np.all(np.abs(est.t[np.maximum(idx, 0)] - stream.t) <= TOL_S)
+    )
     keep = (idx >= 0) & _warm(est, stream.t)
     keep[keep] &= est.valid[idx[keep]]
     out: dict[str, Any] = {
-        "convention": "the robot's observer: Quad-SDK signs (+1, -1, +1)" if three
+        "convention": "the robot's observer: Quad-SDK signs (+1, -1, +1)"
+        if three
         else "the robot's observer: log signs",
         "aligned": "same ticks" if same else "latest replay point at or before each logged one",
         "warmup_s": WARMUP_TIME_CONSTANTS / float(np.min(est.config.gain)),
@@ -303,9 +327,12 @@ def compare_logged(est: Estimate, log: JointLog,
     for pol, values in est.tau_ext.items():
         diff = values[idx[keep]] * flip - logged[keep]
         out["policies"][pol] = {
-            name: {"rms": _rms(diff[:, j]),
-                   "max_abs": round(float(np.max(np.abs(diff[:, j]))), 9) if len(diff) else None}
-            for j, name in enumerate(est.joints)}
+            name: {
+                "rms": _rms(diff[:, j]),
+                "max_abs": round(float(np.max(np.abs(diff[:, j]))), 9) if len(diff) else None,
+            }
+            for j, name in enumerate(est.joints)
+        }
     return out
 
 
@@ -371,8 +398,7 @@ def compare_truth(est: Estimate, log: JointLog) -> dict[str, Any] | None:
     return out
 
 
-def early_swing_bias(est: Estimate, phases: Phases | None,
-                     log: JointLog) -> dict[str, Any] | None:
+def early_swing_bias(est: Estimate, phases: Phases | None, log: JointLog) -> dict[str, Any] | None:
     """Per policy, the mean |τ̂| (Nm) 30–130 ms after lift-off, over the leg's joints.
 
     Swings are those the truth says are contact-free (no `truth_contact` in [lift-off,
@@ -417,9 +443,14 @@ def early_swing_bias(est: Estimate, phases: Phases | None,
                 continue
             used += 1
             picks[leg].append(pts)
-    out: dict[str, Any] = {"window_ms": [lo_s * 1e3, hi_s * 1e3], "basis": basis,
-                           "swings": used, "swings_total": total, "policies": {},
-                           "per_joint": {}}
+    out: dict[str, Any] = {
+        "window_ms": [lo_s * 1e3, hi_s * 1e3],
+        "basis": basis,
+        "swings": used,
+        "swings_total": total,
+        "policies": {},
+        "per_joint": {},
+    }
     for pol, values in est.tau_ext.items():
         sums: dict[str, float] = {}
         counts: dict[str, int] = {}
@@ -443,8 +474,10 @@ def write_output(result: ReplayResult, path: str | Path) -> Path:
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in OUTPUT_SUFFIXES:
-        raise ReplayError(f"{path}: unknown output type {suffix or '(none)'}; use one of "
-                          f"{', '.join(OUTPUT_SUFFIXES)}")
+        raise ReplayError(
+            f"{path}: unknown output type {suffix or '(none)'}; use one of "
+            f"{', '.join(OUTPUT_SUFFIXES)}"
+        )
     if suffix == ".mcap":
         return _write_mcap(result, path)
     table = result.table()
@@ -453,45 +486,31 @@ def write_output(result: ReplayResult, path: str | Path) -> Path:
             import pyarrow as pa
             import pyarrow.parquet as pq
         except ImportError:
-            raise ReplayError(f"{path}: writing Parquet needs pyarrow, which is not installed; "
-                              "pip install pyarrow, or write .csv or .npz") from None
+            raise ReplayError(
+                f"{path}: writing Parquet needs pyarrow, which is not installed; "
+                "pip install pyarrow, or write .csv or .npz"
+            ) from None
 
         def parquet(tmp: Path) -> None:
             meta = {b"mboreplay": json.dumps(result.to_dict(path), default=str).encode()}
             tab = pa.table(table).replace_schema_metadata(meta)
             pq.write_table(tab, tmp)
 
-        return _atomic(path, parquet)
+        return write_atomically(path, parquet)
     if suffix == ".csv":
         names = list(table)
         data = np.column_stack([table[n] for n in names])
 
         def csv(tmp: Path) -> None:
-            np.savetxt(tmp, data, delimiter=",", header=",".join(names), comments="",
-                       fmt="%.17g")
+            np.savetxt(tmp, data, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
 
-        return _atomic(path, csv)
+        return write_atomically(path, csv)
 
     def npz(tmp: Path) -> None:
         with tmp.open("wb") as f:
             np.savez(f, allow_pickle=False, **table)
 
-    return _atomic(path, npz)
-
-
-def _atomic(path: Path, write: Any) -> Path:
-    """Run `write(tmp)` on a temporary file beside `path`, then rename it into place."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    tmp = Path(name)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return path
+    return write_atomically(path, npz)
 
 
 class _Template:
@@ -535,8 +554,11 @@ def _write_mcap(result: ReplayResult, path: Path) -> Path:
             raw = w.serialize(msg, topic.msgtype)
             rows = _Template(raw).fill(len(keep))
             rows[:, 4:12] = _stamp_bytes(stamps)
-            rows[:, len(raw) - 8 * nj:] = np.ascontiguousarray(
-                values[keep], dtype="<f8").view(np.uint8).reshape(len(keep), 8 * nj)
+            rows[:, len(raw) - 8 * nj :] = (
+                np.ascontiguousarray(values[keep], dtype="<f8")
+                .view(np.uint8)
+                .reshape(len(keep), 8 * nj)
+            )
             for i, ns in enumerate(stamps.tolist()):
                 w.write_raw(topic, ns, rows[i].tobytes())
         if result.phases is not None and est.stance:
