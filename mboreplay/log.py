@@ -26,6 +26,7 @@ STREAM_NAMES: tuple[str, ...] = (
     "command",  # per joint: kp, kd, pos_setpoint, vel_setpoint, torque_ff
     "body",  # position (3), orientation (4, x y z w), linear (3), angular (3)
     "truth_tau_ext",  # per joint: simulator truth of the external (obstacle) joint torque, Nm
+    "truth_tau_ground",  # per joint: simulator truth of the floor's joint torque, Nm
     "truth_contact",  # per leg, bool (and force, N, where recorded)
     "mode",  # control mode (Quad-SDK control/mode)
 )

@@ -32,6 +32,7 @@ TOPICS: dict[str, str] = {
     "body_force": "body_force/joint_torques",
     "truth_tau_ext": "ground_truth/obstacle_joint_torques",
     "truth_contact": "ground_truth/obstacle_contact",
+    "truth_tau_ground": "ground_truth/ground_joint_torques",
     "truth_params": "ground_truth/params",
 }
 COMMAND_FIELDS: tuple[str, ...] = ("kp", "kd", "pos_setpoint", "vel_setpoint", "torque_ff")

@@ -6,10 +6,13 @@ policy (mboreplay.observer) and scores the result:
 
 - `vs_logged`: against the robot's own observer (stream `observer_logged`), in the robot's sign
   convention (Quad-SDK's for 3-joint legs);
-- `vs_truth`: against the simulator's external torque (stream `truth_tau_ext`, log convention),
-  converted to the replay's output convention, split into swing and stance;
+- `vs_truth`: against the simulator's external torque (stream `truth_tau_ext`, log convention,
+  plus the floor's share `truth_tau_ground` when the log has it: the observer estimates every
+  external torque, and a foot that scuffs the floor in planned swing is one), converted to the
+  replay's output convention, split into swing and stance;
 - `early_swing_bias`: the mean |τ̂| 30–130 ms after lift-off, on swings the truth says are
-  contact-free (all swings when the log has no truth): how much stance torque leaks into swing.
+  contact-free, with the floor too when the log says (all swings when the log has no truth): how
+  much stance torque leaks into swing.
 
 Comparisons skip a warm-up of 10/K_O after the start and after every restart, where a replay
 that cannot know the robot's initial state may still differ from it.
@@ -20,6 +23,7 @@ that cannot know the robot's initial state may still differ from it.
 
 from __future__ import annotations
 
+import itertools
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -264,7 +268,7 @@ def replay(
         phases=ph,
         legs=legs,
         vs_logged=compare_logged(est, log, robot.legs),
-        vs_truth=compare_truth(est, log),
+        vs_truth=compare_truth(est, log, ph),
         early_swing_bias=early_swing_bias(est, ph, log),
         start_ns=int(log.start_ns),
         torque_factor_source=factor_source,
@@ -336,12 +340,17 @@ def compare_logged(
     return out
 
 
-def _filtered(est: Estimate, truth: np.ndarray) -> np.ndarray:
-    """The truth (on the replay's grid) through the observer's ideal filter r' = K(τ − r).
+def _filtered(est: Estimate, truth: np.ndarray, phases: Phases | None,
+              policy: str) -> np.ndarray:
+    """The truth through the observer's ideal filter r' = K(τ − r), with the policy's resets.
 
-    Exact for a piecewise-linear τ; it starts from 0 (obstacle torques are 0 at the start).
+    It restarts from 0 wherever the policy resets and is held at 0 where the policy forces its
+    output to 0: what an observer with exact dynamics and this policy would output (exact for a
+    piecewise-linear τ). With `none` it runs from 0 at the start and after every restart.
     """
-    from mboreplay.observer import _foh_coefficients, _scan
+    from types import SimpleNamespace
+
+    from mboreplay.observer import MOMENTUM, _foh_coefficients, _resets, _scan
 
     k = est.config.gain[:, None]
     dt = np.diff(est.t)[None, :]
@@ -350,33 +359,70 @@ def _filtered(est: Estimate, truth: np.ndarray) -> np.ndarray:
     b1 = dt * phi2
     tau = truth.T
     f = k * ((dt * phi1 - b1) * tau[:, :-1] + b1 * tau[:, 1:])
-    return _scan(x, f, np.zeros(len(k))).T
+    out = np.zeros_like(tau)
+    grid = SimpleNamespace(t=est.t, restarts=est.restarts)  # the two fields _resets reads
+    groups = [(leg, [est.joints.index(n) for n in joints]) for leg, joints in est.legs.items()]
+    rest = sorted(set(range(len(est.joints))) - {j for _, cols in groups for j in cols})
+    if rest:
+        groups.append(("", rest))
+    for leg, cols in groups:
+        lo = td = None
+        if phases is not None and leg in phases.legs:
+            lo, td = phases.legs[leg].lift_off_s, phases.legs[leg].touchdown_s
+        rs = _resets(policy if lo is not None else "none", grid,  # type: ignore[arg-type]
+                     MOMENTUM, lo, td, est.config.window_s)
+        edges = np.append(rs.pos, len(est.t))
+        for a, b in itertools.pairwise(edges):
+            if b > a:
+                out[cols, a:b] = _scan(x[cols, a:b - 1], f[cols, a:b - 1], np.zeros(len(cols)))
+        for a, b in rs.zeroed:
+            out[cols, a:b] = 0.0
+    return out.T
 
 
-def compare_truth(est: Estimate, log: JointLog) -> dict[str, Any] | None:
-    """Per policy and joint, RMS error against `truth_tau_ext` in swing, in stance and overall.
+def _held_truth(est: Estimate, stream: Any, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """A truth stream's torque on the replay's points, in its convention, and the indices.
 
-    The truth (log convention) is converted to the replay's output convention (× signs) and
-    held from its latest sample at or before each replay point. `swing_rms_filtered` compares
-    in swing with the truth passed through the observer's own first-order filter (1/K_O), i.e.
-    the error beyond the filter's designed lag.
+    Each point holds the stream's latest sample at or before it (0 and index −1 before the
+    first).
+    """
+    cols = _columns(stream.columns, est.joints, what)
+    truth = np.asarray(stream.fields["tau"], dtype=float)[:, cols] * est.config.signs
+    idx = latest_at_or_before(stream.t, est.t)
+    return truth[np.maximum(idx, 0)] * (idx >= 0)[:, None], idx
+
+
+def compare_truth(est: Estimate, log: JointLog,
+                  phases: Phases | None = None) -> dict[str, Any] | None:
+    """Per policy and joint, RMS error against the truth in swing, in stance and overall.
+
+    The truth is `truth_tau_ext`, plus `truth_tau_ground` when the log has it (the
+    observer's estimand is every external torque). It (log convention) is converted to the
+    replay's output convention (× signs) and held from its latest sample at or before each
+    replay point. `swing_rms_filtered` compares in swing with the truth passed through the
+    observer's own first-order filter (1/K_O) with the policy's resets (`_filtered`): the
+    error beyond the filter's designed lag and the policy's designed forgetting.
     """
     stream = log.stream("truth_tau_ext")
     if stream is None or len(stream) == 0 or len(est.t) == 0:
         return None
-    cols = _columns(stream.columns, est.joints, "truth_tau_ext")
-    truth = np.asarray(stream.fields["tau"], dtype=float)[:, cols] * est.config.signs
-    idx = latest_at_or_before(stream.t, est.t)
+    held, idx = _held_truth(est, stream, "truth_tau_ext")
+    reference = "ground_truth/obstacle_joint_torques"
+    ground = log.stream("truth_tau_ground")
+    if ground is not None and len(ground):
+        held_ground, idx_ground = _held_truth(est, ground, "truth_tau_ground")
+        held = held + held_ground
+        idx = np.minimum(idx, idx_ground)
+        reference += " + ground_truth/ground_joint_torques"
     keep = (idx >= 0) & est.valid & _warm(est, est.t)
     rows = np.flatnonzero(keep)
-    ref = truth[idx[rows]]
-    held = truth[np.maximum(idx, 0)] * (idx >= 0)[:, None]
-    ref_filtered = _filtered(est, held)[rows]
+    ref = held[rows]
     stance_of: dict[int, np.ndarray] = {}  # joint column → stance at the compared points
     for leg, joints in est.legs.items():
         for name in joints:
             stance_of[est.joints.index(name)] = est.stance[leg][rows]
     out: dict[str, Any] = {
+        "reference": reference,
         "convention": "observer: log × signs",
         "warmup_s": WARMUP_TIME_CONSTANTS / float(np.min(est.config.gain)),
         "samples": len(rows),
@@ -384,7 +430,7 @@ def compare_truth(est: Estimate, log: JointLog) -> dict[str, Any] | None:
     }
     for pol, values in est.tau_ext.items():
         err = values[rows] - ref
-        err_f = values[rows] - ref_filtered
+        err_f = values[rows] - _filtered(est, held, phases, pol)[rows]
         rec = {}
         for j, name in enumerate(est.joints):
             stance = stance_of.get(j)
@@ -398,11 +444,20 @@ def compare_truth(est: Estimate, log: JointLog) -> dict[str, Any] | None:
     return out
 
 
+def _touches(stream: Any, joints: Sequence[str], start_s: float, stop_s: float) -> bool:
+    """Whether a truth torque stream is nonzero on these joints in [start_s, stop_s)."""
+    cols = _columns(stream.columns, joints, "truth torque")
+    a, b = np.searchsorted(stream.t, [start_s - TOL_S, stop_s - TOL_S])
+    return bool(np.any(np.abs(np.asarray(stream.fields["tau"])[a:b][:, cols]) > 1e-9))
+
+
 def early_swing_bias(est: Estimate, phases: Phases | None, log: JointLog) -> dict[str, Any] | None:
     """Per policy, the mean |τ̂| (Nm) 30–130 ms after lift-off, over the leg's joints.
 
     Swings are those the truth says are contact-free (no `truth_contact` in [lift-off,
-    lift-off + 130 ms), or a zero `truth_tau_ext` there); all swings when there is no truth.
+    lift-off + 130 ms), or a zero `truth_tau_ext` there; and, when the log has it, a zero
+    `truth_tau_ground` in the measured window itself, since a foot still leaves the floor in
+    the first milliseconds after planned lift-off); all swings when there is no truth.
     The window stops at the next touchdown.
     """
     legs = est.legs
@@ -411,11 +466,15 @@ def early_swing_bias(est: Estimate, phases: Phases | None, log: JointLog) -> dic
     lo_s, hi_s = BIAS_WINDOW_S
     contact = log.stream("truth_contact")
     truth_tau = log.stream("truth_tau_ext")
+    ground = log.stream("truth_tau_ground")
+    ground = ground if ground is not None and len(ground) else None
     basis = "all swings (the log has no truth)"
     if contact is not None and len(contact):
         basis = "swings that truth_contact says are contact-free"
     elif truth_tau is not None and len(truth_tau):
         basis = "swings where truth_tau_ext is zero"
+    if ground is not None:
+        basis += ", and truth_tau_ground is zero in the window"
     picks: dict[str, list[np.ndarray]] = {leg: [] for leg in legs}
     used = total = 0
     for leg, joints in legs.items():
@@ -431,11 +490,11 @@ def early_swing_bias(est: Estimate, phases: Phases | None, log: JointLog) -> dic
                 held = latest_at_or_before(contact.t, np.array([lo]))[0]
                 if c[a:b].any() or (held >= 0 and c[held]):
                     continue
-            elif basis.startswith("swings where") and truth_tau is not None:
-                cols = _columns(truth_tau.columns, joints, "truth_tau_ext")
-                a, b = np.searchsorted(truth_tau.t, [lo - TOL_S, lo + hi_s - TOL_S])
-                if np.any(np.abs(np.asarray(truth_tau.fields["tau"])[a:b][:, cols]) > 1e-9):
-                    continue
+            elif (basis.startswith("swings where") and truth_tau is not None
+                  and _touches(truth_tau, joints, lo, lo + hi_s)):
+                continue
+            if ground is not None and _touches(ground, joints, lo + lo_s, end):
+                continue
             a, b = np.searchsorted(est.t, [lo + lo_s - TOL_S, end - TOL_S])
             pts = np.arange(a, b)
             pts = pts[est.valid[pts]]

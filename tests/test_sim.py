@@ -45,13 +45,32 @@ def test_obstacle_torques_equal_constraint_forces() -> None:
         d.qfrc_applied[plant.leg_dof] = 30 * (q - d.qpos[plant.leg_qpos]) - d.qvel[plant.leg_dof]
         plant.step()
     mujoco.mj_forward(m, d)
-    tau, contact, force = plant.obstacle_truth()
+    tau, contact, force, floor = plant.contact_truth()
     assert contact.tolist() == [True, False, True, False]
     assert np.abs(tau).max() > 0.05  # the bar really pushes
     np.testing.assert_allclose(tau, d.qfrc_constraint[plant.leg_dof], rtol=0, atol=1e-12)
     # In the observer convention (hip sign −1) an obstacle ahead gives positive hip and knee
     # torques (DOMAIN.md §3), and the bar pushes the shin backwards.
     assert -tau[1] > 0 and tau[2] > 0 and force[0, 0] < 0
+    assert not floor.any()  # on the stand no foot reaches the floor
+
+
+def test_floor_and_obstacle_torques_make_the_whole_contact_torque() -> None:
+    """On the gantry the feet stand on the floor and a bar leans on the front shins: the
+    obstacle and floor shares together are qfrc_constraint (no friction loss, no limits)."""
+    bar = Obstacle("bar", "bungee", 0.15, 0.12)
+    plant = build_plant(draw_truth(3), (bar,), friction=False)
+    m, d = plant.model, plant.data
+    q = np.tile([0.0, 0.76, 1.52], 4)
+    d.qpos[plant.leg_qpos] = q
+    d.qpos[plant.torso_qpos[1]] = 0.30
+    for _ in range(600):
+        d.qfrc_applied[plant.leg_dof] = 60 * (q - d.qpos[plant.leg_qpos]) - d.qvel[plant.leg_dof]
+        plant.step()
+    mujoco.mj_forward(m, d)
+    tau, _, _, floor = plant.contact_truth()
+    assert np.abs(floor).max() > 1.0  # the feet carry the torso
+    np.testing.assert_allclose(tau + floor, d.qfrc_constraint[plant.leg_dof], rtol=0, atol=1e-12)
 
 
 def test_leg_kinematics_match_pinocchio() -> None:

@@ -7,11 +7,11 @@ rosbag2_bagfile_information:
   files:
   - duration:
       nanoseconds: 9998000000
-    message_count: 28011
+    message_count: 33011
     path: mixed.mcap.mcap
     starting_time:
       nanoseconds_since_epoch: 1700000000000000000
-  message_count: 28011
+  message_count: 33011
   relative_file_paths:
   - mixed.mcap.mcap
   ros_distro: rosbags
@@ -83,6 +83,14 @@ rosbag2_bagfile_information:
       type: quad_msgs/msg/GRFArray
       type_description_hash: 
         RIHS01_34c376d2b6ddfc9ee40f76aed35a29ff7a881034871cdc8d476f6129456a647a
+  - message_count: 5000
+    topic_metadata:
+      name: /robot_1/ground_truth/ground_joint_torques
+      offered_qos_profiles: []
+      serialization_format: cdr
+      type: sensor_msgs/msg/JointState
+      type_description_hash: 
+        RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
   - message_count: 1
     topic_metadata:
       name: /robot_1/ground_truth/params

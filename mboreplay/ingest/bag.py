@@ -252,13 +252,12 @@ def build(
             for f in COMMAND_FIELDS
         }
         streams["command"] = asm.stream("command", cmd, names)
-    if "truth_tau_ext" in data and len(data["truth_tau_ext"]):
-        d = data["truth_tau_ext"]
-        sets, codes = d.strings["names"]
-        truth = asm._by_name(
-            d.fields["tau"], sets, codes, names, asm.topic_of["truth_tau_ext"], "effort"
-        )
-        streams["truth_tau_ext"] = asm.stream("truth_tau_ext", {"tau": truth}, names)
+    for key in ("truth_tau_ext", "truth_tau_ground"):
+        if key in data and len(data[key]):
+            d = data[key]
+            sets, codes = d.strings["names"]
+            truth = asm._by_name(d.fields["tau"], sets, codes, names, asm.topic_of[key], "effort")
+            streams[key] = asm.stream(key, {"tau": truth}, names)
     if "truth_contact" in data and len(data["truth_contact"]):
         d = data["truth_contact"]
         c = d.fields["contact"].astype(bool)

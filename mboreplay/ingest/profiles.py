@@ -215,16 +215,17 @@ def plan_quad_sdk(
                 tuple(FieldSpec(f, f"leg_commands.*.motor_commands.*.{f}") for f in COMMAND_FIELDS),
             )
         )
-    truth = _find(topics, ns, TOPICS["truth_tau_ext"], (JOINT_STATE,))
-    if truth is not None:
-        roles.append(
-            _role(
-                store,
-                "truth_tau_ext",
-                truth,
-                (FieldSpec("names", "name.*", "str"), FieldSpec("tau", "effort")),
+    for key in ("truth_tau_ext", "truth_tau_ground"):
+        truth = _find(topics, ns, TOPICS[key], (JOINT_STATE,))
+        if truth is not None:
+            roles.append(
+                _role(
+                    store,
+                    key,
+                    truth,
+                    (FieldSpec("names", "name.*", "str"), FieldSpec("tau", "effort")),
+                )
             )
-        )
     tc = _find(topics, ns, TOPICS["truth_contact"], (GRF_ARRAY,))
     if tc is not None:
         roles.append(

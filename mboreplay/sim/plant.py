@@ -2,7 +2,8 @@
 
 The torso slides in x and z (a gantry holds its rotations level, the paper's assumption); the
 legs carry the weight and propel it through ground contact. Obstacles collide with the legs
-only. The obstacle-only external joint torque is Jᵀ·F summed over obstacle contacts.
+only. The obstacle-only external joint torque is Jᵀ·F summed over obstacle contacts; the floor's
+is summed apart, so that the two together are the whole contact torque an observer sees.
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ class Plant:
     bar_body: list[int]
     leg_of_body: dict[int, int] = field(default_factory=dict)
     broken: list[bool] = field(default_factory=list)
+    floor_geom: int = -1
 
     def __post_init__(self) -> None:
         m = self.model
@@ -88,14 +90,18 @@ class Plant:
             d.qfrc_applied[self._dof] = force
         mujoco.mj_step(m, d)
 
-    def obstacle_truth(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Obstacle-only joint torques (12, Quad-SDK order), contact per leg, force per leg (N).
+    def contact_truth(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The joint torques of the legs' contacts, split by what they touch.
 
-        For each contact between a bar and a leg: the force on the leg in world axes, mapped
-        through the translational Jacobian of the leg body at the contact point.
+        Returns the obstacle-only joint torques (12, Quad-SDK order), obstacle contact per leg,
+        obstacle force per leg (N), and the floor's joint torques (12): together the whole
+        external torque a momentum observer sees. For each contact between a leg and a bar or
+        the floor: the force on the leg in world axes, mapped through the translational
+        Jacobian of the leg body at the contact point.
         """
         m, d = self.model, self.data
         tau = np.zeros(m.nv)
+        tau_floor = np.zeros(m.nv)
         contact = np.zeros(len(LEGS), dtype=bool)
         force = np.zeros((len(LEGS), 3))
         f6 = np.zeros(6)
@@ -104,20 +110,27 @@ class Plant:
         for i in range(d.ncon):
             con = d.contact[i]
             g1, g2 = int(con.geom1), int(con.geom2)
-            if (g1 in bars) == (g2 in bars):
+            on_bar = (g1 in bars) != (g2 in bars)
+            on_floor = self.floor_geom in (g1, g2) and not (g1 in bars or g2 in bars)
+            if not (on_bar or on_floor):
                 continue
             mujoco.mj_contactForce(m, d, i, f6)
             f_world = con.frame.reshape(3, 3).T @ f6[:3]  # force of geom1 on geom2
-            robot_geom, f_robot = (g2, f_world) if g1 in bars else (g1, -f_world)
-            body = int(m.geom_bodyid[robot_geom])
+            robot_is_g2 = g1 in bars if on_bar else g1 == self.floor_geom
+            other = g2 if robot_is_g2 else g1
+            f_robot = f_world if other == g2 else -f_world
+            body = int(m.geom_bodyid[other])
             leg = self.leg_of_body.get(body)
             if leg is None:
                 continue
             mujoco.mj_jac(m, d, jacp, None, con.pos, body)
-            tau += jacp.T @ f_robot
-            contact[leg] = True
-            force[leg] += f_robot
-        return tau[self.leg_dof], contact, force
+            if on_bar:
+                tau += jacp.T @ f_robot
+                contact[leg] = True
+                force[leg] += f_robot
+            else:
+                tau_floor += jacp.T @ f_robot
+        return tau[self.leg_dof], contact, force, tau_floor[self.leg_dof]
 
 
 def build_plant(
@@ -213,4 +226,5 @@ def build_plant(
         bar_body,
         leg_of_body,
         [False] * len(obstacles),
+        mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "floor"),
     )

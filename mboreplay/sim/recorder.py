@@ -37,6 +37,7 @@ class Recorder:
                 ("mode", "std_msgs/msg/UInt8"),
                 ("truth_tau_ext", JOINT_STATE),
                 ("truth_contact", GRF_ARRAY),
+                ("truth_tau_ground", JOINT_STATE),
                 ("truth_params", "std_msgs/msg/String"),
             )
         }
@@ -126,10 +127,20 @@ class Recorder:
         self._put("body_force", BODY_FORCE, stamp, {key: tau})
 
     def truth(
-        self, stamp: int, tau_ext: np.ndarray, contact: np.ndarray, force: np.ndarray
+        self,
+        stamp: int,
+        tau_ext: np.ndarray,
+        contact: np.ndarray,
+        force: np.ndarray,
+        tau_ground: np.ndarray,
     ) -> None:
-        """ground_truth/obstacle_joint_torques and ground_truth/obstacle_contact."""
+        """The truth topics: obstacle torques and contact, and the floor's torques.
+
+        ground_truth/obstacle_joint_torques, ground_truth/obstacle_contact and
+        ground_truth/ground_joint_torques (the floor's share of the external torque).
+        """
         self._put("truth_tau_ext", JOINT_STATE, stamp, {"effort": tau_ext})
+        self._put("truth_tau_ground", JOINT_STATE, stamp, {"effort": tau_ground})
         self._put(
             "truth_contact", GRF_ARRAY, stamp, {"contact_states": contact, "vectors.*.*": force}
         )

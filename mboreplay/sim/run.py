@@ -107,6 +107,7 @@ def simulate(
     substeps = round(1.0 / (CONTROL_HZ * PHYSICS_DT_S))
     n_ticks = round(opts.duration_s * CONTROL_HZ)
     tau_applied = np.zeros(12)
+    tau_mean = np.zeros(12)  # the applied torque averaged over the last tick
     tau_hat = np.zeros(12)
     was_stance = np.ones(4, dtype=bool)
     lift_ns = np.full(4, np.iinfo(np.int64).min // 2, dtype=np.int64)
@@ -140,7 +141,7 @@ def simulate(
             stamp = START_NS + round(t * 1e9)
             q_true = d.qpos[plant.leg_qpos].copy()
             qd_true = d.qvel[plant.leg_dof].copy()
-            q_m, qd_m, effort = sensors.joints(q_true, qd_true, tau_applied)
+            q_m, qd_m, effort = sensors.joints(q_true, qd_true, tau_mean)
             if len(plant.torso_qpos):
                 bx, bz = d.qpos[plant.torso_qpos]
                 bvx, bvz = d.qvel[plant.torso_dof]
@@ -168,14 +169,15 @@ def simulate(
                 d.qfrc_applied[plant.leg_dof] = tau_applied
                 plant.step()
                 tau_sum += tau_applied
-            tau_ext, contact, force = plant.obstacle_truth()
+            tau_mean = tau_sum / substeps
+            tau_ext, contact, force, tau_ground = plant.contact_truth()
             xs[tick], vs[tick] = heading * bx, heading * bvx
-            powers[tick] = electrical_power_w(tau_sum / substeps, qd_true)
+            powers[tick] = electrical_power_w(tau_mean, qd_true)
             touching[tick] = contact.any()
             rec.robot_state(stamp, q_m, qd_m, effort, body_m, planned, heading)
             rec.command(stamp, cmd.kp, cmd.kd, cmd.pos_setpoint, cmd.vel_setpoint, cmd.torque_ff)
             rec.planned_contact(stamp, planned)
-            rec.truth(stamp, tau_ext, contact, force)
+            rec.truth(stamp, tau_ext, contact, force, tau_ground)
             if tick % PLAN_EVERY == 0 and exciter is None:
                 horizon = t + np.arange(PLAN_HORIZON) * PLAN_DT_S
                 states = np.array([gait.stance(float(h)) for h in horizon])

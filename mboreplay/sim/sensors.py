@@ -37,7 +37,12 @@ class Sensors:
     def joints(
         self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Measured position (rad), velocity (rad/s) and effort (Nm)."""
+        """Measured position (rad), velocity (rad/s) and effort (Nm).
+
+        `tau` is the motor torque averaged over the control period just ended: the drive's
+        current reading integrates over its sample period (anti-aliased), so the effort of a
+        torque that the joint PD varies within the 2 ms tick is its mean, not a point sample.
+        """
         n = self.noise
         q_m = np.round(q / self.resolution) * self.resolution
         qd_m = qd + self.rng.normal(0.0, n.velocity_std, qd.shape)

@@ -1,0 +1,172 @@
+"""The replay against the simulation bench's truth, on the shipped sample logs (issue 4).
+
+The bench (mboreplay.sim) records the robot's topics from noisy sensors and, beside them, the
+truth: the obstacle and floor joint torques from MuJoCo's contact forces, and the true
+parameters. The replay shares no observer code with the bench's online estimator.
+"""
+
+from __future__ import annotations
+
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from mboreplay.ingest import ingest
+from mboreplay.quadsdk import JOINT_NAMES
+from mboreplay.replay import _filtered, _held_truth, replay
+from mboreplay.robot import RobotModel
+
+LOGS = Path(__file__).resolve().parents[1] / "logs"
+WALKING = ("free.bag", "bungee.bag", "bungee_default.bag", "wire.bag", "mixed.mcap")
+TRUE_BOUND_NM = 0.3  # the issue's bound; its budget is worked out in test_exact_is_true
+
+
+@cache
+def _replays(name: str) -> tuple:
+    log = ingest(LOGS / name)
+    return log, replay(log, params="truth"), replay(log)
+
+
+def _swing_filtered(res, policy: str) -> np.ndarray:
+    rec = res.vs_truth["policies"][policy]
+    return np.array([rec[j]["swing_rms_filtered"] for j in JOINT_NAMES])
+
+
+@pytest.mark.parametrize("name", (*WALKING, "excitation.bag"))
+def test_quad_sdk_preset_reproduces_the_logged_estimator(name: str) -> None:
+    # The bench's estimator and the replay compute the same recursion from the same logged
+    # numbers in a different order (tick loop vs batch): only round-off may differ.
+    log = ingest(LOGS / name)
+    res = replay(log, preset="quad-sdk")
+    rms = [v["rms"] for v in res.vs_logged["policies"]["swing"].values()]
+    assert max(rms) < 1e-6, rms  # the issue asks for 1e-3 Nm
+    assert res.vs_logged["aligned"] == "same ticks"
+
+
+@pytest.mark.parametrize("controller", ["high-step", "knee-forward", "always-retract"])
+def test_quad_sdk_preset_on_the_other_controllers(controller: str, tmp_path: Path) -> None:
+    pytest.importorskip("mujoco")
+    from mboreplay.sim.run import RunOptions, simulate
+
+    path = tmp_path / f"{controller}.bag"
+    simulate(RunOptions("bungee", controller, duration_s=2.5), path, "bag")
+    res = replay(ingest(path), preset="quad-sdk")
+    rms = [v["rms"] for v in res.vs_logged["policies"]["swing"].values()]
+    assert max(rms) < 1e-6, (controller, rms)
+
+
+def _white_noise_floor_nm(log) -> np.ndarray:
+    """The swing RMS that the injected sensor noise alone leaves in τ̂, per joint.
+
+    r = K(p − p̂) passes K·M(q)·δq̇ straight through (σ_q̇ per joint, white), and the filter
+    passes σ_τ²·K·Δt/2 of the white effort noise (σ_τ = kt·σ_current). M comes from pinocchio
+    with the true parameters at the log's swing samples, independently of the replay.
+    """
+    from identification.params import Params
+    from mboreplay.sim.sensors import KT
+
+    truth = log.meta["truth_params"]
+    sensors = truth["sensors"]
+    robot = Params.from_dict(truth["params"]).apply(RobotModel.load("spirit"))
+    model, data = robot.model, robot.model.createData()
+    vi = np.array([robot.v_index[n] for n in JOINT_NAMES])
+    gain, dt = 25.0, float(np.median(np.diff(log.t)))
+    m2 = np.zeros(12)
+    rows = np.arange(0, len(log.t), 25)
+    for k in rows:
+        qp = np.zeros(model.nq)
+        qp[vi] = log.q[k]
+        mass = pin.crba(model, data, qp)
+        mass = (np.triu(mass) + np.triu(mass, 1).T)[np.ix_(vi, vi)]
+        m2 += (mass**2).sum(axis=1)
+    m2 /= len(rows)
+    sigma_tau = KT * sensors["current_std"]
+    return np.sqrt(gain**2 * m2 * sensors["velocity_std"] ** 2 + sigma_tau**2 * gain * dt / 2)
+
+
+@pytest.mark.parametrize("name", WALKING)
+def test_exact_is_true(name: str) -> None:
+    """`--preset exact` with the true parameters, against the whole contact truth (obstacles
+    and floor) through the observer's own filter with the policy's resets."""
+    log, true, prior = _replays(name)
+    assert true.vs_truth["reference"].endswith("ground_truth/ground_joint_torques")
+    floor = _white_noise_floor_nm(log)
+    # The budget of the 0.3 Nm bound, per joint in swing: the white sensor noise computed above
+    # (0.02–0.03 Nm); the Coulomb term of the noisy velocity, c·(sign(q̇ + δ) − sign(q̇)), which
+    # the filter smooths (c ≤ 0.44 Nm on the knee, flips only near velocity reversals: ≲ 0.1);
+    # and the PD torque's variation inside a 2 ms tick against the first-order hold of the
+    # tick-averaged effort, 0.04–0.14 Nm on the underbrush log (measured by splitting MuJoCo's
+    # constraint forces) and less in plain walking. In quadrature: ≲ 0.2 Nm; 0.3 leaves room.
+    for policy in ("none", "match"):
+        err = _swing_filtered(true, policy)
+        assert np.all(err <= TRUE_BOUND_NM), (name, policy, err)
+        assert np.all(err >= 0.8 * floor), (name, policy, err, floor)  # the noise is there
+        # With the URDF prior (lighter shanks, none of the true friction) the error is larger
+        # on every joint, and the JSON reports it.
+        assert np.all(_swing_filtered(prior, policy) > err), (name, policy)
+
+
+@pytest.mark.parametrize("name", ["free.bag", "bungee_default.bag", "wire.bag"])
+def test_exact_is_true_with_swing_rezeroing_in_plain_walking(name: str) -> None:
+    # `swing` restarts with p̂ = 0 at the window's end (DOMAIN.md §3), so r starts at K·p there:
+    # a designed transient that the policy-aware reference does not hold. In plain swings it
+    # is small; the underbrush controller's carry-over retraction (the hip at 15 rad/s when
+    # the window ends) makes it K·M·q̇ ≈ 25·0.01·15 ≈ 4 Nm, see test_fig6_underbrush below.
+    _, true, _ = _replays(name)
+    err = _swing_filtered(true, "swing")
+    assert np.all(err <= TRUE_BOUND_NM), (name, err)
+
+
+@pytest.mark.parametrize("name", ["free.bag", "bungee_default.bag", "wire.bag", "mixed.mcap"])
+def test_fig6_swing_rezeroing_cuts_the_early_swing_bias(name: str) -> None:
+    _, true, _ = _replays(name)
+    bias = true.early_swing_bias
+    assert bias["basis"].endswith("truth_tau_ground is zero in the window")
+    assert bias["swings"] >= 20
+    b = bias["policies"]
+    assert b["none"] > 0.8  # the stance torque leaking into early swing, Nm
+    assert b["none"] >= 5 * b["swing"], (name, b)
+    assert b["none"] >= 5 * b["match"], (name, b)
+
+
+def test_fig6_underbrush() -> None:
+    # On the underbrush controller's bungee log a third of the contact-free swings start with
+    # the carry-over retraction, whose K·p transient at the window's end keeps `swing` above
+    # the 5× cut (measured 4.6×); `match` (p̂ = p, no transient) still cuts it 8×.
+    _, true, _ = _replays("bungee.bag")
+    b = true.early_swing_bias["policies"]
+    assert b["none"] >= 4 * b["swing"], b
+    assert b["none"] >= 5 * b["match"], b
+
+
+def test_contacts_are_detectable_by_a_threshold_after_rezeroing() -> None:
+    # Fig. 6's claim: with re-zeroing, a fixed threshold on the positive hip/knee estimate
+    # separates the swings that hit an obstacle from the contact-free ones. The bungee log of
+    # the default controller (no reaction) has 20 swings with obstacle contact.
+    log, true, _ = _replays("bungee_default.bag")
+    est, contact = true.estimate, log.stream("truth_contact")
+    held, _ = _held_truth(est, log.stream("truth_tau_ext"), "truth_tau_ext")
+    ideal = _filtered(est, held, true.phases, "none")  # obstacle torque through the filter
+    free_peaks, hit_peaks = [], []
+    for leg, joints in est.legs.items():
+        cols = [est.joints.index(n) for n in joints[1:]]  # hip and knee: pushed positive
+        touched = np.asarray(contact.fields["contact"])[:, contact.columns.index(leg)]
+        for lo, td in true.phases.legs[leg].swings():
+            if np.isnan(td):
+                continue
+            a, b = np.searchsorted(est.t, [lo + 0.030, td])
+            ca, cb = np.searchsorted(contact.t, [lo, td])
+            peak = float(est.tau_ext["swing"][a:b][:, cols].max())
+            truth_peak = float(ideal[a:b][:, cols].max())
+            if not touched[ca:cb].any():
+                free_peaks.append(peak)
+            elif truth_peak > 1.0:  # a contact worth detecting
+                hit_peaks.append(peak)
+                # the estimate's peak is the filtered truth's, within noise and model error
+                assert abs(peak - truth_peak) < 0.4, (leg, lo, peak, truth_peak)
+    assert len(hit_peaks) >= 15 and len(free_peaks) >= 30
+    threshold = 1.0  # Nm: half of the paper's 2 Nm trigger
+    assert max(free_peaks) < threshold < min(hit_peaks), (max(free_peaks), min(hit_peaks))
