@@ -108,6 +108,8 @@ class LegPhases:
         ends = self.lift_off_s if want else self.touchdown_s
         if bool(self.contact[0]) == want:
             starts = np.concatenate([[self.t[0]], starts])
+        if len(ends) == 0:  # one run to the end (a leg that never switches)
+            return np.column_stack([starts, np.full(len(starts), end_s)])
         stop = np.searchsorted(ends, starts, side="right")
         finish = np.where(stop < len(ends), ends[np.minimum(stop, len(ends) - 1)], end_s)
         return np.column_stack([starts, finish])

@@ -48,3 +48,77 @@ def test_bad_config_is_one_line_exit_2(tmp_path: Path) -> None:
 def test_usage_errors_exit_2_and_version() -> None:
     assert _cli("info", "--no-such-flag", "x").returncode == 2
     assert _cli("--version").stdout.startswith("mboreplay ")
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_replay_section_takes_effect_and_flags_override(tmp_path: Path) -> None:
+    log = tmp_path / "a.bag"
+    write_synthetic_log(log, "bag", duration_s=1.0)
+    for name in ("from_config.yaml", "from_flag.yaml"):
+        (tmp_path / name).write_text("joints: {}\n")
+    (tmp_path / "mboreplay.toml").write_text(
+        '[replay]\npreset = "quad-sdk"\nreset = ["none", "swing"]\ngain = 30\nwindow_ms = 40\n'
+        'phases = "plan"\nparams = "from_config.yaml"\n'
+    )
+    shown = json.loads(_cli("config", "show", "--json", cwd=tmp_path).stdout)["replay"]
+    assert shown["preset"] == "quad-sdk" and shown["reset"] == ["none", "swing"]
+    rec = json.loads(_cli("replay", str(log), "--json", cwd=tmp_path).stdout)
+    assert rec["preset"] == "quad-sdk" and rec["policies"] == ["none", "swing"]
+    assert set(rec["observer"]["gain"].values()) == {30.0}
+    assert rec["observer"]["window_ms"] == 40.0 and rec["phase_source"] == "plan"
+    assert rec["params"].endswith("from_config.yaml")
+    proc = _cli("replay", str(log), "--json", "--preset", "exact", "--reset", "match",
+                "--gain", "20", "--window-ms", "10", "--params", "from_flag.yaml", cwd=tmp_path)
+    rec = json.loads(proc.stdout)
+    assert rec["preset"] == "exact" and rec["policies"] == ["match"]
+    assert set(rec["observer"]["gain"].values()) == {20.0}
+    assert rec["observer"]["window_ms"] == 10.0 and rec["params"].endswith("from_flag.yaml")
+    # --phases overrides the file's "plan": this log has no measured contact
+    proc = _cli("replay", str(log), "--json", "--phases", "measured", cwd=tmp_path)
+    assert proc.returncode == 2 and "--phases measured" in proc.stderr
+
+
+def test_identify_section_takes_effect_and_flags_override(tmp_path: Path) -> None:
+    log = str(ROOT / "logs" / "excitation.bag")
+    (tmp_path / "mboreplay.toml").write_text(
+        '[identify]\nmethod = "euclidean"\ngamma = 0.5\nholdout = 0.3\nfriction = "none"\n'
+        "armature = false\n"
+    )
+    shown = json.loads(_cli("config", "show", "--json", cwd=tmp_path).stdout)["identify"]
+    assert shown == {"method": "euclidean", "gamma": 0.5, "holdout": 0.3, "friction": "none",
+                     "armature": False}
+    rec = json.loads(_cli("identify", log, "--json", cwd=tmp_path).stdout)
+    assert rec["method"] == "euclidean" and rec["gamma"] == 0.5 and rec["gamma_rule"] == "given"
+    assert rec["samples"]["test"] > 0  # the holdout
+    assert not any(rec["friction"].values())  # no friction identified
+    fixed = rec["armature"]  # the model's armature, not identified
+    proc = _cli("identify", log, "--json", "--method", "geometric", "--gamma", "0.25",
+                "--holdout", "0", "--friction", "coulomb-viscous", "--armature", cwd=tmp_path)
+    rec = json.loads(proc.stdout)
+    assert rec["method"] == "geometric" and rec["gamma"] == 0.25
+    assert rec["samples"]["test"] == 0
+    assert all(f["c"] > 0 for f in rec["friction"].values())
+    assert rec["armature"] != fixed
+
+
+def test_bad_replay_or_identify_value_is_one_line_exit_2(tmp_path: Path) -> None:
+    log = tmp_path / "a.bag"
+    write_synthetic_log(log, "bag", duration_s=0.1)
+    cases = {
+        '[replay]\ngain = "fast"\n': ("replay", "replay.gain", "'fast'"),
+        '[replay]\nreset = ["swing", "all"]\n': ("replay", "replay.reset", "['swing', 'all']"),
+        "[identify]\nholdout = 1.5\n": ("identify", "identify.holdout", "1.5"),
+        '[identify]\narmature = "no"\n': ("identify", "identify.armature", "'no'"),
+        "[replay]\nwindow_ms = true\n": ("config", "replay.window_ms", "True"),
+    }
+    for i, (text, (command, key, found)) in enumerate(cases.items()):
+        bad = tmp_path / f"bad{i}.toml"
+        bad.write_text(text)
+        args = ("config", "show") if command == "config" else (command, str(log))
+        proc = _cli("--config", str(bad), *args)
+        assert proc.returncode == 2, text
+        err = proc.stderr.strip()
+        assert err.count("\n") == 0 and "Traceback" not in err, err
+        assert str(bad) in err and key in err and f"found {found}" in err, err

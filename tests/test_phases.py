@@ -16,6 +16,7 @@ from mboreplay.log import JointLog, Stream
 from mboreplay.phases import (
     HEIGHT_TOL_M,
     SPEED_TOL_MPS,
+    LegPhases,
     PhaseError,
     _debounce,
     detect_phases,
@@ -191,3 +192,15 @@ def test_debounce_merges_short_runs() -> None:
     assert not _debounce(c, t, 0.04)[100:].any()
     c[:3] = False  # a run at an end of the log is never too short
     assert not _debounce(c, t, 0.04)[:3].any()
+
+
+def test_intervals_of_a_leg_that_never_switches_or_never_lands() -> None:
+    t = np.arange(10) * 0.1
+    always = LegPhases.from_samples("FL", t, np.ones(10, dtype=bool))
+    np.testing.assert_array_equal(always.intervals("stance", 1.0), [[0.0, 1.0]])
+    assert always.intervals("swing", 1.0).shape == (0, 2)
+    up = LegPhases.from_samples("FL", t, np.arange(10) < 4)  # lifts off at 0.4 s for good
+    np.testing.assert_allclose(up.intervals("stance", 1.0), [[0.0, 0.4]])
+    np.testing.assert_allclose(up.intervals("swing", 1.0), [[0.4, 1.0]])
+    never = LegPhases.from_samples("FL", t, np.zeros(10, dtype=bool))
+    np.testing.assert_array_equal(never.intervals("swing", 1.0), [[0.0, 1.0]])

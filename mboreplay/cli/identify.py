@@ -13,7 +13,7 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from mboreplay.cli.common import err_console, print_json, progress_for, read_choices
+from mboreplay.cli.common import STATE, err_console, print_json, progress_for, read_choices
 from mboreplay.errors import ConfigError
 from mboreplay.ingest import ingest
 from mboreplay.log import JointLog
@@ -143,15 +143,23 @@ def identify(
     logs: list[Path] = typer.Argument(..., help="Logs to identify from."),
     model: str = typer.Option(None, "--model", help="Robot model name or URDF path."),
     method: str = typer.Option(
-        "geometric", "--method", help="geometric, lmi, euclidean, ols, or all (compares them)."
+        None,
+        "--method",
+        help="geometric, lmi, euclidean, ols, or all (compares them) (default: geometric).",
     ),
     validate: list[Path] = typer.Option([], "--validate", help="A validation log (repeat)."),
-    holdout: float = typer.Option(0.0, "--holdout", help="Test on the last fraction F of logs."),
+    holdout: float = typer.Option(
+        None, "--holdout", help="Test on the last fraction F of logs (default 0)."
+    ),
     friction: str = typer.Option(
-        "coulomb-viscous", "--friction", help="coulomb-viscous, coulomb-viscous-offset or none."
+        None,
+        "--friction",
+        help="coulomb-viscous (default), coulomb-viscous-offset or none.",
     ),
     armature: bool = typer.Option(
-        True, "--armature/--no-armature", help="Identify the armature (else use the model's)."
+        None,
+        "--armature/--no-armature",
+        help="Identify the armature (default), else use the model's.",
     ),
     tie: bool = typer.Option(
         False, "--tie/--no-tie", help="One friction and armature per joint type across legs."
@@ -181,17 +189,21 @@ def identify(
 ) -> None:
     """Identify inertial, friction and armature parameters (physically consistent)."""
     from identification.options import FilterSpec, IdentifyOptions
+    from mboreplay.config import pick
 
     ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock)
     profile, msg_dir, distro = ch.profile, ch.msg_dirs, ch.distro
     allow_partial, use_cache, model, locks = ch.allow_partial, ch.use_cache, ch.model, ch.locks
+    cfg = STATE.config
+    # --validate takes the place of a configured holdout (with --holdout too, it is an error)
+    held_out = 0.0 if validate and holdout is None else pick(holdout, cfg, "identify", "holdout")
     options = IdentifyOptions(
-        method=method,
-        friction=friction,
-        armature=armature,
+        method=pick(method, cfg, "identify", "method"),
+        friction=pick(friction, cfg, "identify", "friction"),
+        armature=pick(armature, cfg, "identify", "armature"),
         tie=tie,
-        gamma=gamma,
-        holdout=holdout,
+        gamma=pick(gamma, cfg, "identify", "gamma"),
+        holdout=held_out,
         v_min=v_min,
         ellipsoids=ellipsoids,
         solver=solver.upper(),

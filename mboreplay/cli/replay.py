@@ -8,7 +8,7 @@ from typing import Any
 import typer
 from rich.table import Table
 
-from mboreplay.cli.common import err_console, print_json, progress_for, read_choices
+from mboreplay.cli.common import STATE, err_console, print_json, progress_for, read_choices
 from mboreplay.errors import ConfigError
 from mboreplay.ingest import ingest
 
@@ -63,8 +63,9 @@ def replay(
                               "spirit)."),
     params: str = typer.Option(None, "--params", help="Parameter YAML, or 'truth' for the "
                                "true parameters a bench log records."),
-    preset: str = typer.Option("exact", "--preset", help="exact (every sample, exact "
-                               "discretisation) or quad-sdk (the robot's 250 Hz estimator)."),
+    preset: str = typer.Option(None, "--preset", help="exact (every sample, exact "
+                               "discretisation; the default) or quad-sdk (the robot's 250 Hz "
+                               "estimator)."),
     reset: str = typer.Option(None, "--reset", help="Reset policies, comma-separated: none, "
                               "swing, match (default: all three for legged robots)."),
     gain: str = typer.Option(None, "--gain", help="K_O in 1/s: one value, one per leg joint, "
@@ -89,19 +90,25 @@ def replay(
     as_json: bool = typer.Option(False, "--json", help="Print JSON on stdout."),
 ) -> None:
     """Replay the momentum observer on a log, with and without swing re-zeroing."""
+    from mboreplay.config import pick
     from mboreplay.replay import replay as run_replay
     from mboreplay.replay import write_output
 
     ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock)
     profile, msg_dir, distro = ch.profile, ch.msg_dirs, ch.distro
     allow_partial, no_cache, model, locks = ch.allow_partial, not ch.use_cache, ch.model, ch.locks
-    policies = None if reset is None else [p.strip() for p in reset.split(",") if p.strip()]
+    cfg = STATE.config
+    policies = (pick(None, cfg, "replay", "reset") if reset is None
+                else [p.strip() for p in reset.split(",") if p.strip()])
+    gains = pick(parse_values(gain, "--gain"), cfg, "replay", "gain")
     with progress_for(log, "reading") as progress:
         data = ingest(log, profile, allow_partial=allow_partial, msg_dirs=msg_dir,
                       distro=distro, use_cache=not no_cache, progress=progress)
     result = run_replay(
-        data, model, params=params, preset=preset, policies=policies,
-        gain=parse_values(gain, "--gain"), window_ms=window_ms, phases=phases,
+        data, model, params=pick(params, cfg, "replay", "params"),
+        preset=pick(preset, cfg, "replay", "preset"), policies=policies, gain=gains,
+        window_ms=pick(window_ms, cfg, "replay", "window_ms"),
+        phases=pick(phases, cfg, "replay", "phases"),
         signs=parse_values(signs, "--signs"),
         torque_factor=parse_values(torque_factor, "--torque-factor"), lock=locks,
     )
