@@ -122,3 +122,19 @@ def test_bad_replay_or_identify_value_is_one_line_exit_2(tmp_path: Path) -> None
         err = proc.stderr.strip()
         assert err.count("\n") == 0 and "Traceback" not in err, err
         assert str(bad) in err and key in err and f"found {found}" in err, err
+
+
+def test_config_show_prints_a_file_that_reads_back(tmp_path: Path) -> None:
+    import tomllib
+
+    text = ('[model]\nname = "spirit"\nlock = { a = 0.5 }\n[replay]\nreset = ["none", "swing"]\n'
+            'gain = [20.0, 25.0, 30.0]\n[identify]\narmature = false\nholdout = 0.3\n')
+    (tmp_path / "mboreplay.toml").write_text(text)
+    shown = _cli("config", "show", cwd=tmp_path).stderr
+    again = tomllib.loads(shown)  # unset keys are comments, so this parses as TOML
+    want = json.loads(_cli("config", "show", "--json", cwd=tmp_path).stdout)
+    for section, values in again.items():
+        for key, value in values.items():
+            assert want[section][key] == value, (section, key)
+    assert again["identify"]["armature"] is False and again["model"]["lock"] == {"a": 0.5}
+    assert "gamma" not in again["identify"]  # None: shown as a comment
