@@ -18,11 +18,14 @@ revolute and prismatic joints.
 Speed: the pass is traced once per model into a straight-line program of numpy ufunc calls
 (constants folded, exact zeros of the geometry dropped, common subexpressions shared, buffers
 reused through `out=`), then run chunk by chunk. cos and sin come from tan(θ/2), because numpy
-vectorises tan but not cos and sin.
+vectorises tan but not cos and sin. Each of the program's ~600 calls per chunk is made cheap:
+rows, buffers, ufuncs and constants are locals, `out` is positional, and the scratch rows start
+on cache lines (numpy's own large arrays do not, which costs ~15 % in split vector loads).
 """
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -37,6 +40,24 @@ if TYPE_CHECKING:
 
 #: Samples per chunk: large enough to amortise numpy's per-call cost, small enough for the cache.
 CHUNK = 8192
+_ALIGN = 64  # bytes: a cache line, and one AVX-512 register
+_PAD = 8  # float64s between the rows of a scratch block (rows 2^k apart alias in the cache)
+
+
+def _aligned_empty(rows: int, cols: int, *, pad: int = 0) -> np.ndarray:
+    """An uninitialised rows × cols float64 array whose rows start on a cache line.
+
+    numpy's large arrays start 16 bytes past a page, so that every load of an elementwise
+    loop straddles cache lines; measured here, aligned rows make the pass about 15 % faster.
+    With `pad` > 0 the rows are `cols + pad` apart (a view, C-contiguous only when pad = 0).
+    """
+    stride = cols + pad
+    stride += -stride % (_ALIGN // 8)
+    if pad == 0 and cols % (_ALIGN // 8):
+        stride = cols  # contiguous: only the start is aligned
+    raw = np.empty(rows * stride + _ALIGN // 8)
+    start = (-raw.ctypes.data % _ALIGN) // 8
+    return raw[start:start + rows * stride].reshape(rows, stride)[:, :cols]
 
 
 # --------------------------------------------------------------------------- the tracer
@@ -77,8 +98,8 @@ class _Sym:
 
 
 _COMMUTATIVE = {"add", "mul"}
-_UFUNC = {"add": "np.add", "sub": "np.subtract", "mul": "np.multiply", "div": "np.divide",
-          "neg": "np.negative", "tan": "np.tan"}
+_UFUNC = {"add": "add", "sub": "subtract", "mul": "multiply", "div": "divide",
+          "neg": "negative", "tan": "tan"}
 
 
 class _Tape:
@@ -212,38 +233,61 @@ def _compile(tape: _Tape, outputs: list[tuple[str, int, Any]]) -> tuple[Callable
     where: dict[int, str] = {}
     free: list[int] = []
     n_bufs = 0
-    lines = ["def kernel(qt, qdt, p, beta, bufs):"]
+    consts: dict[str, tuple[str, float]] = {}  # by float.hex(), which tells −0.0 from 0.0
+    body: list[str] = []
+
+    def ref(x: int | float) -> str:
+        if isinstance(x, int):
+            return where[x]
+        return consts.setdefault(float(x).hex(), (f"k{len(consts)}", float(x)))[0]
+
     for i in sorted(live):
         op, args = nodes[i]
         if op in ("q", "qd"):
-            where[i] = f"{'qt' if op == 'q' else 'qdt'}[{args[0]}]"
-            lines.extend(f"    np.copyto({t}[{r}], {where[i]})" for t, r in wanted.get(i, []))
+            where[i] = f"{op}{args[0]}"
+            body.extend(f"    copyto({t}{r}, {where[i]})" for t, r in wanted.get(i, []))
             continue
-        refs = [where[a] if isinstance(a, int) else repr(a) for a in args]
+        refs = [ref(a) for a in args]
         for a in set(args):  # an elementwise ufunc may write over an argument it no longer needs
-            if isinstance(a, int) and last_use.get(a) == i and where[a].startswith("bufs["):
-                free.append(int(where[a][5:-1]))
+            if isinstance(a, int) and last_use.get(a) == i and where[a].startswith("b_"):
+                free.append(int(where[a][2:]))
         direct = wanted.get(i, [])
         if direct and i not in last_use:
             target, row = direct[0]
-            dest = f"{target}[{row}]"
+            dest = f"{target}{row}"
             direct = direct[1:]
         else:
             if free:
                 k = free.pop()
             else:
                 k, n_bufs = n_bufs, n_bufs + 1
-            dest = f"bufs[{k}]"
+            dest = f"b_{k}"
         where[i] = dest
-        lines.append(f"    {_UFUNC[op]}({', '.join(refs)}, out={dest})")
-        for target, row in direct:
-            lines.append(f"    np.copyto({target}[{row}], {dest})")
-        if i not in last_use and dest.startswith("bufs["):
-            free.append(int(dest[5:-1]))
+        body.append(f"    {_UFUNC[op]}({', '.join(refs)}, {dest})")  # positional out: faster
+        body.extend(f"    copyto({target}{row}, {dest})" for target, row in direct)
+        if i not in last_use and dest.startswith("b_"):
+            free.append(int(dest[2:]))
     for target, row, value in const_out:
-        lines.append(f"    {target}[{row}].fill({value!r})")
+        body.append(f"    {target}{row}.fill({value!r})")
+    # Prologue: rows, buffers, ufuncs and constants bound to locals once per call, so that each
+    # of the hundreds of calls below pays no indexing or lookup; constants are float64 0-d
+    # arrays, which numpy takes faster than Python floats (same values, same arithmetic).
+    used = {name for line in body for name in re.findall(r"\b(?:qd?|p|beta)\d+\b", line)}
+    lines = ["def kernel(qt, qdt, p, beta, bufs):"]
+    for name in sorted(used):
+        base, row = re.fullmatch(r"([a-z]+)(\d+)", name).groups()  # type: ignore[union-attr]
+        array = {"q": "qt", "qd": "qdt"}.get(base, base)
+        lines.append(f"    {name} = {array}[{row}]")
+    if n_bufs:
+        lines.append(f"    {', '.join(f'b_{k}' for k in range(n_bufs))}, = bufs")
+    if consts:
+        lines.append(f"    {', '.join(name for name, _ in consts.values())}, = _CONSTS")
+    lines.append("    " + "; ".join(f"{name} = np.{name}" for name in _UFUNC.values())
+                 + "; copyto = np.copyto")
+    lines.extend(body)
     lines.append("    return None")
-    namespace: dict[str, Any] = {"np": np}
+    namespace: dict[str, Any] = {"np": np,
+                                 "_CONSTS": tuple(np.array(c) for _, c in consts.values())}
     exec(compile("\n".join(lines), "<mboreplay.dynamics kernel>", "exec"), namespace)
     return namespace["kernel"], n_bufs
 
@@ -338,6 +382,11 @@ class _Joint:
     subtree_mass: float
 
 
+def _close(a: np.ndarray, b: np.ndarray) -> bool:
+    """np.allclose(a, b) for a finite b, at a fraction of its cost."""
+    return bool(np.all(np.abs(np.asarray(a) - b) <= 1e-8 + 1e-5 * np.abs(b)))
+
+
 def _classify(model: pin.Model, jid: int) -> tuple[bool, np.ndarray]:
     """(prismatic?, unit axis in the joint frame), from the joint's motion subspace and law."""
     jm = model.joints[jid]
@@ -360,11 +409,10 @@ def _classify(model: pin.Model, jid: int) -> tuple[bool, np.ndarray]:
         q[jm.idx_q] = theta
     jm.calc(jd, q)
     if prismatic:
-        ok = np.allclose(jd.M.rotation, np.eye(3)) and np.allclose(jd.M.translation,
-                                                                    theta * axis)
+        ok = _close(jd.M.rotation, np.eye(3)) and _close(jd.M.translation, theta * axis)
     else:
-        ok = np.allclose(jd.M.rotation, pin.AngleAxis(theta, axis).matrix()) and np.allclose(
-            jd.M.translation, 0.0)
+        ok = _close(jd.M.rotation, pin.AngleAxis(theta, axis).matrix()) and _close(
+            jd.M.translation, np.zeros(3))
     if not ok:
         raise ModelError(f"joint {name!r} ({jm.shortname()}): unsupported motion law")
     return prismatic, axis
@@ -631,12 +679,13 @@ class BatchDynamics:
     ) -> tuple[np.ndarray, np.ndarray]:
         """The same with time along the last axis: nv × N in, two nv × N arrays out."""
         n = qt.shape[1]
-        pt = np.empty((self.nv, n))
-        bt = np.empty((self.nv, n))
+        pt = _aligned_empty(self.nv, n)
+        bt = _aligned_empty(self.nv, n)
         size = min(chunk, n)
-        bufs = [np.empty(size) for _ in range(self._n_bufs)]
-        qc = np.empty((self.nv, size))
-        qdc = np.empty((self.nv, size))
+        scratch = _aligned_empty(self._n_bufs + 2 * self.nv, size, pad=_PAD)
+        bufs = list(scratch[:self._n_bufs])
+        qc = scratch[self._n_bufs:self._n_bufs + self.nv]
+        qdc = scratch[self._n_bufs + self.nv:]
         for s in range(0, n, chunk):
             e = min(n, s + chunk)
             m = e - s

@@ -24,9 +24,10 @@ How it is vectorised: the recursion is linear, so for each chunk of data one res
 y is computed once for all policies (a blocked closed form of first-order recursions: one for
 the exact ODE, two modal ones for the fixed-step Euler scheme), and each reset adds the
 homogeneous response that moves y's state onto the reset value, x = y + Φ(n − n_j)·(s_j −
-s_y(n_j)) from the latest reset n_j. Nothing is integrated across a gap (JointLog.meta["gaps"],
-or a step longer than 2.5 × the median): every policy restarts after it, and the restarts are
-reported.
+s_y(n_j)) from the latest reset n_j (for the exact preset, all joints' resets of a chunk at
+once, from a plan of them made before the first chunk). Nothing is integrated across a gap
+(JointLog.meta["gaps"], or a step longer than 2.5 × the median): every policy restarts after
+it, and the restarts are reported.
 
 This module shares no code with the simulation bench's online estimator on purpose: their
 agreement on bench logs is a test of both.
@@ -62,8 +63,21 @@ QUAD_SDK_FRICTION_F = (-0.1977, -0.2242, -0.4360)  # Nm, times sign(q̇), observ
 QUAD_SDK_FRICTION_V = (0.0354, 0.0451, -0.0265)  # Nm·s/rad, times q̇, observer convention
 
 _CHUNK = 8192  # grid points per chunk
+_ROWS = 4  # joint rows per pass of the exact closed form (a 4 × 8192 block stays in cache)
 _MAX_EXPONENT = 600.0  # largest K·Δt sum inside one block of the exact closed form (e^600 < 1e308)
 _TINY_PHI = 1e-300  # the Euler homogeneous response is cut where it falls below this
+
+
+def _aligned_empty(rows: int, cols: int, shift: int = 0) -> np.ndarray:
+    """An uninitialised C-contiguous rows × cols float64 array, element `shift` on a cache line.
+
+    numpy's large arrays start 16 bytes past a page, so that the vector loads of every pass
+    straddle cache lines (as mboreplay.dynamics._aligned_empty, not imported here so that
+    the observer does not load pinocchio until it runs).
+    """
+    raw = np.empty(rows * cols + 8)
+    start = ((-raw.ctypes.data % 64) // 8 - shift) % 8
+    return raw[start:start + rows * cols].reshape(rows, cols)
 
 
 class ObserverError(MboreplayError):
@@ -236,13 +250,38 @@ class Estimate:
 
 
 # ------------------------------------------------------------------------------- the grid
+def _median(x: np.ndarray) -> float:
+    """float(np.median(x)) of a 1-D array, without partitioning all of a long one.
+
+    The middle order statistics are bracketed by quantiles of a strided sample, and only the
+    values inside the bracket are partitioned; np.median itself when the bracket misses them
+    (or x holds NaN). The same value either way: the same elements, averaged the same way.
+    """
+    n = len(x)
+    if n < 1 << 16:
+        return float(np.median(x))
+    sample = np.sort(x[:: n >> 12])
+    k = len(sample)
+    low, high = sample[k // 2 - k // 64], sample[k // 2 + k // 64]
+    under, over = x < low, x > high
+    below = int(np.count_nonzero(under))
+    under |= over
+    np.logical_not(under, out=under)
+    inside = x[under]  # NaN, neither below nor above, lands here
+    ranks = [(n - 1) // 2 - below, n // 2 - below]
+    if ranks[0] < 0 or ranks[1] >= len(inside) or np.isnan(inside).any():
+        return float(np.median(x))
+    middle = np.partition(inside, ranks)[ranks]
+    return float(np.mean(middle)) if n % 2 == 0 else float(middle[0])
+
+
 def find_gaps(log: JointLog) -> tuple[np.ndarray, list[tuple[float, float]]]:
     """Joint-sample indices that start a new gap-free segment (0 first), and the gap spans."""
     t = log.t
     starts = {0}
     if len(t) > 2:
         dt = np.diff(t)
-        median = float(np.median(dt))
+        median = _median(dt)
         if median > 0:
             starts.update((np.flatnonzero(dt > GAP_FACTOR * median) + 1).tolist())
     for gap in log.meta.get("gaps", []) or []:
@@ -281,7 +320,7 @@ def _grid(log: JointLog, rate_hz: float | None, ticks: np.ndarray | None,
     keep = sample >= 0
     t, sample = t[keep], sample[keep]
     dt = np.diff(log.t)
-    limit = GAP_FACTOR * float(np.median(dt)) if len(dt) else np.inf
+    limit = GAP_FACTOR * _median(dt) if len(dt) else np.inf
     valid = (t - log.t[sample]) <= limit + TOL_S
     # restart at the first valid tick, at every valid tick after an invalid one, and wherever
     # consecutive valid ticks read samples from different gap-free segments
@@ -327,7 +366,8 @@ def _resets(policy: str, grid: _Grid, init_kind: int, lift_offs: np.ndarray | No
                 end = np.minimum(end, td)
             g1 = first_at_or_after(grid.t, end)
             g1 = np.maximum(g1, g0)
-            zeroed = [(int(a), int(b)) for a, b in zip(g0, g1, strict=True) if b > a]
+            ok = g1 > g0
+            zeroed = list(zip(g0[ok].tolist(), g1[ok].tolist(), strict=True))
             after = g1[g1 < m]
             pos.append(after)
             kind.append(np.full(len(after), ZERO))
@@ -429,6 +469,76 @@ def _latest(positions: np.ndarray, m: int) -> np.ndarray:
     return np.repeat(np.arange(len(positions)), np.diff(np.append(positions, m)))
 
 
+@dataclass
+class _Plan:
+    """One policy's reset points for every chunk, flattened over the joint rows (exact preset).
+
+    Entries are sorted by chunk, then row, then position; each chunk starts every row with an
+    entry at its first point (a reset there, or the state carried in: kind −1). Per entry: its
+    flat index row·n + column into the chunk's J × n arrays, its column, kind and the number of
+    points it holds (up to the row's next entry), so that one `np.repeat` builds a J × n hold.
+    """
+
+    bounds: list[int]  # chunk c's entries are [bounds[c], bounds[c + 1])
+    flat: np.ndarray
+    col: np.ndarray
+    row: np.ndarray
+    momentum: np.ndarray  # kind == MOMENTUM
+    lead: np.ndarray  # kind == −1
+    count: np.ndarray
+    group_first: np.ndarray  # chunks × groups: offset of each group's first entry
+    group_len: np.ndarray  # chunks × groups: entries of each group
+    row_last: np.ndarray  # chunks × rows: offset of each row's last entry
+
+
+def _plan(resets: list[_Resets], groups: list[_Group], edges: np.ndarray,
+          nj: int) -> _Plan | None:
+    """The flattened plan of one policy, or None when its layout does not allow one.
+
+    It needs the groups to be contiguous runs of rows in increasing order covering every row,
+    and a reset at point 0 of every group (always so: the grid restarts there).
+    """
+    row0 = 0
+    for grp in groups:
+        if not isinstance(grp.sel, slice) or grp.sel.start != row0:
+            return None
+        row0 = grp.sel.stop
+    if row0 != nj:
+        return None
+    m = int(edges[-1])
+    starts = edges[:-1]
+    lens = np.diff(edges)
+    parts: list[tuple[np.ndarray, ...]] = []
+    for grp, rs in zip(groups, resets, strict=True):
+        if len(rs.pos) == 0 or rs.pos[0] != 0:
+            return None
+        lead = starts[1:][~np.isin(starts[1:], rs.pos)]
+        pos = np.concatenate([rs.pos, lead])
+        kind = np.concatenate([rs.kind, np.full(len(lead), -1, dtype=rs.kind.dtype)])
+        order = np.argsort(pos, kind="stable")
+        pos, kind = pos[order], kind[order]
+        count = np.diff(pos, append=m)
+        chunk = np.searchsorted(edges, pos, side="right") - 1
+        for r in range(grp.sel.start, grp.sel.stop):
+            parts.append((np.full(len(pos), r), pos, kind, count, chunk))
+    row, pos, kind, count, chunk = (np.concatenate(x) for x in zip(*parts, strict=True))
+    order = np.argsort(chunk, kind="stable")  # (chunk, row, position) order
+    row, pos, kind, count, chunk = row[order], pos[order], kind[order], count[order], chunk[order]
+    col = pos - starts[chunk]
+    flat = row * lens[chunk] + col
+    nc = len(starts)
+    bounds = np.searchsorted(chunk, np.arange(nc + 1))
+    # offsets, inside each chunk's entries, of every row's first entry (every row has one)
+    key = chunk * nj + row  # sorted
+    first = np.searchsorted(key, np.arange(nc * nj + 1))
+    row_first = first[:-1].reshape(nc, nj) - bounds[:-1, None]
+    row_last = first[1:].reshape(nc, nj) - bounds[:-1, None] - 1
+    group_first = row_first[:, [grp.sel.start for grp in groups]]
+    group_len = np.diff(group_first, axis=1, append=np.diff(bounds)[:, None])
+    return _Plan(bounds.tolist(), flat, col, row, kind == MOMENTUM, kind == -1, count,
+                 group_first, group_len, row_last)
+
+
 # ------------------------------------------------------------------------------- the driver
 @dataclass
 class _Group:
@@ -487,6 +597,8 @@ class _Run:
                     lo, td = phases.legs[grp.leg].lift_off_s, phases.legs[grp.leg].touchdown_s
                 self.resets[pol].append(_resets(pol, self.grid, init, lo, td, config.window_s))
         self.phases = phases
+        self._cuts: dict[str, list[list[int]]] = {}  # set by run()
+        self._plans: dict[str, _Plan | None] = {}
 
     def inputs(self, a: int, b: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """p, u = τ + τ_f − β (observer convention, J × n) and t for grid points [a, b)."""
@@ -511,36 +623,48 @@ class _Run:
         """τ̂_ext per policy, J × M."""
         m = len(self.grid.t)
         nj = len(self.cfg.joints)
-        out = {pol: np.empty((nj, m)) for pol in self.cfg.policies}
+        out = {pol: _aligned_empty(nj, m) for pol in self.cfg.policies}
         state: dict[str, Any] = {}
-        for a in range(0, m, _CHUNK):
+        # each (policy, group)'s reset slice for every chunk, found once rather than per chunk
+        edges = np.append(np.arange(0, m, _CHUNK), m)
+        self._cuts = {pol: [np.searchsorted(rs.pos, edges).tolist() for rs in self.resets[pol]]
+                      for pol in self.cfg.policies}
+        if not self.euler:
+            self._plans = {pol: _plan(self.resets[pol], self.groups, edges, nj)
+                           for pol in self.cfg.policies}
+        for ci, a in enumerate(range(0, m, _CHUNK)):
             b = min(m, a + _CHUNK)
             p, u, t = self.inputs(a, b)
             if self.euler:
                 self._euler_chunk(a, p, u, out, state)
             else:
-                self._exact_chunk(a, p, u, t, out, state)
+                self._exact_chunk(ci, a, p, u, t, out, state)
         for pol in self.cfg.policies:
             res = out[pol]
             for grp, rs in zip(self.groups, self.resets[pol], strict=True):
-                if rs.zeroed:
-                    edges = np.zeros(m + 1, dtype=np.int64)
-                    np.add.at(edges, [s for s, _ in rs.zeroed], 1)
-                    np.add.at(edges, [e for _, e in rs.zeroed], -1)
-                    mask = np.flatnonzero(np.cumsum(edges[:-1]) > 0)
-                    res[np.ix_(grp.rows, mask)] = 0.0
-            res[:, ~self.grid.valid] = np.nan
+                if rs.zeroed:  # every index of the windows (overlaps repeat: harmless)
+                    starts, ends = np.array(rs.zeroed, dtype=np.int64).T
+                    length = ends - starts
+                    into = np.repeat(starts - np.cumsum(length) + length, length)
+                    into += np.arange(len(into))
+                    res[np.ix_(grp.rows, into)] = 0.0
+            if not self.grid.valid.all():
+                res[:, ~self.grid.valid] = np.nan
         return out
 
     def _chunk_resets(self, pol: str, gi: int, a: int, n: int, offset: int) -> tuple[
             np.ndarray, np.ndarray]:
         """Reset positions (chunk-relative, shifted by `offset`) and kinds inside [a, a + n)."""
         rs = self.resets[pol][gi]
-        lo, hi = np.searchsorted(rs.pos, [a, a + n])
+        if pol in self._cuts and a % _CHUNK == 0 and n == min(_CHUNK, len(self.grid.t) - a):
+            cut = self._cuts[pol][gi]
+            lo, hi = cut[a // _CHUNK], cut[a // _CHUNK + 1]
+        else:
+            lo, hi = np.searchsorted(rs.pos, [a, a + n])
         return rs.pos[lo:hi] - a + offset, rs.kind[lo:hi]
 
     # -- exact: x_{n+1} = e^{−KΔ}x_n + (b0 − b1)·w_n + b1·w_{n+1}, w = u + K·p, x = p̂ ----------
-    def _exact_chunk(self, a: int, p: np.ndarray, u: np.ndarray, t: np.ndarray,
+    def _exact_chunk(self, ci: int, a: int, p: np.ndarray, u: np.ndarray, t: np.ndarray,
                      out: dict[str, np.ndarray], state: dict[str, Any]) -> None:
         """One chunk of the exact preset, all policies; results go straight into `out`.
 
@@ -551,9 +675,7 @@ class _Run:
         """
         gain = self.cfg.gain
         k = gain[:, None]
-        kp = k * p
-        w = u
-        w += kp
+        w = u  # w = u + K·p, formed below (with the closed form, a few rows at a time)
         n = len(t)
         uniform = bool(np.all(gain == gain[0]))
         kk = gain[:1, None] if uniform else k
@@ -567,7 +689,7 @@ class _Run:
             d = 0.0 if i < len(rs) and rs[i] == a else float(t[0] - state["t"])
             xd = kk[:, 0] * d
             c1, c2 = _foh_coefficients(np.atleast_1d(xd))
-            f0 = d * (c1 - c2) * state["w"] + d * c2 * w[:, 0]
+            f0 = d * (c1 - c2) * state["w"] + d * c2 * (u[:, 0] + gain * p[:, 0])
             starts = {pol: np.exp(-xd) * state[pol] + f0 for pol in pols}
         dt = np.diff(t)
         rs = self.grid.restarts
@@ -582,21 +704,33 @@ class _Run:
         if float(np.max(x, initial=0.0)) * (n - 1) < _MAX_EXPONENT:  # one block: fused
             g = np.ones((x.shape[0], n))
             np.exp(np.cumsum(x, axis=1), out=g[:, 1:])
-            big_s = np.empty((len(gain), n))
+            big_s = _aligned_empty(len(gain), n, shift=1)  # the passes work on [:, 1:]
             big_s[:, 0] = x0
-            body = big_s[:, 1:]
-            np.multiply(g[:, 1:] * b01, w[:, :-1], out=body)
-            body += (g[:, 1:] * b1) * w[:, 1:]
-            body[:, 0] += x0
-            np.cumsum(body, axis=1, out=body)
+            gb01 = np.multiply(g[:, 1:], b01, out=_aligned_empty(g.shape[0], n - 1))
+            gb1 = np.multiply(g[:, 1:], b1, out=_aligned_empty(g.shape[0], n - 1))
             inv_g = 1.0 / g
-            np.multiply(big_s, kk * inv_g, out=r_y)  # one row when the gain is uniform
-            np.subtract(kp, r_y, out=r_y)
+            kig = kk * inv_g  # one row when the gain is uniform
+            kp_rows = _aligned_empty(min(_ROWS, len(gain)), n)
+            f_rows = _aligned_empty(min(_ROWS, len(gain)), n)[:, :-1]  # rows 64 bytes apart
+            for r0 in range(0, len(gain), _ROWS):  # a few rows at a time: they stay in cache
+                rs_ = slice(r0, r0 + _ROWS)
+                gr = slice(None) if uniform else rs_
+                kp = np.multiply(k[rs_], p[rs_], out=kp_rows[:len(gain) - r0])
+                w[rs_] += kp
+                body = big_s[rs_, 1:]
+                np.multiply(gb01[gr], w[rs_, :-1], out=body)
+                body += np.multiply(gb1[gr], w[rs_, 1:], out=f_rows[:len(gain) - r0])
+                body[:, 0] += x0[rs_]
+                np.cumsum(body, axis=1, out=body)
+                np.multiply(big_s[rs_], kig[gr], out=r_y[rs_])
+                np.subtract(kp, r_y[rs_], out=r_y[rs_])
 
-            def y_at(rows: slice | np.ndarray, cols: np.ndarray | int) -> np.ndarray:
+            def y_at(rows: slice | np.ndarray, cols: np.ndarray) -> np.ndarray:
                 ig = inv_g if uniform else inv_g[rows]
                 return big_s[rows][:, cols] * ig[:, cols]
         else:
+            kp = k * p
+            w += kp
             f = b01 * w[:, :-1]
             f += b1 * w[:, 1:]
             y = _scan(x, f, x0)
@@ -604,49 +738,66 @@ class _Run:
             np.multiply(k, y, out=r_y)
             np.subtract(kp, r_y, out=r_y)
 
-            def y_at(rows: slice | np.ndarray, cols: np.ndarray | int) -> np.ndarray:
+            def y_at(rows: slice | np.ndarray, cols: np.ndarray) -> np.ndarray:
                 return y[rows][:, cols]
         span = float(np.max(gain)) * float(t[-1] - t[0])
         anchor = None
         if g is None and span < _MAX_EXPONENT:
             anchor = np.exp(-kk * (t - t[0])[None, :])
         y_last = y_at(slice(None), np.array([n - 1]))[:, 0]
+        if g is not None and all(self._plans.get(pol) is not None for pol in pols):
+            for pol in (*pols[1:], ref):  # ref last: its corrections overwrite r_y in place
+                state[pol] = self._flat_corrections(
+                    self._plans[pol], ci, pol == ref, out[pol][:, a:a + n], r_y, p, big_s, g,
+                    inv_g, starts.get(pol), y_last, t)
+            state["t"], state["w"] = t[-1], w[:, -1].copy()
+            return
+        cuts = self._cuts
         for pol in (*pols[1:], ref):  # ref last: its corrections overwrite r_y in place
             res = out[pol][:, a:a + n]
             done = np.zeros(len(gain), dtype=bool)
             x_last = y_last.copy()
             for gi, grp in enumerate(self.groups):
                 sel = grp.sel
-                pos, kinds = self._chunk_resets(pol, gi, a, n, 0)
-                if starts and (len(pos) == 0 or pos[0] != 0):
-                    pos = np.concatenate([[0], pos])
-                    kinds = np.concatenate([[-1], kinds])
-                vals = np.where(kinds[None, :] == MOMENTUM, p[sel][:, pos], 0.0)
-                if kinds[0] == -1:
+                lo, hi = cuts[pol][gi][ci], cuts[pol][gi][ci + 1]
+                rs = self.resets[pol][gi]
+                pos, kinds = rs.pos[lo:hi] - a, rs.kind[lo:hi]
+                lead = bool(starts) and (hi == lo or pos[0] != 0)
+                if lead and hi == lo and pol == ref:
+                    continue  # carried in from the reference state itself: no deviation
+                if lead:
+                    pos = np.concatenate(([0], pos))
+                    kinds = np.concatenate(([-1], kinds))
+                p_sel = p[sel]
+                vals = np.where(kinds == MOMENTUM, p_sel[:, pos], 0.0)
+                if lead:
                     vals[:, 0] = starts[pol][sel]
                 dev = vals - y_at(sel, pos)
-                if not np.any(dev):
+                if not dev.any():
                     continue
-                which = _latest(pos, n)
+                ends = np.empty(len(pos) + 1, dtype=pos.dtype)
+                ends[:-1] = pos
+                ends[-1] = n
+                counts = ends[1:] - pos  # points held by each reset, up to the next
                 ka = kk if uniform else kk[sel]
                 if g is not None:  # the decay g_r/g_n, with K folded into the reset terms
                     g_rows = g if uniform else g[sel]
-                    corr = np.take(dev * (ka * g_rows[:, pos]), which, axis=1)
+                    corr = np.repeat(dev * (ka * g_rows[:, pos]), counts, axis=1)
                     corr *= inv_g if uniform else inv_g[sel]
                 elif anchor is not None:
                     a_rows = anchor if uniform else anchor[sel]
-                    corr = np.take(dev * (ka / a_rows[:, pos]), which, axis=1)
+                    corr = np.repeat(dev * (ka / a_rows[:, pos]), counts, axis=1)
                     corr *= a_rows
                 else:
-                    corr = np.take(dev * ka, which, axis=1)
-                    corr *= np.exp(-ka * (t - np.take(t[pos], which))[None, :])
-                block = res[sel] if isinstance(sel, slice) else np.empty_like(corr)
+                    corr = np.repeat(dev * ka, counts, axis=1)
+                    corr *= np.exp(-ka * (t - np.repeat(t[pos], counts))[None, :])
+                block = res[sel] if isinstance(sel, slice) else corr
                 np.subtract(r_y[sel], corr, out=block)
-                block[:, pos] = k[sel] * (p[sel][:, pos] - vals)  # exact at the resets
+                block[:, pos] = k[sel] * (p_sel[:, pos] - vals)  # exact at the resets
                 if not isinstance(sel, slice):
                     res[sel] = block
-                last_pos = pos[which[-1]]
-                x_last[sel] = y_last[sel] + dev[:, which[-1]] * np.exp(
+                last_pos = pos[-1]
+                x_last[sel] = y_last[sel] + dev[:, -1] * np.exp(
                     -ka[:, 0] * (t[-1] - t[last_pos]))
                 done[grp.rows] = True
             if pol != ref:
@@ -655,6 +806,50 @@ class _Run:
                         res[grp.sel] = r_y[grp.sel]
             state[pol] = x_last
         state["t"], state["w"] = t[-1], w[:, -1].copy()
+
+    def _flat_corrections(self, plan: _Plan, ci: int, is_ref: bool, res: np.ndarray,
+                          r_y: np.ndarray, p: np.ndarray, big_s: np.ndarray, g: np.ndarray,
+                          inv_g: np.ndarray, start: np.ndarray | None, y_last: np.ndarray,
+                          t: np.ndarray) -> np.ndarray:
+        """One policy's output for a fused chunk, all groups at once; returns its end state.
+
+        The same arithmetic as the group-by-group loop (`_exact_chunk`), on the plan's entries:
+        the deviation v_r − y_r at every reset, its decayed effect held by one `np.repeat`, and
+        the exact value written at the resets of every group with a nonzero deviation.
+        """
+        gain = self.cfg.gain
+        nj, n = r_y.shape
+        uniform = g.shape[0] == 1
+        lo, hi = plan.bounds[ci], plan.bounds[ci + 1]
+        flat, cols, rows = plan.flat[lo:hi], plan.col[lo:hi], plan.row[lo:hi]
+        p_at = p.ravel().take(flat)
+        vals = np.where(plan.momentum[lo:hi], p_at, 0.0)
+        if start is not None:
+            lead = np.flatnonzero(plan.lead[lo:hi])
+            vals[lead] = start[rows[lead]]
+        ig_at = inv_g[0].take(cols) if uniform else inv_g.ravel().take(flat)
+        dev = vals - big_s.ravel().take(flat) * ig_at
+        active = np.logical_or.reduceat(dev != 0, plan.group_first[ci])
+        if not active.any():
+            if not is_ref:
+                np.copyto(res, r_y)
+            return y_last.copy()
+        ka = gain[:1] if uniform else gain.take(rows)
+        g_at = g[0].take(cols) if uniform else g.ravel().take(flat)
+        hold = np.repeat(dev * (ka * g_at), plan.count[lo:hi]).reshape(nj, n)
+        hold *= inv_g
+        np.subtract(r_y, hold, out=res)  # res is r_y itself for the reference policy
+        exact = gain.take(rows) * (p_at - vals)  # exact at the resets
+        if active.all():
+            res[rows, cols] = exact
+        else:
+            on = np.repeat(active, plan.group_len[ci])
+            res[rows[on], cols[on]] = exact[on]
+        last = plan.row_last[ci]
+        ka_rows = gain[:1] if uniform else gain
+        moved = y_last + dev[last] * np.exp(-ka_rows * (t[-1] - t[cols[last]]))
+        row_on = np.repeat(active, [grp.sel.stop - grp.sel.start for grp in self.groups])
+        return np.where(row_on, moved, y_last)
 
     # -- quad-sdk: p̂_{k+1} = p̂_k + h(u_k + ρ_k), ρ_{k+1} = r_k = K(p_k − p̂_k) ------------------
     def _phi_table(self, gain: float, n: int) -> tuple[np.ndarray, np.ndarray]:
