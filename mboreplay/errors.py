@@ -39,3 +39,15 @@ class ModelMismatchError(ModelError):
 
 class ConfigError(MboreplayError):
     """A configuration file or option is invalid."""
+
+
+class PhaseError(MboreplayError):
+    """Phases cannot be had from this log with the requested source."""
+
+
+class ObserverError(MboreplayError):
+    """The observer cannot run with these options on this log."""
+
+
+class ReplayError(MboreplayError):
+    """The replay's inputs or outputs are unusable (missing truth, unwritable output, ...)."""

@@ -41,7 +41,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from mboreplay.errors import ConfigError, MboreplayError
+from mboreplay.errors import ConfigError, ObserverError
 from mboreplay.phases import TOL_S, first_at_or_after, latest_at_or_before
 
 if TYPE_CHECKING:
@@ -78,10 +78,6 @@ def _aligned_empty(rows: int, cols: int, shift: int = 0) -> np.ndarray:
     raw = np.empty(rows * cols + 8)
     start = ((-raw.ctypes.data % 64) // 8 - shift) % 8
     return raw[start:start + rows * cols].reshape(rows, cols)
-
-
-class ObserverError(MboreplayError):
-    """The observer cannot run with these options on this log."""
 
 
 # ------------------------------------------------------------------------------ configuration

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
-from mboreplay.errors import MboreplayError
+from mboreplay.errors import PhaseError
 
 if TYPE_CHECKING:
     from mboreplay.log import JointLog
@@ -36,10 +36,6 @@ TOL_S = 0.25e-9  # s; stamps are whole ns, so this separates "at" from "just bef
 HEIGHT_TOL_M = 0.02  # foot within this of its ground level (5th percentile of its height)
 SPEED_TOL_MPS = 0.15  # and moving up or down slower than this
 MIN_PHASE_S = 0.04  # shorter stance or swing runs are merged into their neighbours
-
-
-class PhaseError(MboreplayError):
-    """Phases cannot be had from this log with the requested source."""
 
 
 def first_at_or_after(grid: np.ndarray, times: np.ndarray) -> np.ndarray:

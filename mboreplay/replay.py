@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from mboreplay.atomic import write_atomically
-from mboreplay.errors import ConfigError, MboreplayError, ModelMismatchError
+from mboreplay.errors import ConfigError, ModelMismatchError, ReplayError
 from mboreplay.observer import (
     QUAD_SDK_SIGNS,
     Estimate,
@@ -68,10 +68,6 @@ TABLE_SUFFIXES = (".parquet", ".csv", ".npz")
 OUTPUT_SUFFIXES = (*TABLE_SUFFIXES, ".mcap")
 TOPIC_PREFIX = "/mboreplay/tau_ext/"
 PHASES_TOPIC = "/mboreplay/phases"
-
-
-class ReplayError(MboreplayError):
-    """The replay's inputs or outputs are unusable (missing truth, unwritable output, ...)."""
 
 
 @dataclass
