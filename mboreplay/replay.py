@@ -455,7 +455,14 @@ def early_swing_bias(est: Estimate, phases: Phases | None, log: JointLog) -> dic
     `truth_tau_ground` in the measured window itself, since a foot still leaves the floor in
     the first milliseconds after planned lift-off); all swings when there is no truth.
     The window stops at the next touchdown.
+
+    When the log records joint commands, `by_start` splits the swings by whether the leg was
+    commanded to retract in the re-zeroing window (mboreplay.decisions): a leg that starts
+    its swing retracting (the underbrush controller's carry-over after a stuck touchdown) is
+    fast when the window ends, so `swing`'s restart at r = K·p leaves a large transient there.
     """
+    from mboreplay.decisions import retracting
+
     legs = est.legs
     if phases is None or not legs or len(est.t) == 0:
         return None
@@ -472,6 +479,9 @@ def early_swing_bias(est: Estimate, phases: Phases | None, log: JointLog) -> dic
     if ground is not None:
         basis += ", and truth_tau_ground is zero in the window"
     picks: dict[str, list[np.ndarray]] = {leg: [] for leg in legs}
+    starts: dict[str, list[bool]] = {leg: [] for leg in legs}  # retracting at swing start
+    commands = log.stream("command")
+    retract = retracting(log, legs)
     used = total = 0
     for leg, joints in legs.items():
         swings = phases.legs[leg].swings()
@@ -498,6 +508,9 @@ def early_swing_bias(est: Estimate, phases: Phases | None, log: JointLog) -> dic
                 continue
             used += 1
             picks[leg].append(pts)
+            if retract is not None and leg in retract:
+                a, b = np.searchsorted(commands.t, [lo - TOL_S, lo + est.config.window_s - TOL_S])
+                starts[leg].append(bool(retract[leg][a:b].any()))
     out: dict[str, Any] = {
         "window_ms": [lo_s * 1e3, hi_s * 1e3],
         "basis": basis,
@@ -507,20 +520,36 @@ def early_swing_bias(est: Estimate, phases: Phases | None, log: JointLog) -> dic
         "per_joint": {},
     }
     for pol, values in est.tau_ext.items():
-        sums: dict[str, float] = {}
-        counts: dict[str, int] = {}
-        for leg, joints in legs.items():
-            if not picks[leg]:
-                continue
-            pts = np.concatenate(picks[leg])
-            for name in joints:
-                j = est.joints.index(name)
-                sums[name] = float(np.sum(np.abs(values[pts, j])))
-                counts[name] = len(pts)
-        n = sum(counts.values())
-        out["policies"][pol] = round(sum(sums.values()) / n, 9) if n else None
-        out["per_joint"][pol] = {k: round(sums[k] / counts[k], 9) for k in sums}
+        out["policies"][pol], out["per_joint"][pol] = _mean_abs(values, picks, est)
+    if retract is not None and any(starts.values()):
+        out["by_start"] = {}
+        for kind, flag in (("retracting", True), ("normal", False)):
+            sel = {leg: [p for p, r in zip(picks[leg], starts[leg], strict=True) if r == flag]
+                   for leg in legs if len(starts[leg]) == len(picks[leg])}
+            out["by_start"][kind] = {
+                "swings": sum(len(v) for v in sel.values()),
+                "policies": {pol: _mean_abs(values, sel, est)[0]
+                             for pol, values in est.tau_ext.items()},
+            }
     return out
+
+
+def _mean_abs(values: np.ndarray, picks: Mapping[str, list[np.ndarray]],
+              est: Estimate) -> tuple[float | None, dict[str, float]]:
+    """Mean |τ̂| over the picked points of each leg's joints: overall, and per joint."""
+    sums: dict[str, float] = {}
+    counts: dict[str, int] = {}
+    for leg, joints in est.legs.items():
+        if not picks.get(leg):
+            continue
+        pts = np.concatenate(picks[leg])
+        for name in joints:
+            j = est.joints.index(name)
+            sums[name] = float(np.sum(np.abs(values[pts, j])))
+            counts[name] = len(pts)
+    n = sum(counts.values())
+    overall = round(sum(sums.values()) / n, 9) if n else None
+    return overall, {k: round(sums[k] / counts[k], 9) for k in sums}
 
 
 # ------------------------------------------------------------------------------ exports

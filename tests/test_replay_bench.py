@@ -133,13 +133,22 @@ def test_fig6_swing_rezeroing_cuts_the_early_swing_bias(name: str) -> None:
 
 
 def test_fig6_underbrush() -> None:
-    # On the underbrush controller's bungee log a third of the contact-free swings start with
-    # the carry-over retraction, whose K·p transient at the window's end keeps `swing` above
-    # the 5× cut (measured 4.6×); `match` (p̂ = p, no transient) still cuts it 8×.
+    # On the underbrush controller's bungee log a quarter of the contact-free swings start with
+    # the carry-over retraction (the leg was forced down "stuck" the swing before). The leg is
+    # fast when the re-zeroing window ends, so `swing` restarts at r = K·p ≈ 4 Nm and the cut
+    # over all swings is 4.6×. The JSON splits the swings by how they start (the command
+    # signature): the normal ones are cut > 10×; `match` (p̂ = p, no transient) cuts both.
     _, true, _ = _replays("bungee.bag")
-    b = true.early_swing_bias["policies"]
+    bias = true.early_swing_bias
+    b = bias["policies"]
     assert b["none"] >= 4 * b["swing"], b
     assert b["none"] >= 5 * b["match"], b
+    normal, retracting = bias["by_start"]["normal"], bias["by_start"]["retracting"]
+    assert normal["swings"] + retracting["swings"] == bias["swings"]
+    assert retracting["swings"] >= 5 and normal["swings"] >= 20
+    assert normal["policies"]["none"] >= 10 * normal["policies"]["swing"], normal
+    assert retracting["policies"]["swing"] > 0.5  # Nm: the K·p transient, decaying
+    assert retracting["policies"]["none"] >= 5 * retracting["policies"]["match"], retracting
 
 
 def test_contacts_are_detectable_by_a_threshold_after_rezeroing() -> None:

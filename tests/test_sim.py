@@ -321,3 +321,27 @@ def test_vectorised_support_forces_match_the_obstacle_laws() -> None:
         for j, ob in enumerate(bars):
             want = ob.force(d.qpos[m.jnt_qposadr[m.dof_jntid[plant.bar_dof[j]]]])
             np.testing.assert_array_equal(got[j], want)  # bit for bit: logs must not change
+
+
+def test_the_command_signature_gives_back_every_retraction(tmp_path) -> None:
+    """mboreplay.decisions reads retraction from control/joint_command alone; the bench's
+    controller counts its own retractions. The two must agree, leg by leg."""
+    from mboreplay.decisions import retracting
+    from mboreplay.ingest import ingest
+    from mboreplay.quadsdk import legs_of
+    from mboreplay.sim.run import RunOptions, simulate
+
+    for controller, scenario in (("always-retract", "free"), ("underbrush", "bungee"),
+                                 ("default", "bungee")):
+        path = tmp_path / f"{controller}.bag"
+        summary = simulate(RunOptions(scenario, controller, duration_s=4.0), path, "bag")
+        log = ingest(path, use_cache=False)
+        flags = retracting(log, legs_of(log.joints))
+        onsets = {leg: int(np.sum(f[1:] & ~f[:-1]) + f[0]) for leg, f in flags.items()}
+        assert onsets == summary["retractions_per_leg"], (controller, onsets)
+        if controller == "default":
+            assert not any(onsets.values())
+        elif controller == "always-retract":
+            assert all(onsets.values())  # every swing of every leg
+        else:
+            assert onsets["FL"] and onsets["FR"]  # the front legs reach the first cord by 4 s
