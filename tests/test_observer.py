@@ -807,3 +807,23 @@ def test_quad_sdk_preset_equals_a_tick_loop_on_a_uniform_grid(gain, monkeypatch)
             r_old = r_new
             ref.append(r_new)
         np.testing.assert_allclose(est.tau_ext[pol], np.array(ref), atol=1e-9, err_msg=pol)
+
+
+def test_the_fast_median_is_numpys() -> None:
+    # observer._median skips a full partition of long dt arrays; it must return np.median's
+    # value exactly, including ties (jitter-free logs), outliers (gaps), NaN and even lengths.
+    from mboreplay.observer import _median
+
+    rng = np.random.default_rng(5)
+    cases = [np.full(70_000, 0.002), rng.integers(0, 3, 70_001).astype(float)]
+    for n in (65_536, 100_001, 250_000):
+        x = 0.002 * (1 + rng.uniform(-0.02, 0.02, n))
+        x[rng.integers(0, n, 20)] = 5.0  # gaps
+        cases += [x, np.sort(x), x[::-1].copy()]
+    with_nan = cases[3].copy()
+    with_nan[7] = np.nan
+    cases += [with_nan, rng.standard_cauchy(80_000), np.arange(1000.0)]
+    for x in cases:
+        want = float(np.median(x))
+        got = _median(x)
+        assert (np.isnan(want) and np.isnan(got)) or got == want, (len(x), got, want)
