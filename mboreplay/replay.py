@@ -395,9 +395,10 @@ def compare_truth(est: Estimate, log: JointLog,
     The truth is `truth_tau_ext`, plus `truth_tau_ground` when the log has it (the
     observer's estimand is every external torque). It (log convention) is converted to the
     replay's output convention (× signs) and held from its latest sample at or before each
-    replay point. `swing_rms_filtered` compares in swing with the truth passed through the
-    observer's own first-order filter (1/K_O) with the policy's resets (`_filtered`): the
-    error beyond the filter's designed lag and the policy's designed forgetting.
+    replay point. `swing_rms_filtered` (and `stance_rms_filtered`) compare with the truth
+    passed through the observer's own first-order filter (1/K_O) with the policy's resets
+    (`_filtered`): the error beyond the filter's designed lag and the policy's designed
+    forgetting. In stance that truth is mostly the floor's.
     """
     stream = log.stream("truth_tau_ext")
     if stream is None or len(stream) == 0 or len(est.t) == 0:
@@ -435,6 +436,7 @@ def compare_truth(est: Estimate, log: JointLog,
                 "stance_rms": _rms(err[stance, j]) if stance is not None else None,
                 "all_rms": _rms(err[:, j]),
                 "swing_rms_filtered": _rms(err_f[~stance, j]) if stance is not None else None,
+                "stance_rms_filtered": _rms(err_f[stance, j]) if stance is not None else None,
             }
         out["policies"][pol] = rec
     return out

@@ -109,6 +109,27 @@ def test_exact_is_true(name: str) -> None:
         assert np.all(_swing_filtered(prior, policy) > err), (name, policy)
 
 
+@pytest.mark.parametrize("name", WALKING)
+def test_exact_is_true_in_stance_against_the_floor_truth(name: str) -> None:
+    # In stance the external torque is the floor's, 1–11 Nm RMS per joint; the observer with
+    # the true parameters follows its filtered value to a few %. What is left is mostly the
+    # fixed-base assumption (the torso bounces on the gantry: M_leg,torso·a_torso) and the
+    # in-tick torque variation under the stance PD; 0.5 Nm is the knee's 5 % of 10 Nm.
+    log, true, _ = _replays(name)
+    for policy in ("none", "swing", "match"):
+        rec = true.vs_truth["policies"][policy]
+        err = np.array([rec[j]["stance_rms_filtered"] for j in JOINT_NAMES])
+        assert np.all(err < 0.5), (name, policy, err)
+    # The floor's share is what the estimate follows there: against the obstacles alone the
+    # stance error would be the whole stance torque.
+    est = true.estimate
+    obstacles, _ = _held_truth(est, log.stream("truth_tau_ext"), "truth_tau_ext")
+    off = est.tau_ext["none"] - _filtered(est, obstacles, true.phases, "none")
+    stance = np.column_stack([np.repeat(est.stance[leg][:, None], 3, axis=1) for leg in est.legs])
+    stance &= (est.t > 0.5)[:, None]
+    assert all(np.sqrt(np.mean(off[stance[:, j], j] ** 2)) > 1.0 for j in range(12))
+
+
 @pytest.mark.parametrize("name", ["free.bag", "bungee_default.bag", "wire.bag"])
 def test_exact_is_true_with_swing_rezeroing_in_plain_walking(name: str) -> None:
     # `swing` restarts with p̂ = 0 at the window's end (DOMAIN.md §3), so r starts at K·p there:
