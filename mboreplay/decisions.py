@@ -1,9 +1,10 @@
 """The swing controller's decisions, read back from what `control/joint_command` records.
 
 No Quad-SDK topic carries the reaction's mode (DOMAIN.md §4). A retracting leg is recognised by
-its command signature: hip kp = 0 (velocity control), and knee kp = kd = 0 (a pure feed-forward
-push). Normal swing and stance always have position gains on both, so the signature needs no
-sign convention and no threshold.
+its command signature: the hip under pure velocity control (kp = 0, a nonzero velocity
+setpoint) and the knee under a pure feed-forward push (kp = kd = 0, a nonzero torque_ff).
+Normal swing and stance have position gains on both, and a limp or safety command that zeroes
+every gain carries no push, so the signature needs no sign convention and no threshold.
 """
 
 from __future__ import annotations
@@ -29,10 +30,13 @@ def retracting(log: JointLog, legs: Mapping[str, Sequence[str]]) -> dict[str, np
         return None
     kp = np.asarray(cmd.fields["kp"], dtype=float)
     kd = np.asarray(cmd.fields["kd"], dtype=float)
+    vel = np.asarray(cmd.fields["vel_setpoint"], dtype=float)
+    push = np.asarray(cmd.fields["torque_ff"], dtype=float)
     out: dict[str, np.ndarray] = {}
     for leg, joints in legs.items():
         if len(joints) != 3 or not all(j in cmd.columns for j in joints):
             continue
         hip, knee = cmd.columns.index(joints[1]), cmd.columns.index(joints[2])
-        out[leg] = (kp[:, hip] == 0) & (kp[:, knee] == 0) & (kd[:, knee] == 0)
+        out[leg] = ((kp[:, hip] == 0) & (vel[:, hip] != 0)
+                    & (kp[:, knee] == 0) & (kd[:, knee] == 0) & (push[:, knee] != 0))
     return out

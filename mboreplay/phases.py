@@ -148,8 +148,8 @@ def phases_from_stream(log: JointLog, source: str, legs: list[str]) -> Phases:
     stream = log.stream(name)
     if stream is None or len(stream) == 0:
         have = ", ".join(s for s in STREAM_OF.values() if log.stream(s)) or "none"
-        raise PhaseError(f"{log.meta.get('path', 'the log')}: --phases {source} needs the stream "
-                         f"{name}, which the log lacks (contact streams it has: {have})")
+        raise PhaseError(f"{log.meta.get('path', 'the log')}: phases from {source!r} need the "
+                         f"stream {name}, which the log lacks (contact streams it has: {have})")
     missing = [leg for leg in legs if leg not in stream.columns]
     if missing:
         raise PhaseError(f"{log.meta.get('path', 'the log')}: stream {name} has legs "

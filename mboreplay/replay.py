@@ -337,12 +337,15 @@ def compare_logged(
 
 
 def _filtered(est: Estimate, truth: np.ndarray, phases: Phases | None,
-              policy: str) -> np.ndarray:
+              policy: str, zeroed: np.ndarray | None = None) -> np.ndarray:
     """The truth through the observer's ideal filter r' = K(τ − r), with the policy's resets.
 
-    It restarts from 0 wherever the policy resets and is held at 0 where the policy forces its
-    output to 0: what an observer with exact dynamics and this policy would output (exact for a
-    piecewise-linear τ). With `none` it runs from 0 at the start and after every restart.
+    It restarts from 0 wherever the policy resets (exact for a piecewise-linear τ), and is 0
+    where the policy forces its output to 0; `zeroed` (M × J bool), if given, is set there.
+    With `none` it runs from 0 at the start and after every restart. This is the reference
+    for the estimation error, not the policy's ideal output: `swing` restarts with p̂ = 0 at
+    its window's end, so its output starts at K·p there (DOMAIN.md §3), a designed transient
+    that this reference does not hold and that therefore counts as error.
     """
     from types import SimpleNamespace
 
@@ -373,6 +376,8 @@ def _filtered(est: Estimate, truth: np.ndarray, phases: Phases | None,
                 out[cols, a:b] = _scan(x[cols, a:b - 1], f[cols, a:b - 1], np.zeros(len(cols)))
         for a, b in rs.zeroed:
             out[cols, a:b] = 0.0
+            if zeroed is not None:
+                zeroed[a:b, cols] = True
     return out.T
 
 
@@ -388,8 +393,7 @@ def _held_truth(est: Estimate, stream: Any, what: str) -> tuple[np.ndarray, np.n
     return truth[np.maximum(idx, 0)] * (idx >= 0)[:, None], idx
 
 
-def compare_truth(est: Estimate, log: JointLog,
-                  phases: Phases | None = None) -> dict[str, Any] | None:
+def compare_truth(est: Estimate, log: JointLog, phases: Phases | None) -> dict[str, Any] | None:
     """Per policy and joint, RMS error against the truth in swing, in stance and overall.
 
     The truth is `truth_tau_ext`, plus `truth_tau_ground` when the log has it (the
@@ -398,7 +402,8 @@ def compare_truth(est: Estimate, log: JointLog,
     replay point. `swing_rms_filtered` (and `stance_rms_filtered`) compare with the truth
     passed through the observer's own first-order filter (1/K_O) with the policy's resets
     (`_filtered`): the error beyond the filter's designed lag and the policy's designed
-    forgetting. In stance that truth is mostly the floor's.
+    forgetting. In stance that truth is mostly the floor's. `swing_rms_filtered` leaves out
+    the points where the policy forces its output to 0 (the reference is 0 there too).
     """
     stream = log.stream("truth_tau_ext")
     if stream is None or len(stream) == 0 or len(est.t) == 0:
@@ -427,7 +432,11 @@ def compare_truth(est: Estimate, log: JointLog,
     }
     for pol, values in est.tau_ext.items():
         err = values[rows] - ref
-        err_f = values[rows] - _filtered(est, held, phases, pol)[rows]
+        if phases is None and pol != "none":
+            raise ReplayError(f"the {pol!r} policy's truth reference needs the gait phases")
+        zeroed = np.zeros((len(est.t), len(est.joints)), dtype=bool)
+        err_f = values[rows] - _filtered(est, held, phases, pol, zeroed)[rows]
+        forced = zeroed[rows]  # both sides 0 by construction there: not a measurement
         rec = {}
         for j, name in enumerate(est.joints):
             stance = stance_of.get(j)
@@ -435,7 +444,8 @@ def compare_truth(est: Estimate, log: JointLog,
                 "swing_rms": _rms(err[~stance, j]) if stance is not None else None,
                 "stance_rms": _rms(err[stance, j]) if stance is not None else None,
                 "all_rms": _rms(err[:, j]),
-                "swing_rms_filtered": _rms(err_f[~stance, j]) if stance is not None else None,
+                "swing_rms_filtered": (_rms(err_f[~stance & ~forced[:, j], j])
+                                       if stance is not None else None),
                 "stance_rms_filtered": _rms(err_f[stance, j]) if stance is not None else None,
             }
         out["policies"][pol] = rec

@@ -112,6 +112,8 @@ def test_bad_replay_or_identify_value_is_one_line_exit_2(tmp_path: Path) -> None
         "[identify]\nholdout = 1.5\n": ("identify", "identify.holdout", "1.5"),
         '[identify]\narmature = "no"\n': ("identify", "identify.armature", "'no'"),
         "[replay]\nwindow_ms = true\n": ("config", "replay.window_ms", "True"),
+        "[identify]\ngamma = nan\n": ("config", "identify.gamma", "nan"),
+        "[replay]\ngain = inf\n": ("config", "replay.gain", "inf"),
     }
     for i, (text, (command, key, found)) in enumerate(cases.items()):
         bad = tmp_path / f"bad{i}.toml"

@@ -21,7 +21,7 @@ from mboreplay.robot import RobotModel
 
 LOGS = Path(__file__).resolve().parents[1] / "logs"
 WALKING = ("free.bag", "bungee.bag", "bungee_default.bag", "wire.bag", "mixed.mcap")
-TRUE_BOUND_NM = 0.3  # the issue's bound; its budget is worked out in test_exact_is_true
+TRUE_BOUND_NM = 0.3  # the issue's bound (test_exact_is_true works out a tighter budget)
 
 
 @cache
@@ -94,15 +94,16 @@ def test_exact_is_true(name: str) -> None:
     log, true, prior = _replays(name)
     assert true.vs_truth["reference"].endswith("ground_truth/ground_joint_torques")
     floor = _white_noise_floor_nm(log)
-    # The budget of the 0.3 Nm bound, per joint in swing: the white sensor noise computed above
-    # (0.02–0.03 Nm); the Coulomb term of the noisy velocity, c·(sign(q̇ + δ) − sign(q̇)), which
-    # the filter smooths (c ≤ 0.44 Nm on the knee, flips only near velocity reversals: ≲ 0.1);
-    # and the PD torque's variation inside a 2 ms tick against the first-order hold of the
-    # tick-averaged effort, 0.04–0.14 Nm on the underbrush log (measured by splitting MuJoCo's
-    # constraint forces) and less in plain walking. In quadrature: ≲ 0.2 Nm; 0.3 leaves room.
+    # The budget, per joint in swing: the white sensor noise computed above (0.02–0.03 Nm);
+    # the Coulomb term of the noisy velocity, c·(sign(q̇ + δ) − sign(q̇)), which the filter
+    # smooths (c ≤ 0.45 Nm on the knee, and it flips only near velocity reversals: ≲ 0.1 Nm);
+    # the first-order hold of the tick-averaged effort and truth against the PD torque's
+    # variation inside the 2 ms tick (a few 0.01 Nm); the fixed-base assumption against the
+    # torso's acceleration on the gantry (≈ 0.05 Nm, from MuJoCo's mass matrix). In
+    # quadrature ≲ 0.15 Nm: the test holds 0.2, the issue asks 0.3 (measured 0.04–0.13).
     for policy in ("none", "match"):
         err = _swing_filtered(true, policy)
-        assert np.all(err <= TRUE_BOUND_NM), (name, policy, err)
+        assert np.all(err <= 0.2), (name, policy, err)
         assert np.all(err >= 0.8 * floor), (name, policy, err, floor)  # the noise is there
         # With the URDF prior (lighter shanks, none of the true friction) the error is larger
         # on every joint, and the JSON reports it.
@@ -112,14 +113,14 @@ def test_exact_is_true(name: str) -> None:
 @pytest.mark.parametrize("name", WALKING)
 def test_exact_is_true_in_stance_against_the_floor_truth(name: str) -> None:
     # In stance the external torque is the floor's, 1–11 Nm RMS per joint; the observer with
-    # the true parameters follows its filtered value to a few %. What is left is mostly the
-    # fixed-base assumption (the torso bounces on the gantry: M_leg,torso·a_torso) and the
-    # in-tick torque variation under the stance PD; 0.5 Nm is the knee's 5 % of 10 Nm.
+    # the true parameters follows its filtered value to 1–3 % (measured 0.13–0.16 Nm at
+    # worst): the swing budget above, with the torso's acceleration larger under load. The
+    # bound, 0.3 Nm, is 3 % of the knee's 10 Nm.
     log, true, _ = _replays(name)
     for policy in ("none", "swing", "match"):
         rec = true.vs_truth["policies"][policy]
         err = np.array([rec[j]["stance_rms_filtered"] for j in JOINT_NAMES])
-        assert np.all(err < 0.5), (name, policy, err)
+        assert np.all(err < 0.3), (name, policy, err)
     # The floor's share is what the estimate follows there: against the obstacles alone the
     # stance error would be the whole stance torque.
     est = true.estimate
@@ -135,7 +136,8 @@ def test_exact_is_true_with_swing_rezeroing_in_plain_walking(name: str) -> None:
     # `swing` restarts with p̂ = 0 at the window's end (DOMAIN.md §3), so r starts at K·p there:
     # a designed transient that the policy-aware reference does not hold. In plain swings it
     # is small; the underbrush controller's carry-over retraction (the hip at 15 rad/s when
-    # the window ends) makes it K·M·q̇ ≈ 25·0.01·15 ≈ 4 Nm, see test_fig6_underbrush below.
+    # the window ends) makes it K·M·q̇ ≈ 25·0.01·15 ≈ 4 Nm, see test_fig6_underbrush below
+    # (measured 0.71 Nm swing RMS on the hips of the underbrush logs).
     _, true, _ = _replays(name)
     err = _swing_filtered(true, "swing")
     assert np.all(err <= TRUE_BOUND_NM), (name, err)
@@ -157,7 +159,7 @@ def test_fig6_underbrush() -> None:
     # On the underbrush controller's bungee log a quarter of the contact-free swings start with
     # the carry-over retraction (the leg was forced down "stuck" the swing before). The leg is
     # fast when the re-zeroing window ends, so `swing` restarts at r = K·p ≈ 4 Nm and the cut
-    # over all swings is 4.6×. The JSON splits the swings by how they start (the command
+    # over all swings is 4.3×. The JSON splits the swings by how they start (the command
     # signature): the normal ones are cut > 10×; `match` (p̂ = p, no transient) cuts both.
     _, true, _ = _replays("bungee.bag")
     bias = true.early_swing_bias

@@ -2,7 +2,10 @@
 
 The log holds what the robot records (state/ground_truth, control/joint_command, control/grfs,
 local_plan, body_force/joint_torques, control/mode) and the truth beside it
-(ground_truth/obstacle_joint_torques, ground_truth/obstacle_contact, ground_truth/params).
+(ground_truth/obstacle_joint_torques, ground_truth/obstacle_contact,
+ground_truth/ground_joint_torques, ground_truth/params). The effort and the contact truth are
+both averages over the 2 ms tick that ends at their stamp (the physics runs at 2 kHz inside it);
+positions and velocities are samples at the stamp.
 """
 
 from __future__ import annotations
@@ -108,6 +111,10 @@ def simulate(
     n_ticks = round(opts.duration_s * CONTROL_HZ)
     tau_applied = np.zeros(12)
     tau_mean = np.zeros(12)  # the applied torque averaged over the last tick
+    # The truth of the last tick, averaged over its physics steps like the effort: both are
+    # stamped at the tick's end, so that over each logged interval the momentum balance
+    # p(t_k) − p(t_{k−1}) = Δt·(effort + truth − β̄) holds with the same averages.
+    last_truth = (np.zeros(12), np.zeros(4, dtype=bool), np.zeros((4, 3)), np.zeros(12))
     tau_hat = np.zeros(12)
     was_stance = np.ones(4, dtype=bool)
     lift_ns = np.full(4, np.iinfo(np.int64).min // 2, dtype=np.int64)
@@ -161,7 +168,10 @@ def simulate(
                 cmd, planned = ctrl.command(t, q_m, qd_m, body_m, tau_hat)
             else:
                 cmd, planned = exciter.command(t), stance
+            rec.truth(stamp, *last_truth)
             tau_sum = np.zeros(12)
+            tau_ext, force, tau_ground = np.zeros(12), np.zeros((4, 3)), np.zeros(12)
+            contact = np.zeros(4, dtype=bool)
             for _ in range(substeps):
                 q_now = d.qpos[plant.leg_qpos]
                 qd_now = d.qvel[plant.leg_dof]
@@ -169,15 +179,20 @@ def simulate(
                 d.qfrc_applied[plant.leg_dof] = tau_applied
                 plant.step()
                 tau_sum += tau_applied
+                # after mj_step the contacts are those the step integrated with (its start)
+                step_ext, step_contact, step_force, step_ground = plant.contact_truth()
+                tau_ext += step_ext
+                force += step_force
+                tau_ground += step_ground
+                contact |= step_contact
             tau_mean = tau_sum / substeps
-            tau_ext, contact, force, tau_ground = plant.contact_truth()
+            last_truth = (tau_ext / substeps, contact, force / substeps, tau_ground / substeps)
             xs[tick], vs[tick] = heading * bx, heading * bvx
             powers[tick] = electrical_power_w(tau_mean, qd_true)
             touching[tick] = contact.any()
             rec.robot_state(stamp, q_m, qd_m, effort, body_m, planned, heading)
             rec.command(stamp, cmd.kp, cmd.kd, cmd.pos_setpoint, cmd.vel_setpoint, cmd.torque_ff)
             rec.planned_contact(stamp, planned)
-            rec.truth(stamp, tau_ext, contact, force, tau_ground)
             if tick % PLAN_EVERY == 0 and exciter is None:
                 horizon = t + np.arange(PLAN_HORIZON) * PLAN_DT_S
                 states = np.array([gait.stance(float(h)) for h in horizon])
