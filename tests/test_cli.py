@@ -77,7 +77,7 @@ def test_replay_section_takes_effect_and_flags_override(tmp_path: Path) -> None:
     assert rec["observer"]["window_ms"] == 10.0 and rec["params"].endswith("from_flag.yaml")
     # --phases overrides the file's "plan": this log has no measured contact
     proc = _cli("replay", str(log), "--json", "--phases", "measured", cwd=tmp_path)
-    assert proc.returncode == 2 and "--phases measured" in proc.stderr
+    assert proc.returncode == 2 and "phases from 'measured'" in proc.stderr
 
 
 def test_identify_section_takes_effect_and_flags_override(tmp_path: Path) -> None:
