@@ -79,8 +79,7 @@ class LegPhases:
             return np.zeros(len(times), dtype=bool)
         flips = np.sort(np.concatenate([self.lift_off_s, self.touchdown_s]))
         if np.all(np.diff(times) >= 0):
-            mark = np.zeros(len(times) + 1, dtype=np.int8)
-            np.add.at(mark, first_at_or_after(times, flips), 1)
+            mark = np.bincount(first_at_or_after(times, flips), minlength=len(times) + 1)
             count = np.cumsum(mark[:-1])
         else:
             count = np.searchsorted(flips, times + TOL_S, side="right")
