@@ -39,14 +39,19 @@ def _table(rec: dict[str, Any]) -> None:
     )
     logged, truth = rec["vs_logged"], rec["vs_truth"]
     for pol in rec["policies"]:
-        table = Table("joint", "vs logged RMS", "vs logged max", "vs truth swing RMS",
-                      "vs truth stance RMS", title=f"policy {pol}", title_justify="left")
+        # against the truth through the observer's own filter: the error beyond its designed
+        # lag (the raw comparison, dominated by that lag, is in the JSON)
+        table = Table("joint", "vs logged RMS", "vs logged max", "vs truth swing RMS*",
+                      "vs truth stance RMS*", title=f"policy {pol}", title_justify="left")
         for j in rec["joints"]:
             lg = logged["policies"][pol][j] if logged else {}
             tr = truth["policies"][pol][j] if truth else {}
             table.add_row(j, _fmt(lg.get("rms")), _fmt(lg.get("max_abs")),
-                          _fmt(tr.get("swing_rms")), _fmt(tr.get("stance_rms")))
+                          _fmt(tr.get("swing_rms_filtered")), _fmt(tr.get("stance_rms_filtered")))
         err_console.print(table)
+    if truth:
+        err_console.print(f"* Nm, against {truth['reference']} passed through the observer's "
+                          "filter with the policy's resets (raw comparisons: --json)")
     bias = rec["early_swing_bias"]
     if bias:
         parts = "  ".join(f"{p} {_fmt(v)}" for p, v in bias["policies"].items())
