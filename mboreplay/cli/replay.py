@@ -58,6 +58,10 @@ def _table(rec: dict[str, Any]) -> None:
         err_console.print(f"early-swing bias (mean |τ̂|, Nm, {bias['window_ms'][0]:g}–"
                           f"{bias['window_ms'][1]:g} ms after lift-off, {bias['swings']} "
                           f"swings, {bias['basis']}): {parts}")
+        for kind, part in (bias.get("by_start") or {}).items():
+            if part["swings"]:
+                each = "  ".join(f"{p} {_fmt(v)}" for p, v in part["policies"].items())
+                err_console.print(f"  swings that start {kind} ({part['swings']}): {each}")
     for w in rec["warnings"]:
         err_console.print(f"[yellow]warning:[/] {w}")
 
