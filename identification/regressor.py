@@ -396,6 +396,23 @@ def identifiability(R: np.ndarray) -> Identifiability:
     return Identifiability(rank, cond, (share < NULL_SHARE_TOL) & (norms > 0), s_full)
 
 
+def stack_full(
+    blocks: Sequence[RowBlock], weights: Mapping[str, float], size: int
+) -> tuple[np.ndarray, np.ndarray, float, int]:
+    """(A N×p, b, 0, rows): every row of the blocks weighted by `weights[joint]` (1/σ).
+
+    The un-reduced residual that `stack_reduced` replaces; for checks and benchmarks.
+    """
+    parts, rhs = [], []
+    for blk in blocks:
+        M = np.zeros((len(blk), size))
+        M[:, blk.cols] = weights[blk.joint] * blk.A
+        parts.append(M)
+        rhs.append(weights[blk.joint] * blk.b)
+    A = np.vstack(parts)
+    return A, np.concatenate(rhs), 0.0, A.shape[0]
+
+
 def stack_reduced(
     blocks: Sequence[RowBlock], weights: Mapping[str, float], size: int
 ) -> tuple[np.ndarray, np.ndarray, float, int]:

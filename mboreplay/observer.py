@@ -339,15 +339,19 @@ class _Resets:
     zeroed: list[tuple[int, int]]  # [start, end) grid ranges where the output is forced to 0
 
 
-def _resets(policy: str, grid: _Grid, init_kind: int, lift_offs: np.ndarray | None,
-            touchdowns: np.ndarray | None, window_s: float) -> _Resets:
-    """Reset points of a policy for one chain; later entries win at the same grid point."""
-    pos = [grid.restarts]
-    kind = [np.full(len(grid.restarts), init_kind)]
+def _resets(policy: str, t: np.ndarray, restarts: np.ndarray, init_kind: int,
+            lift_offs: np.ndarray | None, touchdowns: np.ndarray | None,
+            window_s: float) -> _Resets:
+    """Reset points of a policy for one chain on the grid `t` (restarting at `restarts`).
+
+    Later entries win at the same grid point.
+    """
+    pos = [restarts]
+    kind = [np.full(len(restarts), init_kind)]
     zeroed: list[tuple[int, int]] = []
-    m = len(grid.t)
+    m = len(t)
     if policy != "none" and lift_offs is not None and len(lift_offs):
-        g0 = first_at_or_after(grid.t, lift_offs)
+        g0 = first_at_or_after(t, lift_offs)
         ok = g0 < m
         g0, lo = g0[ok], lift_offs[ok]
         if policy == "match":
@@ -360,7 +364,7 @@ def _resets(policy: str, grid: _Grid, init_kind: int, lift_offs: np.ndarray | No
                 has = nxt < len(touchdowns)
                 td = np.where(has, touchdowns[np.minimum(nxt, len(touchdowns) - 1)], np.inf)
                 end = np.minimum(end, td)
-            g1 = first_at_or_after(grid.t, end)
+            g1 = first_at_or_after(t, end)
             g1 = np.maximum(g1, g0)
             ok = g1 > g0
             zeroed = list(zip(g0[ok].tolist(), g1[ok].tolist(), strict=True))
@@ -591,7 +595,8 @@ class _Run:
                 lo = td = None
                 if grp.leg is not None and phases is not None:
                     lo, td = phases.legs[grp.leg].lift_off_s, phases.legs[grp.leg].touchdown_s
-                self.resets[pol].append(_resets(pol, self.grid, init, lo, td, config.window_s))
+                self.resets[pol].append(_resets(pol, self.grid.t, self.grid.restarts, init,
+                                                lo, td, config.window_s))
         self.phases = phases
         self._cuts: dict[str, list[list[int]]] = {}  # set by run()
         self._plans: dict[str, _Plan | None] = {}

@@ -347,38 +347,51 @@ def _filtered(est: Estimate, truth: np.ndarray, phases: Phases | None,
     its window's end, so its output starts at K·p there (DOMAIN.md §3), a designed transient
     that this reference does not hold and that therefore counts as error.
     """
-    from types import SimpleNamespace
+    return _TruthFilter(est, truth)(phases, policy, zeroed)
 
-    from mboreplay.observer import MOMENTUM, _foh_coefficients, _resets, _scan
 
-    k = est.config.gain[:, None]
-    dt = np.diff(est.t)[None, :]
-    x = k * dt
-    phi1, phi2 = _foh_coefficients(x)
-    b1 = dt * phi2
-    tau = truth.T
-    f = k * ((dt * phi1 - b1) * tau[:, :-1] + b1 * tau[:, 1:])
-    out = np.zeros_like(tau)
-    grid = SimpleNamespace(t=est.t, restarts=est.restarts)  # the two fields _resets reads
-    groups = [(leg, [est.joints.index(n) for n in joints]) for leg, joints in est.legs.items()]
-    rest = sorted(set(range(len(est.joints))) - {j for _, cols in groups for j in cols})
-    if rest:
-        groups.append(("", rest))
-    for leg, cols in groups:
-        lo = td = None
-        if phases is not None and leg in phases.legs:
-            lo, td = phases.legs[leg].lift_off_s, phases.legs[leg].touchdown_s
-        rs = _resets(policy if lo is not None else "none", grid,  # type: ignore[arg-type]
-                     MOMENTUM, lo, td, est.config.window_s)
-        edges = np.append(rs.pos, len(est.t))
-        for a, b in itertools.pairwise(edges):
-            if b > a:
-                out[cols, a:b] = _scan(x[cols, a:b - 1], f[cols, a:b - 1], np.zeros(len(cols)))
-        for a, b in rs.zeroed:
-            out[cols, a:b] = 0.0
-            if zeroed is not None:
-                zeroed[a:b, cols] = True
-    return out.T
+class _TruthFilter:
+    """The policy-independent part of `_filtered` (decays and inputs), computed once."""
+
+    def __init__(self, est: Estimate, truth: np.ndarray) -> None:
+        from mboreplay.observer import _foh_coefficients
+
+        self.est = est
+        k = est.config.gain[:, None]
+        dt = np.diff(est.t)[None, :]
+        self.x = k * dt
+        phi1, phi2 = _foh_coefficients(self.x)
+        b1 = dt * phi2
+        tau = truth.T
+        self.f = k * ((dt * phi1 - b1) * tau[:, :-1] + b1 * tau[:, 1:])
+        groups = [(leg, [est.joints.index(n) for n in joints])
+                  for leg, joints in est.legs.items()]
+        rest = sorted(set(range(len(est.joints))) - {j for _, cols in groups for j in cols})
+        self.groups = [*groups, ("", rest)] if rest else groups
+
+    def __call__(self, phases: Phases | None, policy: str,
+                 zeroed: np.ndarray | None = None) -> np.ndarray:
+        """`_filtered` for one policy (M × J)."""
+        from mboreplay.observer import MOMENTUM, _resets, _scan
+
+        est, x, f = self.est, self.x, self.f
+        out = np.zeros((len(est.joints), len(est.t)))
+        for leg, cols in self.groups:
+            lo = td = None
+            if phases is not None and leg in phases.legs:
+                lo, td = phases.legs[leg].lift_off_s, phases.legs[leg].touchdown_s
+            rs = _resets(policy if lo is not None else "none", est.t, est.restarts, MOMENTUM,
+                         lo, td, est.config.window_s)
+            edges = np.append(rs.pos, len(est.t))
+            for a, b in itertools.pairwise(edges):
+                if b > a:
+                    out[cols, a:b] = _scan(x[cols, a:b - 1], f[cols, a:b - 1],
+                                           np.zeros(len(cols)))
+            for a, b in rs.zeroed:
+                out[cols, a:b] = 0.0
+                if zeroed is not None:
+                    zeroed[a:b, cols] = True
+        return out.T
 
 
 def _held_truth(est: Estimate, stream: Any, what: str) -> tuple[np.ndarray, np.ndarray]:
@@ -430,12 +443,13 @@ def compare_truth(est: Estimate, log: JointLog, phases: Phases | None) -> dict[s
         "samples": len(rows),
         "policies": {},
     }
+    truth_filter = _TruthFilter(est, held)
     for pol, values in est.tau_ext.items():
         err = values[rows] - ref
         if phases is None and pol != "none":
             raise ReplayError(f"the {pol!r} policy's truth reference needs the gait phases")
         zeroed = np.zeros((len(est.t), len(est.joints)), dtype=bool)
-        err_f = values[rows] - _filtered(est, held, phases, pol, zeroed)[rows]
+        err_f = values[rows] - truth_filter(phases, pol, zeroed)[rows]
         forced = zeroed[rows]  # both sides 0 by construction there: not a measurement
         rec = {}
         for j, name in enumerate(est.joints):
@@ -483,10 +497,12 @@ def early_swing_bias(est: Estimate, phases: Phases | None, log: JointLog) -> dic
     truth_tau = log.stream("truth_tau_ext")
     ground = log.stream("truth_tau_ground")
     ground = ground if ground is not None and len(ground) else None
+    by_contact = contact is not None and len(contact) > 0
+    by_torque = not by_contact and truth_tau is not None and len(truth_tau) > 0
     basis = "all swings (the log has no truth)"
-    if contact is not None and len(contact):
+    if by_contact:
         basis = "swings that truth_contact says are contact-free"
-    elif truth_tau is not None and len(truth_tau):
+    elif by_torque:
         basis = "swings where truth_tau_ext is zero"
     if ground is not None:
         basis += ", and truth_tau_ground is zero in the window"
@@ -496,20 +512,21 @@ def early_swing_bias(est: Estimate, phases: Phases | None, log: JointLog) -> dic
     retract = retracting(log, legs)
     used = total = 0
     for leg, joints in legs.items():
-        swings = phases.legs[leg].swings()
-        for lo, td in swings:
+        touched = None  # this leg's truth_contact flags
+        if by_contact and leg in contact.columns:
+            touched = np.asarray(contact.fields["contact"], dtype=bool)[
+                :, contact.columns.index(leg)]
+        for lo, td in phases.legs[leg].swings():
             total += 1
             end = lo + hi_s if np.isnan(td) else min(lo + hi_s, td)
-            if basis.startswith("swings that") and contact is not None:
-                if leg not in contact.columns:
+            if by_contact:
+                if touched is None:
                     continue
-                c = np.asarray(contact.fields["contact"], dtype=bool)[:, contact.columns.index(leg)]
                 a, b = np.searchsorted(contact.t, [lo - TOL_S, lo + hi_s - TOL_S])
                 held = latest_at_or_before(contact.t, np.array([lo]))[0]
-                if c[a:b].any() or (held >= 0 and c[held]):
+                if touched[a:b].any() or (held >= 0 and touched[held]):
                     continue
-            elif (basis.startswith("swings where") and truth_tau is not None
-                  and _touches(truth_tau, joints, lo, lo + hi_s)):
+            elif by_torque and _touches(truth_tau, joints, lo, lo + hi_s):
                 continue
             if ground is not None and _touches(ground, joints, lo + lo_s, end):
                 continue

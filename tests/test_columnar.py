@@ -419,31 +419,11 @@ def _run(flavor: str, msgtype: str, b: Batch) -> None:
 
 
 @pytest.mark.parametrize("flavor", FLAVORS)
+@pytest.mark.parametrize("msgtype", [JOINT_STATE, ROBOT_STATE, GRF_ARRAY, LEG_COMMANDS])
 @PROPERTY
 @given(data=st.data())
-def test_joint_state_matches_rosbags(flavor: str, data: st.DataObject) -> None:
-    _run(flavor, JOINT_STATE, data.draw(batches(flavor, JOINT_STATE)))
-
-
-@pytest.mark.parametrize("flavor", FLAVORS)
-@PROPERTY
-@given(data=st.data())
-def test_robot_state_matches_rosbags(flavor: str, data: st.DataObject) -> None:
-    _run(flavor, ROBOT_STATE, data.draw(batches(flavor, ROBOT_STATE)))
-
-
-@pytest.mark.parametrize("flavor", FLAVORS)
-@PROPERTY
-@given(data=st.data())
-def test_grf_array_matches_rosbags(flavor: str, data: st.DataObject) -> None:
-    _run(flavor, GRF_ARRAY, data.draw(batches(flavor, GRF_ARRAY)))
-
-
-@pytest.mark.parametrize("flavor", FLAVORS)
-@PROPERTY
-@given(data=st.data())
-def test_leg_commands_match_rosbags(flavor: str, data: st.DataObject) -> None:
-    _run(flavor, LEG_COMMANDS, data.draw(batches(flavor, LEG_COMMANDS)))
+def test_quad_sdk_messages_match_rosbags(flavor: str, msgtype: str, data: st.DataObject) -> None:
+    _run(flavor, msgtype, data.draw(batches(flavor, msgtype)))
 
 
 @pytest.mark.parametrize("flavor", FLAVORS)

@@ -28,6 +28,7 @@ from identification.regressor import (
     build_regression,
     identifiability,
     make_layout,
+    stack_full,
     theta_from_parameters,
 )
 from identification.synthetic import SensorModel, measure, perturbed_truth, true_torque
@@ -349,14 +350,9 @@ def test_inaccurate_or_wrong_solutions_are_never_accepted(monkeypatch) -> None:
 def test_qr_reduction_gives_the_same_solution(spirit: RobotModel) -> None:
     log, _ = _simulated(spirit, 8.0, seed=21)
     result = identify([log], spirit, IdentifyOptions(method="geometric", gamma=1e-2))
-    layout = result.layout
-    parts, rhs = [], []
-    for blk in result.train.blocks.values():
-        M = np.zeros((len(blk), layout.size))
-        M[:, blk.cols] = blk.A / result.noise_nm[blk.joint]
-        parts.append(M)
-        rhs.append(blk.b / result.noise_nm[blk.joint])
-    full = LeastSquares(np.vstack(parts), np.concatenate(rhs), 0.0, result.train.rows)
+    weights = {j: 1.0 / s for j, s in result.noise_nm.items()}
+    full = LeastSquares(*stack_full(list(result.train.blocks.values()), weights,
+                                    result.layout.size))
     sol = ConvexProgram("geometric", full, result.whitening).solve(1e-2)
     reduced = result.best.solution
     # same convex program, so the same optimum, to the solver's tolerance (1e-7 on O(1))

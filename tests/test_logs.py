@@ -9,18 +9,10 @@ import numpy as np
 import pytest
 
 from mboreplay.ingest import ingest
+from tests.test_sim import ALL_STREAMS
 
 LOGS = Path(__file__).resolve().parents[1] / "logs"
 BENCH = ("free.bag", "bungee.bag", "bungee_default.bag", "mixed.mcap", "wire.bag", "excitation.bag")
-STREAMS = {
-    "body",
-    "contact_plan",
-    "observer_logged",
-    "command",
-    "truth_tau_ext",
-    "truth_contact",
-    "mode",
-}
 
 
 def _size(path: Path) -> int:
@@ -33,7 +25,7 @@ def test_sample_log(name: str) -> None:
     assert _size(path) <= 5_000_000
     log = ingest(path, use_cache=False)
     assert log.meta["profile"] == "quad-sdk"
-    assert set(log.streams) >= STREAMS
+    assert set(log.streams) >= ALL_STREAMS
     assert log.rate_hz == pytest.approx(500.0, rel=1e-6)
     params = log.meta["truth_params"]
     assert params["truth_seed"] == 1 and "bodies" in params["params"]

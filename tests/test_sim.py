@@ -18,12 +18,14 @@ from mboreplay.sim.plant import build_plant
 from mboreplay.sim.run import RunOptions, simulate
 from mboreplay.sim.truth import draw_truth
 
+#: What every bench log carries (tests/test_logs.py checks the shipped samples against it).
 ALL_STREAMS = {
     "body",
     "contact_plan",
     "observer_logged",
     "command",
     "truth_tau_ext",
+    "truth_tau_ground",
     "truth_contact",
     "mode",
 }

@@ -20,6 +20,7 @@ if TYPE_CHECKING:
     from collections.abc import Iterator
 
     from mboreplay.ingest.bag import Progress as ProgressFn
+    from mboreplay.log import JointLog
 
 #: Files larger than this get a progress bar while they are decoded.
 PROGRESS_BYTES = 20_000_000
@@ -29,13 +30,21 @@ PROGRESS_BYTES = 20_000_000
 class _State:
     debug: bool = False
     config_path: Path | None = None
+    _loaded: tuple[tuple[Path | None, Path], dict[str, Any]] | None = None
 
     @property
     def config(self) -> dict[str, Any]:
-        """The effective configuration (defaults, then the file)."""
+        """The effective configuration (defaults, then the file), read once per command.
+
+        Keyed by the --config path and the working directory (where mboreplay.toml is looked
+        for), so a changed either reads it again.
+        """
         from mboreplay.config import load_config
 
-        return load_config(self.config_path)
+        key = (self.config_path, Path.cwd())
+        if self._loaded is None or self._loaded[0] != key:
+            self._loaded = (key, load_config(self.config_path))
+        return self._loaded[1]
 
 
 STATE = _State()
@@ -122,6 +131,26 @@ class ReadChoices:
     use_cache: bool
     model: str | None
     locks: dict[str, float]
+
+    def read(self, path: Path) -> JointLog:
+        """Ingest one log with these choices, with a progress bar on stderr if it is large."""
+        from mboreplay.ingest import ingest
+
+        with progress_for(path, "reading") as progress:
+            return ingest(path, self.profile, allow_partial=self.allow_partial,
+                          msg_dirs=self.msg_dirs, distro=self.distro, use_cache=self.use_cache,
+                          progress=progress)
+
+
+# The read options every command that reads logs declares (typer takes one OptionInfo per
+# parameter; sharing them keeps the flags and their help the same everywhere).
+PROFILE = typer.Option(None, "--profile", help="quad-sdk, joint-state, csv or FILE.toml.")
+LOCK = typer.Option([], "--lock", help="NAME=VALUE for a model joint the log lacks.")
+MSG_DIR = typer.Option([], "--msg-dir", help="Extra .msg definitions.")
+DISTRO = typer.Option(None, "--distro", help="Fallback type store: noetic, humble, jazzy.")
+ALLOW_PARTIAL = typer.Option(False, "--allow-partial", help="Read a cut-off log.")
+NO_CACHE = typer.Option(False, "--no-cache", help="Decode again; ignore the cache.")
+AS_JSON = typer.Option(False, "--json", help="Print JSON on stdout.")
 
 
 def read_choices(

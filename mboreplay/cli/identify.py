@@ -13,35 +13,20 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from mboreplay.cli.common import STATE, err_console, print_json, progress_for, read_choices
+from mboreplay.cli.common import (
+    ALLOW_PARTIAL,
+    AS_JSON,
+    DISTRO,
+    LOCK,
+    MSG_DIR,
+    NO_CACHE,
+    PROFILE,
+    STATE,
+    err_console,
+    print_json,
+    read_choices,
+)
 from mboreplay.errors import ConfigError
-from mboreplay.ingest import ingest
-from mboreplay.log import JointLog
-
-
-def _read(
-    paths: list[Path],
-    profile: str | None,
-    msg_dirs: list[Path],
-    distro: str | None,
-    allow_partial: bool,
-    use_cache: bool,
-) -> list[JointLog]:
-    logs = []
-    for path in paths:
-        with progress_for(path, "reading") as progress:
-            logs.append(
-                ingest(
-                    path,
-                    profile,
-                    allow_partial=allow_partial,
-                    msg_dirs=msg_dirs,
-                    distro=distro,
-                    use_cache=use_cache,
-                    progress=progress,
-                )
-            )
-    return logs
 
 
 def _fmt(v: float | None, spec: str = ".4g") -> str:
@@ -179,21 +164,20 @@ def identify(
     ),
     out: Path = typer.Option(None, "--out", help="Write the parameters (YAML)."),
     urdf_out: Path = typer.Option(None, "--urdf-out", help="Write a URDF with them."),
-    profile: str = typer.Option(None, "--profile", help="quad-sdk, joint-state, csv or FILE.toml."),
-    lock: list[str] = typer.Option([], "--lock", help="NAME=VALUE: a model joint the log lacks."),
-    msg_dir: list[Path] = typer.Option([], "--msg-dir", help="Extra .msg definitions."),
-    distro: str = typer.Option(None, "--distro", help="Fallback type store: noetic, humble..."),
-    allow_partial: bool = typer.Option(False, "--allow-partial", help="Read a cut-off log."),
-    no_cache: bool = typer.Option(False, "--no-cache", help="Decode again; ignore the cache."),
-    as_json: bool = typer.Option(False, "--json", help="Print JSON on stdout."),
+    profile: str = PROFILE,
+    lock: list[str] = LOCK,
+    msg_dir: list[Path] = MSG_DIR,
+    distro: str = DISTRO,
+    allow_partial: bool = ALLOW_PARTIAL,
+    no_cache: bool = NO_CACHE,
+    as_json: bool = AS_JSON,
 ) -> None:
     """Identify inertial, friction and armature parameters (physically consistent)."""
     from identification.options import FilterSpec, IdentifyOptions
     from mboreplay.config import pick
 
     ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock)
-    profile, msg_dir, distro = ch.profile, ch.msg_dirs, ch.distro
-    allow_partial, use_cache, model, locks = ch.allow_partial, ch.use_cache, ch.model, ch.locks
+    model = ch.model
     cfg = STATE.config
     # --validate takes the place of a configured holdout (with --holdout too, it is an error)
     held_out = 0.0 if validate and holdout is None else pick(holdout, cfg, "identify", "holdout")
@@ -216,8 +200,8 @@ def identify(
     from identification.urdf_out import write_urdf
     from mboreplay.robot import model_for_log
 
-    train = _read(logs, profile, msg_dir, distro, allow_partial, use_cache)
-    tests = _read(validate, profile, msg_dir, distro, allow_partial, use_cache)
+    train = [ch.read(path) for path in logs]
+    tests = [ch.read(path) for path in validate]
     if not model:
         if train[0].meta.get("profile") == "quad-sdk":
             model = "spirit"
@@ -226,7 +210,7 @@ def identify(
                 f"{logs[0]}: no robot model for a {train[0].meta.get('profile')} log; give "
                 "--model NAME or a URDF path"
             )
-    robot = model_for_log(model, train[0], lock=locks)
+    robot = model_for_log(model, train[0], lock=ch.locks)
     result = run_identification(train, robot, options, validate=tests)
     rec = result.to_dict()
     params = result.params()

@@ -8,8 +8,18 @@ from typing import Any
 import typer
 from rich.table import Table
 
-from mboreplay.cli.common import err_console, print_json, progress_for, read_choices
-from mboreplay.ingest import ingest
+from mboreplay.cli.common import (
+    ALLOW_PARTIAL,
+    AS_JSON,
+    DISTRO,
+    LOCK,
+    MSG_DIR,
+    NO_CACHE,
+    PROFILE,
+    err_console,
+    print_json,
+    read_choices,
+)
 from mboreplay.ingest.bag import survey
 from mboreplay.log import JointLog
 
@@ -77,47 +87,33 @@ def _table(rec: dict[str, Any]) -> None:
 
 def info(
     logs: list[Path] = typer.Argument(..., help="Log files or rosbag2 directories."),
-    profile: str = typer.Option(None, "--profile", help="quad-sdk, joint-state, csv or FILE.toml."),
+    profile: str = PROFILE,
     model: str = typer.Option(None, "--model", help="Robot model name or URDF, to map joints."),
-    lock: list[str] = typer.Option(
-        [], "--lock", help="NAME=VALUE for a model joint the log lacks."
-    ),
-    msg_dir: list[Path] = typer.Option([], "--msg-dir", help="Extra .msg definitions."),
-    distro: str = typer.Option(
-        None, "--distro", help="Fallback type store: noetic, humble, jazzy."
-    ),
-    allow_partial: bool = typer.Option(False, "--allow-partial", help="Read a cut-off log."),
-    no_cache: bool = typer.Option(False, "--no-cache", help="Decode again; ignore the cache."),
+    lock: list[str] = LOCK,
+    msg_dir: list[Path] = MSG_DIR,
+    distro: str = DISTRO,
+    allow_partial: bool = ALLOW_PARTIAL,
+    no_cache: bool = NO_CACHE,
     topics: bool = typer.Option(False, "--topics", help="List the container's topics only."),
-    as_json: bool = typer.Option(False, "--json", help="Print JSON on stdout."),
+    as_json: bool = AS_JSON,
 ) -> None:
     """Show a log's topics, joints, legs, streams and rates."""
     ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock)
-    profile, msg_dir, distro = ch.profile, ch.msg_dirs, ch.distro
-    allow_partial, no_cache, model, locks = ch.allow_partial, not ch.use_cache, ch.model, ch.locks
     records = []
     for path in logs:
         if topics:
-            rec = survey(path, allow_partial=allow_partial, msg_dirs=msg_dir, distro=distro)
+            rec = survey(path, allow_partial=ch.allow_partial, msg_dirs=ch.msg_dirs,
+                         distro=ch.distro)
             records.append(rec)
             if not as_json:
                 _topic_table(rec)
             continue
-        with progress_for(path, "reading") as progress:
-            log = ingest(
-                path,
-                profile,
-                allow_partial=allow_partial,
-                msg_dirs=msg_dir,
-                distro=distro,
-                use_cache=not no_cache,
-                progress=progress,
-            )
+        log = ch.read(path)
         legs = None
-        if model:
+        if ch.model:
             from mboreplay.robot import model_for_log
 
-            robot = model_for_log(model, log, lock=locks)
+            robot = model_for_log(ch.model, log, lock=ch.locks)
             legs = {k: list(v) for k, v in robot.legs.items()}
             log.meta.setdefault("warnings", []).extend(robot.warnings)
         rec = summarize(log, legs)

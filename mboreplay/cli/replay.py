@@ -8,9 +8,20 @@ from typing import Any
 import typer
 from rich.table import Table
 
-from mboreplay.cli.common import STATE, err_console, print_json, progress_for, read_choices
+from mboreplay.cli.common import (
+    ALLOW_PARTIAL,
+    AS_JSON,
+    DISTRO,
+    LOCK,
+    MSG_DIR,
+    NO_CACHE,
+    PROFILE,
+    STATE,
+    err_console,
+    print_json,
+    read_choices,
+)
 from mboreplay.errors import ConfigError
-from mboreplay.ingest import ingest
 
 
 def parse_values(text: str | None, what: str) -> float | list[float] | None:
@@ -88,15 +99,13 @@ def replay(
     torque_factor: str = typer.Option(None, "--torque-factor", help="τ = factor·signs·effort "
                                       "(quad-sdk default: the log's, else 0.546,0.546,1.092)."),
     out: Path = typer.Option(None, "--out", help="Write FILE.parquet, .csv, .npz or .mcap."),
-    profile: str = typer.Option(None, "--profile", help="quad-sdk, joint-state, csv or FILE.toml."),
-    lock: list[str] = typer.Option([], "--lock",
-                                   help="NAME=VALUE for a model joint the log lacks."),
-    msg_dir: list[Path] = typer.Option([], "--msg-dir", help="Extra .msg definitions."),
-    distro: str = typer.Option(None, "--distro",
-                               help="Fallback type store: noetic, humble, jazzy."),
-    allow_partial: bool = typer.Option(False, "--allow-partial", help="Read a cut-off log."),
-    no_cache: bool = typer.Option(False, "--no-cache", help="Decode again; ignore the cache."),
-    as_json: bool = typer.Option(False, "--json", help="Print JSON on stdout."),
+    profile: str = PROFILE,
+    lock: list[str] = LOCK,
+    msg_dir: list[Path] = MSG_DIR,
+    distro: str = DISTRO,
+    allow_partial: bool = ALLOW_PARTIAL,
+    no_cache: bool = NO_CACHE,
+    as_json: bool = AS_JSON,
 ) -> None:
     """Replay the momentum observer on a log, with and without swing re-zeroing."""
     from mboreplay.config import pick
@@ -104,22 +113,18 @@ def replay(
     from mboreplay.replay import write_output
 
     ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock)
-    profile, msg_dir, distro = ch.profile, ch.msg_dirs, ch.distro
-    allow_partial, no_cache, model, locks = ch.allow_partial, not ch.use_cache, ch.model, ch.locks
     cfg = STATE.config
     policies = (pick(None, cfg, "replay", "reset") if reset is None
                 else [p.strip() for p in reset.split(",") if p.strip()])
     gains = pick(parse_values(gain, "--gain"), cfg, "replay", "gain")
-    with progress_for(log, "reading") as progress:
-        data = ingest(log, profile, allow_partial=allow_partial, msg_dirs=msg_dir,
-                      distro=distro, use_cache=not no_cache, progress=progress)
+    data = ch.read(log)
     result = run_replay(
-        data, model, params=pick(params, cfg, "replay", "params"),
+        data, ch.model, params=pick(params, cfg, "replay", "params"),
         preset=pick(preset, cfg, "replay", "preset"), policies=policies, gain=gains,
         window_ms=pick(window_ms, cfg, "replay", "window_ms"),
         phases=pick(phases, cfg, "replay", "phases"),
         signs=parse_values(signs, "--signs"),
-        torque_factor=parse_values(torque_factor, "--torque-factor"), lock=locks,
+        torque_factor=parse_values(torque_factor, "--torque-factor"), lock=ch.locks,
     )
     written = write_output(result, out) if out is not None else None
     rec = result.to_dict(written)

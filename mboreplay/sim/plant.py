@@ -58,6 +58,7 @@ class Plant:
         self._rope = np.array([o.kind == "rope" for o in obs], dtype=bool)
         self._break = np.array([o.break_n for o in obs])
         self._intact = np.ones(len(obs), dtype=bool)
+        self._bars = frozenset(self.bar_geom)
 
     def support_forces(self) -> np.ndarray:
         """Support force (N, xz) on each sprung bar, by its kind's law (Obstacle.force)."""
@@ -106,7 +107,7 @@ class Plant:
         force = np.zeros((len(LEGS), 3))
         f6 = np.zeros(6)
         jacp = np.zeros((3, m.nv))
-        bars = set(self.bar_geom)
+        bars = self._bars
         for i in range(d.ncon):
             con = d.contact[i]
             g1, g2 = int(con.geom1), int(con.geom2)

@@ -29,6 +29,7 @@ from identification.blas import single_threaded_blas
 from identification.excitation import fourier_excitation
 from identification.identify import Identification, IdentifyOptions, identify
 from identification.programs import ConvexProgram, LeastSquares, select_gamma
+from identification.regressor import stack_full
 from identification.synthetic import SensorModel, measure, perturbed_truth
 from mboreplay.robot import RobotModel
 
@@ -37,14 +38,9 @@ TARGET_S = 10.0
 
 def _full(result: Identification) -> LeastSquares:
     """The whitened residual with every row: what the QR reduction replaces."""
-    layout = result.layout
-    parts, rhs = [], []
-    for blk in result.train.blocks.values():
-        M = np.zeros((len(blk), layout.size))
-        M[:, blk.cols] = blk.A / result.noise_nm[blk.joint]
-        parts.append(M)
-        rhs.append(blk.b / result.noise_nm[blk.joint])
-    return LeastSquares(np.vstack(parts), np.concatenate(rhs), 0.0, result.train.rows)
+    weights = {j: 1.0 / s for j, s in result.noise_nm.items()}
+    return LeastSquares(*stack_full(list(result.train.blocks.values()), weights,
+                                    result.layout.size))
 
 
 def _programs(ls: LeastSquares, result: Identification) -> tuple[float, float, np.ndarray]:
