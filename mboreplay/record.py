@@ -14,8 +14,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
-from mboreplay.errors import MboreplayError
+import numpy as np
+
+from mboreplay.errors import MboreplayError, MessageTypeError
 from mboreplay.ingest.typestore import make_store
+from mboreplay.msglayout import Layout, LayoutError, match_leaves
 
 if TYPE_CHECKING:
     from types import TracebackType
@@ -185,3 +188,52 @@ class LogWriter:
             self.close()
         else:
             self.abort()
+
+
+class Template:
+    """Fast serialization of messages that differ from an example only in numbers.
+
+    The inverse of the batch decoder: the example's byte layout gives the offset of every
+    numeric field, so a new message is the example's bytes with those fields overwritten, one
+    numpy assignment per pattern. Strings and array lengths stay the example's.
+    """
+
+    def __init__(self, store: Typestore, msgtype: str, example: bytes, cdr: bool) -> None:
+        self.raw = np.frombuffer(bytes(example), dtype=np.uint8)
+        try:
+            layout = Layout(store, msgtype, bytes(example), cdr)
+        except LayoutError as err:
+            raise MessageTypeError(f"{msgtype}: example does not parse ({err})") from None
+        self.leaves = layout.leaves
+        self._plans: dict[str, tuple[np.dtype, np.ndarray]] = {}
+        self._stamps = [p[: -len(".sec")] for p in self.leaves if p.endswith("header.stamp.sec")]
+
+    def _plan(self, pattern: str) -> tuple[np.dtype, np.ndarray]:
+        leaves = match_leaves(self.leaves, pattern)
+        if not leaves or len({lf.dtype for lf in leaves}) != 1 or leaves[0].dtype == "str":
+            raise ValueError(f"{pattern}: no numeric fields of one type in the template")
+        dtype = np.dtype(leaves[0].dtype)
+        starts = [lf.offset + k * dtype.itemsize for lf in leaves
+                  for k in range(1 if lf.count is None else lf.count)]
+        index = np.asarray(starts)[:, None] + np.arange(dtype.itemsize)[None, :]
+        return dtype, index
+
+    def fill(self, values: dict[str, Any], stamp_ns: int | None = None) -> bytes:
+        """The example with each pattern's fields set, in order, to the given values.
+
+        With `stamp_ns`, every header stamp in the message is set too.
+        """
+        if stamp_ns is not None:
+            values = {**values, **{f"{p}.sec": stamp_ns // 1_000_000_000 for p in self._stamps},
+                      **{f"{p}.nanosec": stamp_ns % 1_000_000_000 for p in self._stamps}}
+        buf = self.raw.copy()
+        for pattern, value in values.items():
+            plan = self._plans.get(pattern)
+            if plan is None:
+                plan = self._plans[pattern] = self._plan(pattern)
+            dtype, index = plan
+            flat = np.ascontiguousarray(np.ravel(value), dtype=dtype)
+            if len(flat) != len(index):
+                raise ValueError(f"{pattern}: {len(flat)} values for {len(index)} fields")
+            buf[index] = flat.view(np.uint8).reshape(index.shape)
+        return buf.tobytes()

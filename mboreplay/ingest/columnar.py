@@ -11,8 +11,6 @@ Both ROS 1 serialization and little-endian CDR are handled.
 
 from __future__ import annotations
 
-import re
-import struct
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -20,27 +18,10 @@ import numpy as np
 from rosbags.interfaces import Nodetype
 
 from mboreplay.errors import LogFormatError, MessageTypeError
+from mboreplay.msglayout import BASE_TYPES, Layout, LayoutError, Leaf, match_leaves
 
 if TYPE_CHECKING:
     from rosbags.typesys.store import Typestore
-
-_BASE: dict[str, tuple[str, int]] = {
-    "bool": ("?", 1),
-    "byte": ("u1", 1),
-    "char": ("u1", 1),
-    "int8": ("i1", 1),
-    "uint8": ("u1", 1),
-    "int16": ("<i2", 2),
-    "uint16": ("<u2", 2),
-    "int32": ("<i4", 4),
-    "uint32": ("<u4", 4),
-    "int64": ("<i8", 8),
-    "uint64": ("<u8", 8),
-    "float32": ("<f4", 4),
-    "float64": ("<f8", 8),
-}
-_STRINGS = frozenset({"string", "wstring"})
-_U32 = struct.Struct("<I")
 
 
 @dataclass(frozen=True, slots=True)
@@ -54,117 +35,6 @@ class FieldSpec:
     key: str
     pattern: str
     kind: str = "num"
-
-
-@dataclass(slots=True)
-class _Leaf:
-    offset: int
-    dtype: str  # numpy dtype, or "str"
-    count: int | None  # None for a scalar; element count for arrays; byte count for strings
-
-
-class _LayoutError(Exception):
-    """The template does not parse against its type definition."""
-
-
-class _Layout:
-    """Byte offsets of every leaf field of one serialized message."""
-
-    def __init__(self, store: Typestore, msgtype: str, raw: bytes | memoryview, cdr: bool) -> None:
-        self.store = store
-        self.buf = memoryview(raw)
-        self.cdr = cdr
-        self.leaves: dict[str, _Leaf] = {}
-        self.prefixes: list[int] = []
-        start = 4 if cdr else 0
-        try:
-            self.end = self._struct(msgtype, start, "")
-        except (struct.error, IndexError, KeyError) as err:
-            raise _LayoutError(str(err)) from None
-
-    def _align(self, pos: int, size: int) -> int:
-        if not self.cdr or size == 1:
-            return pos
-        size = min(size, 8)
-        return 4 + (pos - 4 + size - 1) // size * size
-
-    def _count(self, pos: int) -> tuple[int, int]:
-        pos = self._align(pos, 4)
-        (n,) = _U32.unpack_from(self.buf, pos)
-        if n > len(self.buf) - pos - 4:  # every element takes at least one byte
-            raise _LayoutError(f"count {n} at byte {pos} exceeds the message")
-        self.prefixes.append(pos)
-        return n, pos + 4
-
-    def _struct(self, msgtype: str, pos: int, path: str) -> int:
-        for name, desc in self.store.fielddefs[msgtype][1]:
-            pos = self._field(desc, pos, path + name)
-        return pos
-
-    def _field(self, desc: Any, pos: int, path: str) -> int:
-        nodetype, rest = desc
-        if nodetype == Nodetype.BASE:
-            return self._base(rest[0], pos, path)
-        if nodetype == Nodetype.NAME:
-            return self._struct(rest, pos, path + ".")
-        if nodetype == Nodetype.ARRAY:
-            return self._elements(rest[0], rest[1], pos, path)
-        if nodetype == Nodetype.SEQUENCE:
-            n, pos = self._count(pos)
-            return self._elements(rest[0], n, pos, path)
-        raise _LayoutError(f"unknown node type {nodetype}")
-
-    def _elements(self, sub: Any, n: int, pos: int, path: str) -> int:
-        nodetype, rest = sub
-        if nodetype == Nodetype.BASE and rest[0] not in _STRINGS:
-            dtype, size = _BASE[rest[0]]
-            if n:
-                pos = self._align(pos, size)
-            self.leaves[path] = _Leaf(pos, dtype, n)
-            return pos + n * size
-        for i in range(n):
-            pos = self._field(sub, pos, f"{path}.{i}")
-        return pos
-
-    def _base(self, name: str, pos: int, path: str) -> int:
-        if name in _STRINGS:
-            n, pos = self._count(pos)
-            chars = n - 1 if self.cdr and n else n  # CDR counts the terminating NUL
-            self.leaves[path] = _Leaf(pos, "str", chars)
-            return pos + n
-        dtype, size = _BASE[name]
-        pos = self._align(pos, size)
-        self.leaves[path] = _Leaf(pos, dtype, None)
-        return pos + size
-
-
-def _pattern_regex(pattern: str) -> re.Pattern[str]:
-    parts = [r"([^.]+)" if p == "*" else re.escape(p) for p in pattern.split(".")]
-    return re.compile(r"\.".join(parts) + r"$")
-
-
-def _match(leaves: dict[str, _Leaf], pattern: str) -> list[_Leaf]:
-    """The leaves matching `pattern`, in element order."""
-    head, _, last = pattern.rpartition(".")
-    array = leaves.get(head) if head else None
-    if array is not None and array.count is not None and array.dtype != "str":
-        if last == "*":  # every element of a numeric array
-            return [array]
-        if last.isdigit():  # one element of a numeric array
-            k = int(last)
-            size = np.dtype(array.dtype).itemsize
-            return [_Leaf(array.offset + k * size, array.dtype, None)] if k < array.count else []
-    if "*" not in pattern:
-        leaf = leaves.get(pattern)
-        return [leaf] if leaf is not None else []
-    rx = _pattern_regex(pattern)
-    found = []
-    for path, leaf in leaves.items():
-        m = rx.match(path)
-        if m:
-            found.append((tuple(int(g) if g.isdigit() else -1 for g in m.groups()), leaf))
-    found.sort(key=lambda x: x[0])  # stable: named fields keep their definition order
-    return [leaf for _, leaf in found]
 
 
 def _is_scalar(store: Typestore, msgtype: str, pattern: str) -> bool:
@@ -204,8 +74,8 @@ def _spec_dtype(store: Typestore, msgtype: str, pattern: str) -> np.dtype:
         desc = fields[0][1] if part == "*" else dict(fields).get(part, desc)
     while desc[0] in (Nodetype.ARRAY, Nodetype.SEQUENCE):
         desc = desc[1][0]
-    if desc[0] == Nodetype.BASE and desc[1][0] in _BASE:
-        return np.dtype(_BASE[desc[1][0]][0]).newbyteorder("=")
+    if desc[0] == Nodetype.BASE and desc[1][0] in BASE_TYPES:
+        return np.dtype(BASE_TYPES[desc[1][0]][0]).newbyteorder("=")
     return np.dtype(np.float64)
 
 
@@ -352,14 +222,14 @@ class TopicDecoder:
         """Decode the rows of one message length; return the rows that need rosbags."""
         template = raws[rows[0]]
         try:
-            layout = _Layout(self.store, self.msgtype, template, self.cdr)
-        except _LayoutError:
+            layout = Layout(self.store, self.msgtype, template, self.cdr)
+        except LayoutError:
             return list(rows)
         if layout.end != length or (self.cdr and template[1] != 1):
             return list(rows)
         blob = template if len(rows) == 1 else b"".join(raws[i] for i in rows)
         arr = np.frombuffer(blob, dtype=np.uint8).reshape(len(rows), length)
-        matched = {spec.key: _match(layout.leaves, spec.pattern) for spec in self.specs}
+        matched = {spec.key: match_leaves(layout.leaves, spec.pattern) for spec in self.specs}
         check = [np.arange(p, p + 4) for p in layout.prefixes]
         if self.cdr:
             check.append(np.arange(0, 4))
@@ -398,7 +268,7 @@ class TopicDecoder:
         return bad
 
     @staticmethod
-    def _column(arr: np.ndarray, leaf: _Leaf) -> np.ndarray:
+    def _column(arr: np.ndarray, leaf: Leaf) -> np.ndarray:
         dtype = np.dtype(leaf.dtype)
         count = 1 if leaf.count is None else leaf.count
         width = dtype.itemsize * count
@@ -447,52 +317,3 @@ class TopicDecoder:
                 for j, r in enumerate(rowvals):
                     values[j, : len(r)] = r
             self._pieces[key].append(_Piece(grows, values))
-
-
-class Template:
-    """Fast serialization of messages that differ from an example only in numbers.
-
-    The inverse of the batch decoder: the example's byte layout gives the offset of every
-    numeric field, so a new message is the example's bytes with those fields overwritten, one
-    numpy assignment per pattern. Strings and array lengths stay the example's.
-    """
-
-    def __init__(self, store: Typestore, msgtype: str, example: bytes, cdr: bool) -> None:
-        self.raw = np.frombuffer(bytes(example), dtype=np.uint8)
-        try:
-            layout = _Layout(store, msgtype, bytes(example), cdr)
-        except _LayoutError as err:
-            raise MessageTypeError(f"{msgtype}: example does not parse ({err})") from None
-        self.leaves = layout.leaves
-        self._plans: dict[str, tuple[np.dtype, np.ndarray]] = {}
-        self._stamps = [p[: -len(".sec")] for p in self.leaves if p.endswith("header.stamp.sec")]
-
-    def _plan(self, pattern: str) -> tuple[np.dtype, np.ndarray]:
-        leaves = _match(self.leaves, pattern)
-        if not leaves or len({lf.dtype for lf in leaves}) != 1 or leaves[0].dtype == "str":
-            raise ValueError(f"{pattern}: no numeric fields of one type in the template")
-        dtype = np.dtype(leaves[0].dtype)
-        starts = [lf.offset + k * dtype.itemsize for lf in leaves
-                  for k in range(1 if lf.count is None else lf.count)]
-        index = np.asarray(starts)[:, None] + np.arange(dtype.itemsize)[None, :]
-        return dtype, index
-
-    def fill(self, values: dict[str, Any], stamp_ns: int | None = None) -> bytes:
-        """The example with each pattern's fields set, in order, to the given values.
-
-        With `stamp_ns`, every header stamp in the message is set too.
-        """
-        if stamp_ns is not None:
-            values = {**values, **{f"{p}.sec": stamp_ns // 1_000_000_000 for p in self._stamps},
-                      **{f"{p}.nanosec": stamp_ns % 1_000_000_000 for p in self._stamps}}
-        buf = self.raw.copy()
-        for pattern, value in values.items():
-            plan = self._plans.get(pattern)
-            if plan is None:
-                plan = self._plans[pattern] = self._plan(pattern)
-            dtype, index = plan
-            flat = np.ascontiguousarray(np.ravel(value), dtype=dtype)
-            if len(flat) != len(index):
-                raise ValueError(f"{pattern}: {len(flat)} values for {len(index)} fields")
-            buf[index] = flat.view(np.uint8).reshape(index.shape)
-        return buf.tobytes()

@@ -1,16 +1,15 @@
 """Writing the bench's Quad-SDK topics fast.
 
 Each per-tick message is a byte template, a real serialized example, with its numbers
-overwritten (mboreplay.ingest.columnar.Template).
+overwritten (mboreplay.record.Template).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from mboreplay.ingest.columnar import Template
 from mboreplay.quadsdk import JOINT_NAMES, TOPICS, Builders
-from mboreplay.record import LogWriter
+from mboreplay.record import LogWriter, Template
 
 ROBOT_STATE = "quad_msgs/msg/RobotState"
 LEG_COMMANDS = "quad_msgs/msg/LegCommandArray"
