@@ -91,6 +91,36 @@ def estimator_leg(rl: int, joints: Sequence[str] = ("abad", "hip", "knee")) -> G
     return with_rotors(chain, rotors)
 
 
+def toe_jacobian(q: np.ndarray, rl: int) -> np.ndarray:
+    """J_MO: the toe's linear Jacobian in the leg's base frame, for many states at once.
+
+    `q` is (…, 3) in the observer convention; the result is (…, 3, 3), column j = ∂toe/∂q_j.
+    Closed form of the chain above (abad about x at the origin, hip and knee about the abad
+    link's y), so that toe forces J_MOᵀ·f = r can be solved on every tick of a long log.
+    """
+    q = np.asarray(q, dtype=float)
+    c0, s0 = np.cos(q[..., 0]), np.sin(q[..., 0])
+    c1, s1 = np.cos(q[..., 1]), np.sin(q[..., 1])
+    c12, s12 = np.cos(q[..., 1] + q[..., 2]), np.sin(q[..., 1] + q[..., 2])
+    hip_y = rl * HIP_OFFSET_M[1]
+    # the toe in the abad link's frame is (x, hip_y, z): the knee and toe offsets lie along x,
+    # rotated about y; only z (and the derivatives) enter the Jacobian
+    kx, tx = KNEE_OFFSET_M[0], TOE_OFFSET_M[0]
+    z = -(kx * s1 + tx * s12)
+    dx1, dz1 = -(kx * s1 + tx * s12), -(kx * c1 + tx * c12)
+    dx2, dz2 = -tx * s12, -tx * c12
+    jac = np.empty((*q.shape[:-1], 3, 3))
+    # abad: rotating (x, hip_y, z) about x
+    jac[..., 0, 0] = 0.0
+    jac[..., 1, 0] = -s0 * hip_y - c0 * z
+    jac[..., 2, 0] = c0 * hip_y - s0 * z
+    for j, (dx, dz) in ((1, (dx1, dz1)), (2, (dx2, dz2))):
+        jac[..., 0, j] = dx
+        jac[..., 1, j] = -s0 * dz
+        jac[..., 2, j] = c0 * dz
+    return jac
+
+
 def source_momentum(p: np.ndarray, qd: np.ndarray) -> np.ndarray:
     """The momentum the source computes, M_source·q̇, from the model's p = M·q̇ (…, 3).
 

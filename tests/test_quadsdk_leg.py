@@ -27,6 +27,7 @@ from mboreplay.quadsdk_leg import (
     mirror_sign,
     source_mass_matrix,
     source_momentum,
+    toe_jacobian,
 )
 from mboreplay.rotors import Rotor, with_rotors
 
@@ -144,3 +145,22 @@ def test_link_and_rotor_numbers_are_physical() -> None:
             j = pin.PseudoInertia.FromInertia(inertia).toMatrix()
             assert np.linalg.eigvalsh(j).min() > -1e-12
     assert GEARS == (6.0, 6.0, 12.0)
+
+
+def test_closed_form_toe_jacobian_equals_known_answers(thirdparty: Path) -> None:
+    rows = _known_answers(thirdparty)
+    for rl in (-1, 1):
+        mine = [r for r in rows if int(r["RL"]) == rl]
+        q = np.array([[r[f"q{i}"] for i in range(3)] for r in mine])
+        known = np.array([_matrix(r, "J") for r in mine])
+        assert np.abs(toe_jacobian(q, rl) - known).max() < 1e-12  # m: exact kinematics both
+
+
+def test_closed_form_toe_jacobian_equals_pinocchio() -> None:
+    rng = np.random.default_rng(7)
+    q = rng.uniform(-3, 3, (50, 3))
+    for rl in (-1, 1):
+        leg = estimator_leg(rl)
+        batch = toe_jacobian(q, rl)
+        for k in range(len(q)):
+            np.testing.assert_allclose(batch[k], leg.point_jacobian(q[k], TOE_FRAME), atol=1e-14)
