@@ -1,0 +1,78 @@
+"""The local plan as the robot's code reads it: planned contact at any tick (DOMAIN.md §3a).
+
+Quad-SDK's estimator and swing controller do not interpolate the plan. At each tick they take
+the latest `local_plan` received, compute t_now = tick − state_timestamp, find the interval
+states[i].stamp − states[0].stamp ≤ t_now < states[i+1].stamp − states[0].stamp, and use the
+earlier state i. Everything here is in integer nanoseconds from the log start, so that the many
+exact ties (ticks and plan states on the same millisecond grid) fall as they do on the robot.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class PlanMessages:
+    """The logged local plans, one row per message, in arrival order.
+
+    `arrival_ns` is when each plan was received, `state_ns` its state_timestamp, `offsets_ns`
+    the states' stamps relative to states[0] (P × S, padded with the last offset past a plan's
+    own length `n_states`), `contact` the planned contact of each state and leg (P × S × L).
+    """
+
+    arrival_ns: np.ndarray
+    state_ns: np.ndarray
+    offsets_ns: np.ndarray
+    n_states: np.ndarray
+    contact: np.ndarray
+    legs: tuple[str, ...]
+
+    def __post_init__(self) -> None:
+        p = len(self.arrival_ns)
+        if self.offsets_ns.shape[0] != p or self.contact.shape[:2] != self.offsets_ns.shape:
+            raise ValueError("plan arrays disagree in shape")
+        if self.contact.shape[2] != len(self.legs):
+            raise ValueError("plan contact has one column per leg")
+        if p and np.any(np.diff(self.arrival_ns) < 0):
+            raise ValueError("plans must be in arrival order")
+
+    def __len__(self) -> int:
+        return len(self.arrival_ns)
+
+    def latest(self, ticks_ns: np.ndarray) -> np.ndarray:
+        """Index of the latest plan received at or before each tick (−1 before the first)."""
+        return np.searchsorted(self.arrival_ns, ticks_ns, side="right") - 1
+
+    def state_index(self, ticks_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For each tick: the plan used (−1: none yet) and the index of its earlier state.
+
+        A tick before the plan's first state takes state 0; one past its last state, the last.
+        """
+        ticks_ns = np.asarray(ticks_ns, dtype=np.int64)
+        plan = self.latest(ticks_ns)
+        has = plan >= 0
+        state = np.zeros(len(ticks_ns), dtype=np.int64)
+        if np.any(has):
+            rows = plan[has]
+            t_now = ticks_ns[has] - self.state_ns[rows]
+            # count of states whose offset is ≤ t_now, within the plan's own length
+            within = np.arange(self.offsets_ns.shape[1])[None, :] < self.n_states[rows, None]
+            count = np.sum((self.offsets_ns[rows] <= t_now[:, None]) & within, axis=1)
+            state[has] = np.clip(count - 1, 0, np.maximum(self.n_states[rows] - 1, 0))
+        return plan, state
+
+    def contact_at(self, ticks_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Planned contact per tick and leg (T × L bool), and which ticks had a plan at all."""
+        plan, state = self.state_index(ticks_ns)
+        has = plan >= 0
+        out = np.zeros((len(plan), len(self.legs)), dtype=bool)
+        out[has] = self.contact[plan[has], state[has]]
+        return out, has
+
+
+def to_ns(t_s: np.ndarray) -> np.ndarray:
+    """Float seconds from the log start (whole-ns stamps) back to exact integer ns."""
+    return np.round(np.asarray(t_s, dtype=float) * 1e9).astype(np.int64)
