@@ -376,7 +376,9 @@ def classify(outcome: Outcome, clean: Outcome) -> str:
     return "warned" if WARNING_WORDS.search(outcome.stderr + outcome.stdout) else "broken"
 
 
-def corpus(directory: Path, formats: list[str], seeds: range) -> Iterator[tuple[str, str, int, Path]]:
+def corpus(
+    directory: Path, formats: list[str], seeds: range
+) -> Iterator[tuple[str, str, int, Path]]:
     """(format, damage, seed, damaged path) for every applicable combination."""
     directory.mkdir(parents=True, exist_ok=True)
     for name in formats:
