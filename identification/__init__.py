@@ -13,6 +13,7 @@ programming approach", with Coulomb and viscous friction and armature. The pipel
   `ellipsoids`: bounding ellipsoids from URDF geometry;
 - `programs`: ols, lmi, euclidean and geometric, their verification and the γ rule;
 - `validation`: torque RMSE/NRMSE per joint; `urdf_out`: a URDF with identified inertials;
-- `params`: the parameter file; `excitation` and `synthetic`: test data with known truth;
+- `excitation` and `synthetic`: test data with known truth (the parameter file, `Params`,
+  is `mboreplay.params`);
 - `blas`: a single-thread BLAS limit for the many small factorisations.
 """

@@ -30,7 +30,6 @@ from identification.errors import IdentificationError, SolverError
 from identification.filtering import filter_log
 from identification.inertia import urdf_inertial
 from identification.options import IdentifyOptions
-from identification.params import PARAM_NAMES, JointParams, Params
 from identification.programs import (
     GAMMA_RANGE,
     GAMMA_RULE,
@@ -58,6 +57,7 @@ from identification.validation import TorqueErrors, torque_errors
 from mboreplay import __version__
 from mboreplay.errors import ConfigError, ModelMismatchError
 from mboreplay.log import JointLog
+from mboreplay.params import PARAM_NAMES, JointParams, Params
 from mboreplay.robot import RobotModel
 
 

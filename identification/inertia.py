@@ -17,7 +17,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from identification.params import PARAM_NAMES
+from mboreplay.params import PARAM_NAMES
 
 #: Named parameter orders; every name is one of PARAM_NAMES (pinocchio's names).
 ORDERS: dict[str, tuple[str, ...]] = {

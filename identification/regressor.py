@@ -21,8 +21,8 @@ import numpy as np
 import pinocchio as pin
 
 from identification.options import FRICTION_MODELS
-from identification.params import PARAM_NAMES
 from mboreplay.errors import ConfigError
+from mboreplay.params import PARAM_NAMES
 from mboreplay.robot import RobotModel
 
 KINDS = ("armature", "coulomb", "viscous", "offset")

@@ -21,8 +21,8 @@ import pinocchio as pin
 
 from identification.excitation import Excitation
 from identification.inertia import phi_from_parts, urdf_inertial
-from identification.params import JointParams, Params
 from mboreplay.log import JointLog
+from mboreplay.params import JointParams, Params
 from mboreplay.robot import RobotModel
 
 

@@ -34,8 +34,8 @@ from identification.inertia import (
     transform_phi,
     urdf_inertial,
 )
-from identification.params import Params
 from mboreplay.atomic import write_atomically
+from mboreplay.params import Params
 from mboreplay.robot import RobotModel
 
 #: Relative agreement of the reloaded parameters with the identified ones (17-digit floats

@@ -46,8 +46,8 @@ from mboreplay.phases import TOL_S, Phases, detect_phases, latest_at_or_before
 if TYPE_CHECKING:
     from collections.abc import Mapping, Sequence
 
-    from identification.params import Params
     from mboreplay.log import JointLog
+    from mboreplay.params import Params
     from mboreplay.robot import RobotModel
 
 __all__ = [
@@ -130,7 +130,7 @@ def resolve_params(
     spec: str | Path | Params | None, log: JointLog
 ) -> tuple[Params | None, str | None]:
     """Parameters from a YAML file, or "truth": those a bench log records; with a label."""
-    from identification.params import Params
+    from mboreplay.params import Params
 
     if spec is None:
         return None, None

@@ -14,9 +14,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from identification.params import JointParams, Params
 from mboreplay.dynamics import BatchDynamics, momentum_and_beta
 from mboreplay.errors import ModelError
+from mboreplay.params import JointParams, Params
 from mboreplay.robot import RobotModel
 
 TOL = 1e-9

@@ -21,7 +21,6 @@ from identification.excitation import Excitation, fourier_excitation, joint_limi
 from identification.filtering import FilterSpec, filter_log
 from identification.identify import Identification, IdentifyOptions, identify, slice_log
 from identification.inertia import phi_from_parts, transform_phi
-from identification.params import Params
 from identification.programs import ConvexProgram, LeastSquares, Whitening, solve_ols
 from identification.regressor import (
     Layout,
@@ -33,6 +32,7 @@ from identification.regressor import (
 )
 from identification.synthetic import SensorModel, measure, perturbed_truth, true_torque
 from mboreplay.log import JointLog, Stream
+from mboreplay.params import Params
 from mboreplay.robot import RobotModel
 
 KINDS = ("abad", "hip", "knee")

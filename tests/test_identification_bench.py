@@ -15,8 +15,8 @@ import pytest
 
 from identification.identify import identify
 from identification.options import IdentifyOptions
-from identification.params import Params
 from mboreplay.ingest import ingest
+from mboreplay.params import Params
 from mboreplay.robot import RobotModel
 
 LOG = Path(__file__).resolve().parents[1] / "logs" / "excitation.bag"

@@ -18,10 +18,10 @@ from identification.consistency import check_body
 from identification.excitation import fourier_excitation
 from identification.identify import IdentifyOptions, identify
 from identification.inertia import phi_from_urdf_inertial, transform_phi
-from identification.params import JointParams, Params
 from identification.synthetic import SensorModel, measure, perturbed_truth
 from identification.urdf_out import write_urdf
 from mboreplay.log import JointLog
+from mboreplay.params import JointParams, Params
 from mboreplay.robot import RobotModel
 
 # 17-digit floats written and parsed back, and a few transform compositions: ~1e-15

@@ -19,7 +19,6 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from identification.params import JointParams, Params
 from mboreplay.errors import ConfigError
 from mboreplay.ingest import ingest
 from mboreplay.log import JointLog, Stream
@@ -30,6 +29,7 @@ from mboreplay.observer import (
     make_config,
     observe,
 )
+from mboreplay.params import JointParams, Params
 from mboreplay.phases import detect_phases
 from mboreplay.quadsdk import JOINT_NAMES, LEGS, TOPICS, Builders
 from mboreplay.record import LogWriter

@@ -8,8 +8,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from identification.params import JointParams, Params
 from mboreplay.errors import ConfigError, ModelMismatchError
+from mboreplay.params import JointParams, Params
 from mboreplay.robot import RobotModel
 
 

@@ -65,7 +65,7 @@ def _white_noise_floor_nm(log) -> np.ndarray:
     passes σ_τ²·K·Δt/2 of the white effort noise (σ_τ = kt·σ_current). M comes from pinocchio
     with the true parameters at the log's swing samples, independently of the replay.
     """
-    from identification.params import Params
+    from mboreplay.params import Params
     from mboreplay.sim.sensors import KT
 
     truth = log.meta["truth_params"]

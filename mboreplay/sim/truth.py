@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from identification.params import JointParams, Params
+from mboreplay.params import JointParams, Params
 from mboreplay.quadsdk import JOINT_KINDS, JOINT_NAMES
 
 #: Coulomb friction c (Nm) per joint kind, from the paper's identification (DOMAIN.md §1).

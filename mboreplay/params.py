@@ -1,4 +1,9 @@
-"""Identified parameters: per body the 10 inertial parameters, per joint friction and armature.
+"""Parameter sets and their YAML file: inertia per body, friction and armature per joint.
+
+Identification (the `identification` package) writes them; the replay applies them to a robot
+model (`Params.apply`) and gives their friction to the observer, and the simulation bench states
+its truth in them. They live here, with the model, so that `mboreplay` never needs
+`identification`.
 
 Bodies are keyed by the joint that moves them (pinocchio keeps one inertia per joint; fixed
 links such as a toe are merged into their parent). The 10 parameters are in pinocchio's
