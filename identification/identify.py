@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -58,6 +58,7 @@ from mboreplay import __version__
 from mboreplay.errors import ConfigError, ModelMismatchError
 from mboreplay.log import JointLog
 from mboreplay.params import PARAM_NAMES, JointParams, Params
+from mboreplay.phases import STREAM_OF, phases_from_stream
 from mboreplay.robot import RobotModel
 
 
@@ -260,48 +261,30 @@ class Identification:
 
 
 # ------------------------------------------------------------------------------ the data
-def slice_log(log: JointLog, t0: float, t1: float) -> JointLog:
-    """The samples and streams of `log` with t0 ≤ t < t1 (s from the log start)."""
-    keep = (log.t >= t0) & (log.t < t1)
-    streams = {}
-    for name, s in log.streams.items():
-        k = (s.t >= t0 - 1.0) & (s.t < t1 + 1.0)  # a little context for zero-order holds
-        streams[name] = replace(s, t=s.t[k], fields={f: a[k] for f, a in s.fields.items()})
-    return JointLog(
-        log.t[keep],
-        log.start_ns,
-        log.joints,
-        log.q[keep],
-        log.qd[keep],
-        log.tau[keep],
-        streams,
-        dict(log.meta),
-    )
-
-
 def _contact(
     log: JointLog, robot: RobotModel, t: np.ndarray, margin: float
 ) -> tuple[np.ndarray, str | None]:
-    """(N × joints) True where a leg is in contact, or within `margin` s of a change."""
+    """(N × joints) True where a leg is in contact, or within `margin` s of a change.
+
+    From the log's measured contact, else its planned contact (`mboreplay.phases`: each value
+    held until the next sample); before a stream's first sample the contact is unknown, so
+    those rows count as in contact (excluded) too. Also returns the stream used.
+    """
     out = np.zeros((len(t), len(robot.joint_names)), dtype=bool)
     if not robot.is_legged:
         return out, None
-    for name in ("contact_measured", "contact_plan"):
+    for source in ("measured", "plan"):
+        name = STREAM_OF[source]
         s = log.stream(name)
         if s is None or not len(s) or "contact" not in s.fields:
             continue
-        flags = np.asarray(s.fields["contact"], dtype=bool)
-        for leg, joints in robot.legs.items():
-            if leg not in s.columns:
-                continue
-            col = flags[:, s.columns.index(leg)]
-            idx = np.clip(np.searchsorted(s.t, t, side="right") - 1, 0, len(s.t) - 1)
-            held = col[idx] | (t < s.t[0])  # before the first message: unknown, so excluded
-            changes = s.t[1:][col[1:] != col[:-1]]
+        phases = phases_from_stream(log, source, [leg for leg in robot.legs if leg in s.columns])
+        for leg, lp in phases.legs.items():
+            held = lp.stance_at(t) | (t < lp.t[0])
+            changes = np.concatenate([lp.lift_off_s, lp.touchdown_s])
             if changes.size and margin > 0:
-                near = np.abs(t[:, None] - changes[None, :]).min(axis=1) <= margin
-                held |= near
-            for j in joints:
+                held |= np.abs(t[:, None] - changes[None, :]).min(axis=1) <= margin
+            for j in robot.legs[leg]:
                 out[:, robot.joint_names.index(j)] = held
         return out, name
     return out, None

@@ -2,14 +2,27 @@
 
 These are plain data with no heavy imports, so that a command line can reject a bad request
 at once, before it reads a log or loads a solver.
+
+Importing this module registers the `[identify]` section of mboreplay's configuration
+(`CONFIG_DEFAULTS`, `CONFIG_CHECKS`; `IdentifyOptions.from_config` reads it back): mboreplay
+does not import identification, identification tells it what it accepts.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from identification.errors import IdentificationError
+from mboreplay.config import (
+    Check,
+    MismatchError,
+    check_bool,
+    check_choice,
+    check_number,
+    register_section,
+)
 from mboreplay.errors import ConfigError
 
 METHODS: tuple[str, ...] = ("ols", "lmi", "euclidean", "geometric")
@@ -125,6 +138,29 @@ class IdentifyOptions:
         """The methods to run."""
         return METHODS if self.method == "all" else (self.method,)
 
+    @classmethod
+    def from_config(cls, section: Mapping[str, Any]) -> IdentifyOptions:
+        """The options an `[identify]` section sets (flags already laid over it), checked."""
+        spec = FilterSpec(
+            kind=section["filter"],
+            cutoff_hz=section["cutoff_hz"],
+            window_s=section["window_s"],
+            decimate_hz=section["decimate_hz"],
+        )
+        return cls(
+            method=section["method"],
+            friction=section["friction"],
+            armature=section["armature"],
+            tie=section["tie"],
+            gamma=section["gamma"],
+            holdout=section["holdout"],
+            v_min=section["v_min"],
+            ellipsoids=section["ellipsoids"],
+            solver=section["solver"],
+            allow_inaccurate=section["allow_inaccurate"],
+            filter=spec,
+        )
+
     def to_dict(self) -> dict[str, Any]:
         """Plain data for the provenance."""
         return {
@@ -141,3 +177,48 @@ class IdentifyOptions:
             "ellipsoids": self.ellipsoids,
             "solver": self.solver,
         }
+
+
+def _solver(value: Any) -> str:
+    """A check for a solver name, in any case (as the --solver flag takes it)."""
+    if not isinstance(value, str) or value.upper() not in SOLVERS:
+        raise MismatchError(f"one of {', '.join(SOLVERS)}")
+    return value.upper()
+
+
+_DEFAULT = IdentifyOptions()
+#: The `[identify]` keys and their defaults (those of IdentifyOptions), in display order.
+CONFIG_DEFAULTS: dict[str, Any] = {
+    "method": _DEFAULT.method,
+    "gamma": _DEFAULT.gamma,  # None: the discrepancy rule
+    "holdout": _DEFAULT.holdout,
+    "friction": _DEFAULT.friction,
+    "armature": _DEFAULT.armature,
+    "tie": _DEFAULT.tie,
+    "solver": _DEFAULT.solver,
+    "ellipsoids": _DEFAULT.ellipsoids,
+    "allow_inaccurate": _DEFAULT.allow_inaccurate,
+    "v_min": _DEFAULT.v_min,
+    "filter": _DEFAULT.filter.kind,
+    "cutoff_hz": _DEFAULT.filter.cutoff_hz,
+    "window_s": _DEFAULT.filter.window_s,
+    "decimate_hz": _DEFAULT.filter.decimate_hz,
+}
+#: How each `[identify]` key's value is checked when a configuration file is read.
+CONFIG_CHECKS: dict[str, Check] = {
+    "method": check_choice((*METHODS, "all")),
+    "gamma": check_number(0.0),
+    "holdout": check_number(0.0, 1.0),
+    "friction": check_choice(FRICTION_MODELS),
+    "armature": check_bool,
+    "tie": check_bool,
+    "solver": _solver,
+    "ellipsoids": check_bool,
+    "allow_inaccurate": check_bool,
+    "v_min": check_number(0.0),
+    "filter": check_choice(FILTER_KINDS),
+    "cutoff_hz": check_number(0.0, above=True),
+    "window_s": check_number(0.0, above=True),
+    "decimate_hz": check_number(0.0),
+}
+register_section("identify", CONFIG_DEFAULTS, CONFIG_CHECKS)

@@ -3,6 +3,12 @@
 Each flag overrides exactly one key. Every key's value is checked when the file is read: an
 unknown section or key, or a value of the wrong type, is a ConfigError that names the file,
 the key and what was found.
+
+The sections `ingest`, `model` and `replay` are mboreplay's own. A package built on mboreplay
+adds its section with `register_section` (identification registers `[identify]` when
+`identification.options` is imported; the CLI imports it), so that mboreplay never imports the
+packages that use it. `MismatchError`, `check_bool`, `check_number` and `check_choice` are the
+building blocks of a section's checks.
 """
 
 from __future__ import annotations
@@ -10,12 +16,13 @@ from __future__ import annotations
 import copy
 import math
 import tomllib
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
 from mboreplay.errors import ConfigError
 
+#: Section → key → default, in the order `config show` lists them (see `register_section`).
 DEFAULTS: dict[str, dict[str, Any]] = {
     "ingest": {
         "profile": None,  # auto-detect
@@ -36,19 +43,18 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "phases": None,  # plan, measured or inferred; None: the best the log has
         "params": None,  # parameter YAML or "truth"; None: the model's own
     },
-    "identify": {
-        "method": "geometric",
-        "gamma": None,  # None: the discrepancy rule
-        "holdout": 0.0,
-        "friction": "coulomb-viscous",
-        "armature": True,
-    },
 }
 FILENAME = "mboreplay.toml"
 
 
-class _MismatchError(Exception):
-    """A value does not fit its key; the message says what was expected."""
+Check = Callable[[Any], Any]
+
+
+class MismatchError(Exception):
+    """A value does not fit its key; the message says what was expected.
+
+    A check raises it; `load_config` turns it into a ConfigError naming the file and the key.
+    """
 
 
 def _is_number(value: Any) -> bool:
@@ -59,35 +65,38 @@ def _is_number(value: Any) -> bool:
 
 def _string(value: Any) -> str:
     if not isinstance(value, str):
-        raise _MismatchError("a string")
+        raise MismatchError("a string")
     return value
 
 
-def _boolean(value: Any) -> bool:
+def check_bool(value: Any) -> bool:
+    """A check for true or false."""
     if not isinstance(value, bool):
-        raise _MismatchError("true or false")
+        raise MismatchError("true or false")
     return value
 
 
 def _strings(value: Any) -> list[str]:
     if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
-        raise _MismatchError("a list of strings")
+        raise MismatchError("a list of strings")
     return value
 
 
 def _numbers_by_name(value: Any) -> dict[str, float]:
     if not isinstance(value, dict) or not all(_is_number(v) for v in value.values()):
-        raise _MismatchError("a table of NAME = number")
+        raise MismatchError("a table of NAME = number")
     return {k: float(v) for k, v in value.items()}
 
 
-def _number(low: float, high: float | None = None) -> Callable[[Any], Any]:
-    """A check for a number in [low, high)."""
-    what = f"a number at least {low:g}" + ("" if high is None else f" and below {high:g}")
+def check_number(low: float, high: float | None = None, *, above: bool = False) -> Check:
+    """A check for a finite number in [low, high) (in (low, high) when `above`)."""
+    what = (f"a number above {low:g}" if above else f"a number at least {low:g}") + (
+        "" if high is None else f" and below {high:g}")
 
     def check(value: Any) -> float:
-        if not _is_number(value) or value < low or (high is not None and value >= high):
-            raise _MismatchError(what)
+        if (not _is_number(value) or value < low or (above and value == low)
+                or (high is not None and value >= high)):
+            raise MismatchError(what)
         return float(value)
 
     return check
@@ -102,21 +111,21 @@ def _gain(value: Any) -> float | list[float] | dict[str, float]:
     elif isinstance(value, dict) and value:
         items = list(value.values())
     else:
-        raise _MismatchError(what)
+        raise MismatchError(what)
     if not all(_is_number(v) and v > 0 for v in items):
-        raise _MismatchError(what)
+        raise MismatchError(what)
     if isinstance(value, dict):
         return {k: float(v) for k, v in value.items()}
     return float(value) if _is_number(value) else [float(v) for v in value]
 
 
-def _choice(known: Callable[[], tuple[str, ...]]) -> Callable[[Any], Any]:
-    """A check for one of the strings `known()` returns (imported when a value is checked)."""
+def check_choice(known: tuple[str, ...] | Callable[[], tuple[str, ...]]) -> Check:
+    """A check for one of the strings `known` (or `known()`: imported when a value is checked)."""
 
     def check(value: Any) -> str:
-        names = known()
+        names = known if isinstance(known, tuple) else known()
         if not isinstance(value, str) or value not in names:
-            raise _MismatchError(f"one of {', '.join(names)}")
+            raise MismatchError(f"one of {', '.join(names)}")
         return value
 
     return check
@@ -134,18 +143,6 @@ def _phase_sources() -> tuple[str, ...]:
     return SOURCES
 
 
-def _methods() -> tuple[str, ...]:
-    from identification.options import METHODS
-
-    return (*METHODS, "all")
-
-
-def _friction_models() -> tuple[str, ...]:
-    from identification.options import FRICTION_MODELS
-
-    return FRICTION_MODELS
-
-
 def _reset(value: Any) -> list[str]:
     from mboreplay.observer import POLICIES
 
@@ -153,40 +150,50 @@ def _reset(value: Any) -> list[str]:
     if isinstance(value, str):
         value = [p.strip() for p in value.split(",") if p.strip()]
     if not isinstance(value, list) or not value or not all(p in POLICIES for p in value):
-        raise _MismatchError(what)
+        raise MismatchError(what)
     return value
 
 
-CHECKS: dict[str, dict[str, Callable[[Any], Any]]] = {
+#: Section → key → its check: the value as the configuration holds it, or MismatchError.
+CHECKS: dict[str, dict[str, Check]] = {
     "ingest": {
         "profile": _string,
         "msg_dirs": _strings,
         "distro": _string,
-        "allow_partial": _boolean,
-        "cache": _boolean,
+        "allow_partial": check_bool,
+        "cache": check_bool,
     },
     "model": {"name": _string, "lock": _numbers_by_name},
     "replay": {
-        "preset": _choice(_presets),
+        "preset": check_choice(_presets),
         "reset": _reset,
         "gain": _gain,
-        "window_ms": _number(0.0),
-        "phases": _choice(_phase_sources),
+        "window_ms": check_number(0.0),
+        "phases": check_choice(_phase_sources),
         "params": _string,
-    },
-    "identify": {
-        "method": _choice(_methods),
-        "gamma": _number(0.0),
-        "holdout": _number(0.0, 1.0),
-        "friction": _choice(_friction_models),
-        "armature": _boolean,
     },
 }
 
 
+def register_section(name: str, defaults: Mapping[str, Any], checks: Mapping[str, Check]) -> None:
+    """Add a `[name]` section: its keys' defaults and checks (the same keys, in display order).
+
+    Registering the same section again is a no-op; a different one under a taken name is a
+    ValueError (a programming error, not a user's).
+    """
+    if set(defaults) != set(checks):
+        raise ValueError(f"section [{name}]: defaults and checks name different keys")
+    if name in DEFAULTS:
+        if DEFAULTS[name] != dict(defaults) or list(CHECKS[name]) != list(checks):
+            raise ValueError(f"section [{name}] is already registered with other keys")
+        return
+    DEFAULTS[name] = dict(defaults)
+    CHECKS[name] = dict(checks)
+
+
 def load_config(path: str | Path | None = None, cwd: Path | None = None) -> dict[str, Any]:
     """The effective configuration: defaults, then the file (given, or ./mboreplay.toml)."""
-    cfg = copy.deepcopy(DEFAULTS)
+    cfg: dict[str, Any] = copy.deepcopy(DEFAULTS)  # the sections, and "source"
     if path is None:
         candidate = (cwd or Path.cwd()) / FILENAME
         path = candidate if candidate.is_file() else None
@@ -208,7 +215,7 @@ def load_config(path: str | Path | None = None, cwd: Path | None = None) -> dict
                 raise ConfigError(f"{path}: unknown key {section}.{key}; known: {known}")
             try:
                 cfg[section][key] = CHECKS[section][key](value)
-            except _MismatchError as bad:
+            except MismatchError as bad:
                 raise ConfigError(
                     f"{path}: {section}.{key}: expected {bad}, found {value!r}"
                 ) from None

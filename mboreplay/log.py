@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import json
 import zipfile
-from dataclasses import dataclass, field
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -107,6 +108,50 @@ class JointLog:
     def stream(self, name: str) -> Stream | None:
         """A stream by name, or None when the log has none."""
         return self.streams.get(name)
+
+    def slice(self, t0: float, t1: float) -> JointLog:
+        """The joint samples with t0 ≤ t < t1 (s from the log start), and the streams around them.
+
+        Each stream keeps its samples within 1 s either side, so that a value held from before
+        t0 (a contact flag, a plan) is still known. The meta is copied, not shared.
+        """
+        keep = (self.t >= t0) & (self.t < t1)
+        streams = {}
+        for name, s in self.streams.items():
+            k = (s.t >= t0 - 1.0) & (s.t < t1 + 1.0)
+            streams[name] = replace(s, t=s.t[k], fields={f: a[k] for f, a in s.fields.items()})
+        return JointLog(self.t[keep], self.start_ns, self.joints, self.q[keep], self.qd[keep],
+                        self.tau[keep], streams, dict(self.meta))
+
+    def summary(
+        self, legs: Mapping[str, Sequence[str]] | None = None, warnings: Sequence[str] = ()
+    ) -> dict[str, Any]:
+        """The stable JSON record of `mboreplay info`: source, topics, joints, legs, streams.
+
+        `legs` (leg → joints, from a robot model) replaces the legs the log's meta records;
+        `warnings` (a model's, say) follow the log's own. The log is not modified.
+        """
+        meta = self.meta
+        return {
+            "path": meta.get("path"),
+            "format": meta.get("format"),
+            "profile": meta.get("profile"),
+            "duration_s": round(self.duration_s, 6),
+            "start_ns": int(self.start_ns),
+            "topics": meta.get("topics", []),
+            "joints": list(self.joints),
+            "legs": ({k: list(v) for k, v in legs.items()} if legs is not None
+                     else meta.get("legs", {})),
+            "streams": {
+                "joints": {"count": len(self), "rate_hz": round(self.rate_hz, 3)},
+                **{
+                    name: {"count": len(s), "rate_hz": round(s.rate_hz, 3)}
+                    for name, s in self.streams.items()
+                },
+            },
+            "time_base": meta.get("time_base"),
+            "warnings": [*meta.get("warnings", []), *warnings],
+        }
 
     # --- persistence --------------------------------------------------------------------
 

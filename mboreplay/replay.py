@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from mboreplay.atomic import write_atomically
-from mboreplay.errors import ConfigError, ModelMismatchError, ReplayError
+from mboreplay.errors import ModelMismatchError, ReplayError
 from mboreplay.observer import (
     QUAD_SDK_SIGNS,
     Estimate,
@@ -168,14 +168,6 @@ def _model(
                 f"{sorted(spec.joint_names)}, the log has {sorted(log.joints)}"
             )
         return spec
-    if spec is None:
-        if log.meta.get("profile") != "quad-sdk":
-            raise ConfigError(
-                f"{log.meta.get('path', 'the log')}: give --model (a name or a "
-                f"URDF); only Quad-SDK logs default to spirit. Log joints: "
-                f"{list(log.joints)[:12]}"
-            )
-        spec = "spirit"
     return model_for_log(spec, log, lock=lock)
 
 

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pinocchio as pin
 
-from mboreplay.errors import ModelError, ModelMismatchError
+from mboreplay.errors import ConfigError, ModelError, ModelMismatchError
 
 if TYPE_CHECKING:
     from mboreplay.log import JointLog
@@ -43,6 +43,8 @@ _ERD_MODELS: dict[str, str] = {
     "z1": "z1_description/urdf/z1.urdf",
 }
 KNOWN_MODELS: tuple[str, ...] = ("spirit", *_ERD_MODELS)
+#: Profile → the model its logs imply when none is named (Quad-SDK runs on Spirit 40).
+DEFAULT_MODELS: dict[str, str] = {"quad-sdk": "spirit"}
 LEG_NAMES: tuple[str, ...] = ("FL", "BL", "FR", "BR")
 
 _MAX_LISTED = 12  # names shown in an error line before "... (+N more)"
@@ -663,10 +665,30 @@ def _foot_frame(full: pin.Model, kept: set[str], last_joint: int) -> str:
     return str(full.frames[tied[0]].name)
 
 
+def default_model(log: JointLog) -> str:
+    """The model a log implies when none is named: its profile's (`DEFAULT_MODELS`).
+
+    Quad-SDK logs come from Spirit 40; any other log needs a model named. Raises ConfigError.
+    """
+    profile = log.meta.get("profile")
+    if isinstance(profile, str) and profile in DEFAULT_MODELS:
+        return DEFAULT_MODELS[profile]
+    raise ConfigError(
+        f"{log.meta.get('path', 'the log')}: no robot model for a {profile} log; give --model "
+        f"NAME or a URDF path (only Quad-SDK logs default to spirit). Log joints: "
+        f"{list(log.joints)[:_MAX_LISTED]}"
+    )
+
+
 def model_for_log(
-    spec: str | Path, log: JointLog, *, lock: Mapping[str, float] | None = None
+    spec: str | Path | None, log: JointLog, *, lock: Mapping[str, float] | None = None
 ) -> RobotModel:
-    """The model of `spec` with the log's joints; a mismatch error names the log file too."""
+    """The model of `spec` (None: `default_model(log)`) with the log's joints.
+
+    A mismatch error names the log file too.
+    """
+    if not spec:
+        spec = default_model(log)
     try:
         return RobotModel.load(spec, joints=log.joints, lock=lock)
     except ModelMismatchError as err:

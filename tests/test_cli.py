@@ -88,7 +88,9 @@ def test_identify_section_takes_effect_and_flags_override(tmp_path: Path) -> Non
     )
     shown = json.loads(_cli("config", "show", "--json", cwd=tmp_path).stdout)["identify"]
     assert shown == {"method": "euclidean", "gamma": 0.5, "holdout": 0.3, "friction": "none",
-                     "armature": False}
+                     "armature": False, "tie": False, "solver": "CLARABEL", "ellipsoids": False,
+                     "allow_inaccurate": False, "v_min": 0.05, "filter": "butter",
+                     "cutoff_hz": 10.0, "window_s": 0.1, "decimate_hz": 50.0}
     rec = json.loads(_cli("identify", log, "--json", cwd=tmp_path).stdout)
     assert rec["method"] == "euclidean" and rec["gamma"] == 0.5 and rec["gamma_rule"] == "given"
     assert rec["samples"]["test"] > 0  # the holdout
@@ -103,6 +105,40 @@ def test_identify_section_takes_effect_and_flags_override(tmp_path: Path) -> Non
     assert rec["armature"] != fixed
 
 
+def test_identify_solver_tie_ellipsoid_and_filter_keys_and_their_flags(tmp_path: Path) -> None:
+    import yaml
+
+    log = str(ROOT / "logs" / "excitation.bag")
+    (tmp_path / "mboreplay.toml").write_text(
+        '[identify]\nmethod = "ols"\ntie = true\nellipsoids = true\nsolver = "scs"\n'
+        'v_min = 0.1\nfilter = "savgol"\nwindow_s = 0.2\ndecimate_hz = 40.0\n'
+    )
+    shown = json.loads(_cli("config", "show", "--json", cwd=tmp_path).stdout)["identify"]
+    assert shown["solver"] == "SCS" and shown["tie"] is True and shown["filter"] == "savgol"
+
+    def run(*flags: str) -> tuple[dict, dict]:
+        proc = _cli("identify", log, "--json", "--out", "p.yaml", *flags, cwd=tmp_path)
+        assert proc.returncode == 0, proc.stderr
+        options = yaml.safe_load((tmp_path / "p.yaml").read_text())["provenance"]["options"]
+        return json.loads(proc.stdout), options
+
+    rec, options = run()
+    assert rec["filter"]["kind"] == "savgol" and rec["filter"]["window_s"] == 0.2
+    assert rec["filter"]["decimate_hz"] == 40.0
+    assert options["tie"] is True and options["ellipsoids"] is True
+    assert options["solver"] == "SCS" and options["v_min"] == 0.1
+    assert len({f["c"] for f in rec["friction"].values()}) == 3  # tied: one per joint kind
+    assert any("bounding ellipsoid" in w for w in rec["warnings"])
+    rec, options = run("--no-tie", "--no-ellipsoids", "--solver", "clarabel", "--v-min", "0.05",
+                       "--filter", "butter", "--cutoff", "12", "--decimate", "50")
+    assert rec["filter"]["kind"] == "butter" and rec["filter"]["cutoff_hz"] == 12.0
+    assert rec["filter"]["decimate_hz"] == 50.0
+    assert options["tie"] is False and options["ellipsoids"] is False
+    assert options["solver"] == "CLARABEL" and options["v_min"] == 0.05
+    assert len({f["c"] for f in rec["friction"].values()}) == 12  # one per joint
+    assert not any("bounding ellipsoid" in w for w in rec["warnings"])
+
+
 def test_bad_replay_or_identify_value_is_one_line_exit_2(tmp_path: Path) -> None:
     log = tmp_path / "a.bag"
     write_synthetic_log(log, "bag", duration_s=0.1)
@@ -114,6 +150,9 @@ def test_bad_replay_or_identify_value_is_one_line_exit_2(tmp_path: Path) -> None
         "[replay]\nwindow_ms = true\n": ("config", "replay.window_ms", "True"),
         "[identify]\ngamma = nan\n": ("config", "identify.gamma", "nan"),
         "[replay]\ngain = inf\n": ("config", "replay.gain", "inf"),
+        '[identify]\nsolver = "gurobi"\n': ("config", "identify.solver", "'gurobi'"),
+        "[identify]\ntie = 1\n": ("identify", "identify.tie", "1"),
+        "[identify]\ncutoff_hz = 0\n": ("identify", "identify.cutoff_hz", "0"),
     }
     for i, (text, (command, key, found)) in enumerate(cases.items()):
         bad = tmp_path / f"bad{i}.toml"

@@ -19,7 +19,7 @@ from identification.consistency import check_body, triangle_inequalities_hold
 from identification.errors import IdentificationError, SolverError
 from identification.excitation import Excitation, fourier_excitation, joint_limits
 from identification.filtering import FilterSpec, filter_log
-from identification.identify import Identification, IdentifyOptions, identify, slice_log
+from identification.identify import Identification, IdentifyOptions, identify
 from identification.inertia import phi_from_parts, transform_phi
 from identification.programs import ConvexProgram, LeastSquares, Whitening, solve_ols
 from identification.regressor import (
@@ -399,7 +399,7 @@ def test_holdout_and_bad_requests(spirit: RobotModel) -> None:
         IdentifyOptions(holdout=1.0)
     with pytest.raises(IdentificationError, match="not both"):
         identify([log], spirit, IdentifyOptions(holdout=0.2), validate=[log])
-    short = slice_log(log, 0.0, 0.3)
+    short = log.slice(0.0, 0.3)
     with pytest.raises(IdentificationError, match="long enough"):
         identify([short], spirit)
 

@@ -1,7 +1,8 @@
 """`mboreplay identify`: physically consistent inertial, friction and armature identification.
 
 A thin layer over identification.identify: logs in; a summary, validation, a parameter file
-and a URDF out.
+and a URDF out. Importing it registers the `[identify]` configuration section (identification's
+options module does, on import), so that every command, `config show` too, knows that section.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import numpy as np
 import typer
 from rich.table import Table
 
+from identification.options import IdentifyOptions
 from mboreplay.cli.common import (
     ALLOW_PARTIAL,
     AS_JSON,
@@ -26,7 +28,6 @@ from mboreplay.cli.common import (
     print_json,
     read_choices,
 )
-from mboreplay.errors import ConfigError
 
 
 def _fmt(v: float | None, spec: str = ".4g") -> str:
@@ -147,18 +148,21 @@ def identify(
         help="Identify the armature (default), else use the model's.",
     ),
     tie: bool = typer.Option(
-        False, "--tie/--no-tie", help="One friction and armature per joint type across legs."
+        None, "--tie/--no-tie", help="One friction and armature per joint type across legs."
     ),
     gamma: float = typer.Option(None, "--gamma", help="Fixed γ (default: the discrepancy rule)."),
-    filter_kind: str = typer.Option("butter", "--filter", help="butter or savgol."),
-    cutoff: float = typer.Option(10.0, "--cutoff", help="Low-pass cutoff, Hz (butter)."),
-    window: float = typer.Option(0.1, "--window", help="Savitzky-Golay window, s."),
-    decimate: float = typer.Option(50.0, "--decimate", help="Rate kept after filtering, Hz."),
-    v_min: float = typer.Option(0.05, "--v-min", help="Drop rows slower than this, rad/s."),
-    ellipsoids: bool = typer.Option(
-        False, "--ellipsoids", help="Bounding ellipsoids from the URDF geometry."
+    filter_kind: str = typer.Option(None, "--filter", help="butter (default) or savgol."),
+    cutoff: float = typer.Option(None, "--cutoff", help="Low-pass cutoff, Hz (butter; 10)."),
+    window: float = typer.Option(None, "--window", help="Savitzky-Golay window, s (0.1)."),
+    decimate: float = typer.Option(
+        None, "--decimate", help="Rate kept after filtering, Hz (50)."
     ),
-    solver: str = typer.Option("CLARABEL", "--solver", help="CLARABEL or SCS."),
+    v_min: float = typer.Option(None, "--v-min", help="Drop rows slower than this, rad/s (0.05)."),
+    ellipsoids: bool = typer.Option(
+        None, "--ellipsoids/--no-ellipsoids",
+        help="Bounding ellipsoids from the URDF geometry (default: off).",
+    ),
+    solver: str = typer.Option(None, "--solver", help="CLARABEL (default) or SCS."),
     allow_inaccurate: bool = typer.Option(
         False, "--allow-inaccurate", help="Accept optimal_inaccurate solves (with a warning)."
     ),
@@ -173,44 +177,28 @@ def identify(
     as_json: bool = AS_JSON,
 ) -> None:
     """Identify inertial, friction and armature parameters (physically consistent)."""
-    from identification.options import FilterSpec, IdentifyOptions
     from mboreplay.config import pick
 
     ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock)
-    model = ch.model
     cfg = STATE.config
-    # --validate takes the place of a configured holdout (with --holdout too, it is an error)
-    held_out = 0.0 if validate and holdout is None else pick(holdout, cfg, "identify", "holdout")
-    options = IdentifyOptions(
-        method=pick(method, cfg, "identify", "method"),
-        friction=pick(friction, cfg, "identify", "friction"),
-        armature=pick(armature, cfg, "identify", "armature"),
-        tie=tie,
-        gamma=pick(gamma, cfg, "identify", "gamma"),
-        holdout=held_out,
-        v_min=v_min,
-        ellipsoids=ellipsoids,
-        solver=solver.upper(),
-        allow_inaccurate=allow_inaccurate,
-        filter=FilterSpec(
-            kind=filter_kind, cutoff_hz=cutoff, window_s=window, decimate_hz=decimate
-        ),
-    )
+    flags = {
+        "method": method, "friction": friction, "armature": armature, "tie": tie,
+        "gamma": gamma, "holdout": holdout, "v_min": v_min, "ellipsoids": ellipsoids,
+        "solver": solver.upper() if solver is not None else None,
+        "allow_inaccurate": allow_inaccurate or None, "filter": filter_kind,
+        "cutoff_hz": cutoff, "window_s": window, "decimate_hz": decimate,
+    }
+    section = {key: pick(flag, cfg, "identify", key) for key, flag in flags.items()}
+    if validate and holdout is None:  # --validate takes the place of a configured holdout
+        section["holdout"] = 0.0  # (with --holdout too, it is an error)
+    options = IdentifyOptions.from_config(section)
     from identification.identify import identify as run_identification
     from identification.urdf_out import write_urdf
     from mboreplay.robot import model_for_log
 
     train = [ch.read(path) for path in logs]
     tests = [ch.read(path) for path in validate]
-    if not model:
-        if train[0].meta.get("profile") == "quad-sdk":
-            model = "spirit"
-        else:
-            raise ConfigError(
-                f"{logs[0]}: no robot model for a {train[0].meta.get('profile')} log; give "
-                "--model NAME or a URDF path"
-            )
-    robot = model_for_log(model, train[0], lock=ch.locks)
+    robot = model_for_log(ch.model, train[0], lock=ch.locks)
     result = run_identification(train, robot, options, validate=tests)
     rec = result.to_dict()
     params = result.params()

@@ -21,31 +21,6 @@ from mboreplay.cli.common import (
     read_choices,
 )
 from mboreplay.ingest.bag import survey
-from mboreplay.log import JointLog
-
-
-def summarize(log: JointLog, legs: dict[str, list[str]] | None = None) -> dict[str, Any]:
-    """The stable `info` record of one log."""
-    meta = log.meta
-    return {
-        "path": meta.get("path"),
-        "format": meta.get("format"),
-        "profile": meta.get("profile"),
-        "duration_s": round(log.duration_s, 6),
-        "start_ns": int(log.start_ns),
-        "topics": meta.get("topics", []),
-        "joints": list(log.joints),
-        "legs": legs if legs is not None else meta.get("legs", {}),
-        "streams": {
-            "joints": {"count": len(log), "rate_hz": round(log.rate_hz, 3)},
-            **{
-                name: {"count": len(s), "rate_hz": round(s.rate_hz, 3)}
-                for name, s in log.streams.items()
-            },
-        },
-        "time_base": meta.get("time_base"),
-        "warnings": list(meta.get("warnings", [])),
-    }
 
 
 def _topic_table(rec: dict[str, Any]) -> None:
@@ -109,14 +84,13 @@ def info(
                 _topic_table(rec)
             continue
         log = ch.read(path)
-        legs = None
         if ch.model:
             from mboreplay.robot import model_for_log
 
             robot = model_for_log(ch.model, log, lock=ch.locks)
-            legs = {k: list(v) for k, v in robot.legs.items()}
-            log.meta.setdefault("warnings", []).extend(robot.warnings)
-        rec = summarize(log, legs)
+            rec = log.summary(robot.legs, robot.warnings)
+        else:
+            rec = log.summary()
         records.append(rec)
         if not as_json:
             _table(rec)
