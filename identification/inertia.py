@@ -96,7 +96,7 @@ def transform_phi(phi: np.ndarray, rotation: np.ndarray, translation: np.ndarray
     return phi_from_pseudo_inertia(T @ pseudo_inertia(phi) @ T.T)
 
 
-def rotation_rpy(rpy: Sequence[float]) -> np.ndarray:
+def rotation_rpy(rpy: Sequence[float] | np.ndarray) -> np.ndarray:
     """URDF's fixed-axis roll-pitch-yaw: R = Rz(yaw)·Ry(pitch)·Rx(roll)."""
     r, p, y = (float(a) for a in rpy)
     cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
@@ -108,9 +108,9 @@ def rotation_rpy(rpy: Sequence[float]) -> np.ndarray:
 
 def phi_from_urdf_inertial(
     mass: float,
-    com: Sequence[float],
+    com: Sequence[float] | np.ndarray,
     inertia_com: np.ndarray,
-    rpy: Sequence[float] = (0.0, 0.0, 0.0),
+    rpy: Sequence[float] | np.ndarray = (0.0, 0.0, 0.0),
 ) -> np.ndarray:
     """φ from a URDF <inertial>: mass (kg), COM (m), inertia about the COM (kg·m²).
 

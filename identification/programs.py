@@ -301,9 +301,11 @@ class ConvexProgram:
                 f"{label}: the solver reports {status!r}; no result accepted"
                 + (hint if status == cp.OPTIMAL_INACCURATE else "")
             )
-        if any(Q.value is None for Q in self.Qs):
-            raise SolverError(f"{label}: the solver returned no values")
-        Qs = [0.5 * (Q.value + Q.value.T) for Q in self.Qs]
+        Qs = []
+        for Q in self.Qs:
+            if Q.value is None:
+                raise SolverError(f"{label}: the solver returned no values")
+            Qs.append(0.5 * (Q.value + Q.value.T))
         xf = np.array(self.xf.value) if self.xf is not None else np.zeros(0)
         Qs, xf = self._project(label, Qs, xf)
         theta = self.wh.theta(Qs, xf)

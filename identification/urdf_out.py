@@ -235,9 +235,9 @@ def _write_armature(root: ET.Element, params: Params, robot: RobotModel) -> None
             break
 
 
-def _verify(path: str, robot: RobotModel, params: Params) -> float:
+def _verify(path: Path, robot: RobotModel, params: Params) -> float:
     """Largest relative error of the reloaded bodies; raises when above VERIFY_RTOL."""
-    back = RobotModel.load(Path(path), lock=robot.locked or None)
+    back = RobotModel.load(path, lock=robot.locked or None)
     got = back.dynamic_parameters()
     worst = 0.0
     for j, phi in params.bodies.items():

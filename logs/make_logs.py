@@ -11,7 +11,7 @@ import json
 from pathlib import Path
 
 from mboreplay.sim.run import RunOptions, simulate
-from mboreplay.synthetic import write_synthetic_log
+from mboreplay.sim.synthetic import write_synthetic_log
 
 HERE = Path(__file__).resolve().parent
 

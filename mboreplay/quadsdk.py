@@ -67,11 +67,11 @@ class Builders:
             )
         return self.t["std_msgs/msg/Header"](stamp=self.time(stamp_ns), frame_id=frame_id)
 
-    def vector3(self, v: Sequence[float]) -> Any:
+    def vector3(self, v: Sequence[float] | np.ndarray) -> Any:
         """geometry_msgs/Vector3."""
         return self.t["geometry_msgs/msg/Vector3"](x=float(v[0]), y=float(v[1]), z=float(v[2]))
 
-    def point(self, v: Sequence[float]) -> Any:
+    def point(self, v: Sequence[float] | np.ndarray) -> Any:
         """geometry_msgs/Point."""
         return self.t["geometry_msgs/msg/Point"](x=float(v[0]), y=float(v[1]), z=float(v[2]))
 
@@ -92,7 +92,10 @@ class Builders:
             effort=np.ascontiguousarray(effort, dtype=np.float64),
         )
 
-    def body_state(self, stamp_ns: int, pose: Sequence[float], twist: Sequence[float]) -> Any:
+    def body_state(
+        self, stamp_ns: int, pose: Sequence[float] | np.ndarray,
+        twist: Sequence[float] | np.ndarray,
+    ) -> Any:
         """quad_msgs/BodyState from pose (x, y, z, qx, qy, qz, qw) and twist (v, w)."""
         g = self.t
         pose_msg = g["geometry_msgs/msg/Pose"](
@@ -140,8 +143,8 @@ class Builders:
         qd: np.ndarray,
         tau: np.ndarray,
         *,
-        pose: Sequence[float] = (0, 0, 0, 0, 0, 0, 1),
-        twist: Sequence[float] = (0, 0, 0, 0, 0, 0),
+        pose: Sequence[float] | np.ndarray = (0, 0, 0, 0, 0, 0, 1),
+        twist: Sequence[float] | np.ndarray = (0, 0, 0, 0, 0, 0),
         contact: Sequence[bool] = (False,) * 4,
         frame_id: str = "map",
     ) -> Any:
@@ -220,7 +223,7 @@ class Builders:
     def robot_plan(
         self,
         stamp_ns: int,
-        state_stamps_ns: Sequence[int],
+        state_stamps_ns: Sequence[int] | np.ndarray,
         contacts: np.ndarray,
         names: Sequence[str] = JOINT_NAMES,
     ) -> Any:

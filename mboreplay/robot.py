@@ -444,7 +444,7 @@ def _read_transmissions(root: ET.Element) -> tuple[dict[str, float], dict[str, f
     reduction: dict[str, float] = {}
     armature: dict[str, float] = {}
     for tr in root.iter("transmission"):
-        joint_names = [j.get("name") for j in tr.findall("joint") if j.get("name")]
+        joint_names = [name for j in tr.findall("joint") if (name := j.get("name"))]
         places = [*tr.findall("actuator"), tr, *tr.findall("joint")]
         n = _first_float(places, "mechanicalReduction")
         rotor = _first_float(places, "rotorInertia")

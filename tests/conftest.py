@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from mboreplay.record import FORMATS
-from mboreplay.synthetic import Written, write_synthetic_log
+from mboreplay.sim.synthetic import Written, write_synthetic_log
 
 ROOT = Path(__file__).resolve().parents[1]
 THIRDPARTY = ROOT.parent / "shared" / "thirdparty"

@@ -33,7 +33,7 @@ from mboreplay.ingest.sources import open_source
 from mboreplay.log import JointLog
 from mboreplay.quadsdk import Builders
 from mboreplay.record import FORMATS, LogWriter
-from mboreplay.synthetic import Written, write_synthetic_log
+from mboreplay.sim.synthetic import Written, write_synthetic_log
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "thirdparty"
 needs_shared = pytest.mark.skipif(

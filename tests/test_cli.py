@@ -7,7 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from mboreplay.synthetic import write_synthetic_log
+from mboreplay.sim.synthetic import write_synthetic_log
 
 
 def _cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:

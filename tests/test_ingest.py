@@ -22,7 +22,7 @@ from mboreplay.ingest import ingest
 from mboreplay.log import JointLog
 from mboreplay.quadsdk import COMMAND_FIELDS, JOINT_NAMES, LEGS, Builders, legs_of
 from mboreplay.record import FORMATS, LogWriter
-from mboreplay.synthetic import planned_contact, write_synthetic_log
+from mboreplay.sim.synthetic import planned_contact, write_synthetic_log
 from tests.conftest import log_path
 
 INFO_KEYS = {

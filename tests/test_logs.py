@@ -3,6 +3,7 @@ stream the bench records (ground truth included)."""
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 
 import numpy as np
@@ -61,3 +62,20 @@ def test_a_sample_regenerates_identically(tmp_path: Path) -> None:
     for stream in ("observer_logged", "truth_tau_ext", "command"):
         for key, arr in old.streams[stream].fields.items():
             np.testing.assert_array_equal(new.streams[stream].fields[key], arr)
+
+
+def test_slice_and_summary_leave_the_log_alone() -> None:
+    log = ingest(LOGS / "wire.bag")
+    meta = copy.deepcopy(log.meta)
+    part = log.slice(1.0, 2.0)
+    inside = (log.t >= 1.0) & (log.t < 2.0)
+    np.testing.assert_array_equal(part.t, log.t[inside])
+    np.testing.assert_array_equal(part.q, log.q[inside])
+    plan, whole = part.streams["contact_plan"], log.streams["contact_plan"]
+    # a second of context either side, so that values held from before t0 are known
+    np.testing.assert_array_equal(plan.t, whole.t[(whole.t >= 0.0) & (whole.t < 3.0)])
+    part.meta["sliced"] = True
+    rec = log.summary({"FL": ("8", "0", "1")}, ["a model warning"])
+    assert rec["legs"] == {"FL": ["8", "0", "1"]} and rec["warnings"][-1] == "a model warning"
+    assert rec["streams"]["joints"]["count"] == len(log)
+    assert log.meta == meta  # neither the slice nor the summary changed it

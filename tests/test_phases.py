@@ -24,7 +24,7 @@ from mboreplay.phases import (
 )
 from mboreplay.quadsdk import JOINT_NAMES, LEGS
 from mboreplay.robot import RobotModel
-from mboreplay.synthetic import NOMINAL, planned_contact
+from mboreplay.sim.synthetic import NOMINAL, planned_contact
 
 START_NS = 1_700_000_000_000_000_000
 

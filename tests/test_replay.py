@@ -13,7 +13,7 @@ import pytest
 
 from mboreplay.ingest import ingest
 from mboreplay.replay import ReplayError, replay, write_output
-from mboreplay.synthetic import write_synthetic_log
+from mboreplay.sim.synthetic import write_synthetic_log
 from tests.test_observer import simulate, two_link_urdf, write_sim_log
 
 JSON_KEYS = {"joints", "legs", "preset", "policies", "samples", "rate_hz", "phase_source", "gaps",

@@ -9,8 +9,16 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from mboreplay.errors import ModelError, ModelMismatchError
-from mboreplay.robot import KNOWN_MODELS, LEG_NAMES, Chain, RobotModel
+from mboreplay.errors import ConfigError, ModelError, ModelMismatchError
+from mboreplay.log import JointLog
+from mboreplay.robot import (
+    KNOWN_MODELS,
+    LEG_NAMES,
+    Chain,
+    RobotModel,
+    default_model,
+    model_for_log,
+)
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "thirdparty"
 QUAD_SDK_URDF = SHARED / "quad-sdk" / "spirit.urdf"
@@ -536,3 +544,16 @@ def test_mujoco_imports_our_urdf_with_the_same_mass_matrix(spirit: RobotModel) -
         mujoco.mj_fullM(mj, data, M)
         ours = spirit.mass_matrix(q, include_armature=False)
         assert np.allclose(M[np.ix_(dof, dof)], ours, atol=1e-6, rtol=0)
+
+
+def test_default_model_by_profile() -> None:
+    def log(profile: str) -> JointLog:
+        n, j = 3, len(SPIRIT_LOG_ORDER)
+        z = np.zeros((n, j))
+        meta = {"profile": profile, "path": f"x.{profile}"}
+        return JointLog(np.arange(n) * 0.002, 0, tuple(SPIRIT_LOG_ORDER), z, z, z, meta=meta)
+
+    assert default_model(log("quad-sdk")) == "spirit"
+    assert model_for_log(None, log("quad-sdk")).joint_names == tuple(SPIRIT_LOG_ORDER)
+    with pytest.raises(ConfigError, match=r"x\.csv: no robot model for a csv log; give --model"):
+        model_for_log(None, log("csv"))

@@ -69,7 +69,7 @@ class _Leg:
     retracting: bool = False
     switched_s: float = -1.0
     stuck: bool = False
-    extend_from: np.ndarray | None = None
+    extend_from: tuple[np.ndarray, float] | None = None  # (toe m, swing progress) to extend from
     retractions: int = 0
 
 
@@ -212,7 +212,7 @@ class TrotController:
         """Toe target and its velocity (torso frame, m and m/s) at swing progress s."""
         ts = self.gait.swing_s
         if leg.extend_from is not None:
-            return self._extension_path(leg, s, foothold)
+            return self._extension_path(leg.extend_from, s, foothold)
         p0 = leg.liftoff_pos
         blend = 3 * s * s - 2 * s**3
         dblend = (6 * s - 6 * s * s) / ts
@@ -225,10 +225,13 @@ class TrotController:
         return p, v
 
     def _extension_path(
-        self, leg: _Leg, s: float, foothold: np.ndarray
+        self, extend_from: tuple[np.ndarray, float], s: float, foothold: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
-        """After a retraction: keep the toe high, advance above the foothold, then descend."""
-        start, s0 = leg.extend_from
+        """After a retraction: keep the toe high, advance above the foothold, then descend.
+
+        `extend_from` is where the toe was (torso frame, m) and the swing progress then.
+        """
+        start, s0 = extend_from
         remaining = max(1.0 - s0, 1e-3)
         u = np.clip((s - s0) / remaining, 0.0, 1.0)
         ts = self.gait.swing_s * remaining

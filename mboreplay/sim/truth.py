@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from mboreplay.errors import ModelError
 from mboreplay.params import JointParams, Params
 from mboreplay.quadsdk import JOINT_KINDS, JOINT_NAMES
 
@@ -75,6 +76,14 @@ def _child_link(urdf: str, joint: str) -> str:
     return ""
 
 
+def _child(inertial: ET.Element, tag: str, link: str) -> ET.Element:
+    """The <mass> or <inertia> of a link's <inertial>; a URDF without it is broken."""
+    found = inertial.find(tag)
+    if found is None:
+        raise ModelError(f"the Spirit URDF's link {link!r} has an <inertial> without <{tag}>")
+    return found
+
+
 def _write_temp(text: str) -> str:
     import hashlib
     import tempfile
@@ -112,13 +121,12 @@ def draw_truth(seed: int | None, spread: float = 0.2) -> Truth:
         s_com = float(rng.uniform(1 - spread, 1 + spread))
         scales[f"{name}.mass"] = s_mass
         scales[f"{name}.com"] = s_com
-        mass = inertial.find("mass")
-        mass.set("value", repr(float(mass.get("value")) * s_mass))
+        mass, inertia = _child(inertial, "mass", name), _child(inertial, "inertia", name)
+        mass.set("value", repr(float(mass.get("value", "0")) * s_mass))
         origin = inertial.find("origin")
         if origin is not None:
             xyz = np.array(origin.get("xyz", "0 0 0").split(), dtype=float) * s_com
             origin.set("xyz", " ".join(repr(float(v)) for v in xyz))
-        inertia = inertial.find("inertia")
         for key in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"):
             inertia.set(key, repr(float(inertia.get(key, "0")) * s_mass))
     c = {j: FRICTION_C[joint_kind(j)] * float(rng.uniform(0.9, 1.1)) for j in JOINT_NAMES}

@@ -4,7 +4,7 @@ Run it as a script (pytest does not collect it: it defines no `test_*` functions
 
     python tests/benchmarks/bench_replay.py [--minutes 10] [--loop-samples 20000]
 
-It synthesises a 12-joint, 500 Hz log of Spirit (the kinematic trot of mboreplay.synthetic,
+It synthesises a 12-joint, 500 Hz log of Spirit (the kinematic trot of mboreplay.sim.synthetic,
 with ±2 % jitter on the sample period and planned contact), then times, in the same run:
 
 - the baseline: for each sample, pin.crba + pin.computeCoriolisMatrix +
@@ -40,7 +40,7 @@ from mboreplay.observer import make_config, observe
 from mboreplay.phases import detect_phases
 from mboreplay.quadsdk import JOINT_NAMES, LEGS
 from mboreplay.robot import RobotModel
-from mboreplay.synthetic import motion, planned_contact
+from mboreplay.sim.synthetic import motion, planned_contact
 
 RATE_HZ = 500
 SPEED_TARGET = 50.0  # loop time / replay time

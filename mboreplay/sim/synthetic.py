@@ -3,6 +3,7 @@
 Its motion is a kinematic trot (DOMAIN.md §2: period 0.54 s, duty 0.5, offsets 0/.5/.5/0), not
 physics; the simulation bench makes physical logs. This one exists so the ingestion can be
 tested against exactly known arrays in every format, and so a fresh clone has a sample log.
+It lives with the bench (`mboreplay.sim`) as the other maker of logs, but needs no MuJoCo.
 """
 
 from __future__ import annotations
@@ -99,6 +100,7 @@ def write_synthetic_log(
         params = w.topic(topic["truth_params"], "std_msgs/msg/String")
         plan = w.topic(topic["local_plan"], "quad_msgs/msg/RobotPlan") if local_plan else None
 
+        # the module's name when logs/sample_trot.bag was made: kept so it regenerates byte for byte
         out.params = {"seed": seed, "generator": "mboreplay.synthetic", "masses": [0.575, 0.792]}
         w.write(params, int(stamps[0]), b.string(json.dumps(out.params)))
         body = {
