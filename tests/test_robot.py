@@ -554,6 +554,6 @@ def test_default_model_by_profile() -> None:
         return JointLog(np.arange(n) * 0.002, 0, tuple(SPIRIT_LOG_ORDER), z, z, z, meta=meta)
 
     assert default_model(log("quad-sdk")) == "spirit"
-    assert model_for_log(None, log("quad-sdk")).joint_names == tuple(SPIRIT_LOG_ORDER)
+    assert model_for_log(None, log("quad-sdk")).legs == SPIRIT_LEGS
     with pytest.raises(ConfigError, match=r"x\.csv: no robot model for a csv log; give --model"):
         model_for_log(None, log("csv"))
