@@ -51,6 +51,13 @@ def test_usage_errors_exit_2_and_version() -> None:
 
 
 ROOT = Path(__file__).resolve().parents[1]
+EXCITATION = str(ROOT / "logs" / "excitation.bag")
+
+
+def _configured(cwd: Path, text: str) -> dict:
+    """Write `text` as cwd/mboreplay.toml; the effective configuration `config show` prints."""
+    (cwd / "mboreplay.toml").write_text(text)
+    return json.loads(_cli("config", "show", "--json", cwd=cwd).stdout)
 
 
 def test_replay_section_takes_effect_and_flags_override(tmp_path: Path) -> None:
@@ -81,12 +88,9 @@ def test_replay_section_takes_effect_and_flags_override(tmp_path: Path) -> None:
 
 
 def test_identify_section_takes_effect_and_flags_override(tmp_path: Path) -> None:
-    log = str(ROOT / "logs" / "excitation.bag")
-    (tmp_path / "mboreplay.toml").write_text(
-        '[identify]\nmethod = "euclidean"\ngamma = 0.5\nholdout = 0.3\nfriction = "none"\n'
-        "armature = false\n"
-    )
-    shown = json.loads(_cli("config", "show", "--json", cwd=tmp_path).stdout)["identify"]
+    log = EXCITATION
+    shown = _configured(tmp_path, '[identify]\nmethod = "euclidean"\ngamma = 0.5\nholdout = 0.3\n'
+                        'friction = "none"\narmature = false\n')["identify"]
     assert shown == {"method": "euclidean", "gamma": 0.5, "holdout": 0.3, "friction": "none",
                      "armature": False, "tie": False, "solver": "CLARABEL", "ellipsoids": False,
                      "allow_inaccurate": False, "v_min": 0.05, "filter": "butter",
@@ -108,16 +112,13 @@ def test_identify_section_takes_effect_and_flags_override(tmp_path: Path) -> Non
 def test_identify_solver_tie_ellipsoid_and_filter_keys_and_their_flags(tmp_path: Path) -> None:
     import yaml
 
-    log = str(ROOT / "logs" / "excitation.bag")
-    (tmp_path / "mboreplay.toml").write_text(
-        '[identify]\nmethod = "ols"\ntie = true\nellipsoids = true\nsolver = "scs"\n'
-        'v_min = 0.1\nfilter = "savgol"\nwindow_s = 0.2\ndecimate_hz = 40.0\n'
-    )
-    shown = json.loads(_cli("config", "show", "--json", cwd=tmp_path).stdout)["identify"]
+    shown = _configured(tmp_path, '[identify]\nmethod = "ols"\ntie = true\nellipsoids = true\n'
+                        'solver = "scs"\nv_min = 0.1\nfilter = "savgol"\nwindow_s = 0.2\n'
+                        "decimate_hz = 40.0\n")["identify"]
     assert shown["solver"] == "SCS" and shown["tie"] is True and shown["filter"] == "savgol"
 
     def run(*flags: str) -> tuple[dict, dict]:
-        proc = _cli("identify", log, "--json", "--out", "p.yaml", *flags, cwd=tmp_path)
+        proc = _cli("identify", EXCITATION, "--json", "--out", "p.yaml", *flags, cwd=tmp_path)
         assert proc.returncode == 0, proc.stderr
         options = yaml.safe_load((tmp_path / "p.yaml").read_text())["provenance"]["options"]
         return json.loads(proc.stdout), options
