@@ -4,7 +4,8 @@ After Lee, Wensing & Park (2020), "Geometric robot dynamic identification: a con
 programming approach", with Coulomb and viscous friction and armature. The pipeline is
 `identify.identify(logs, robot, options)`; its pieces, one concern each:
 
-- `options`: IdentifyOptions and FilterSpec (checked before any work);
+- `options`: IdentifyOptions and FilterSpec (checked before any work), and the `[identify]`
+  section of mboreplay's configuration, which it registers;
 - `filtering`: zero-phase filtering and differentiation, resampling, decimation;
 - `regressor`: the per-joint stacked regressor (pinocchio + armature + friction), its QR
   reduction, rank and condition number;
