@@ -4,7 +4,8 @@ After Lee, Wensing & Park (2020), "Geometric robot dynamic identification: a con
 programming approach", with Coulomb and viscous friction and armature. The pipeline is
 `identify.identify(logs, robot, options)`; its pieces, one concern each:
 
-- `options`: IdentifyOptions and FilterSpec (checked before any work);
+- `options`: IdentifyOptions and FilterSpec (checked before any work), and the `[identify]`
+  section of mboreplay's configuration, which it registers;
 - `filtering`: zero-phase filtering and differentiation, resampling, decimation;
 - `regressor`: the per-joint stacked regressor (pinocchio + armature + friction), its QR
   reduction, rank and condition number;
@@ -13,6 +14,7 @@ programming approach", with Coulomb and viscous friction and armature. The pipel
   `ellipsoids`: bounding ellipsoids from URDF geometry;
 - `programs`: ols, lmi, euclidean and geometric, their verification and the γ rule;
 - `validation`: torque RMSE/NRMSE per joint; `urdf_out`: a URDF with identified inertials;
-- `params`: the parameter file; `excitation` and `synthetic`: test data with known truth;
+- `excitation` and `synthetic`: test data with known truth (the parameter file, `Params`,
+  is `mboreplay.params`);
 - `blas`: a single-thread BLAS limit for the many small factorisations.
 """

@@ -34,8 +34,8 @@ from identification.inertia import (
     transform_phi,
     urdf_inertial,
 )
-from identification.params import Params
 from mboreplay.atomic import write_atomically
+from mboreplay.params import Params
 from mboreplay.robot import RobotModel
 
 #: Relative agreement of the reloaded parameters with the identified ones (17-digit floats
@@ -235,9 +235,9 @@ def _write_armature(root: ET.Element, params: Params, robot: RobotModel) -> None
             break
 
 
-def _verify(path: str, robot: RobotModel, params: Params) -> float:
+def _verify(path: Path, robot: RobotModel, params: Params) -> float:
     """Largest relative error of the reloaded bodies; raises when above VERIFY_RTOL."""
-    back = RobotModel.load(Path(path), lock=robot.locked or None)
+    back = RobotModel.load(path, lock=robot.locked or None)
     got = back.dynamic_parameters()
     worst = 0.0
     for j, phi in params.bodies.items():

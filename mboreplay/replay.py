@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from mboreplay.atomic import write_atomically
-from mboreplay.errors import ConfigError, ModelMismatchError, ReplayError
+from mboreplay.errors import ModelMismatchError, ReplayError
 from mboreplay.observer import (
     QUAD_SDK_SIGNS,
     Estimate,
@@ -46,8 +46,8 @@ from mboreplay.phases import TOL_S, Phases, detect_phases, latest_at_or_before
 if TYPE_CHECKING:
     from collections.abc import Mapping, Sequence
 
-    from identification.params import Params
     from mboreplay.log import JointLog
+    from mboreplay.params import Params
     from mboreplay.robot import RobotModel
 
 __all__ = [
@@ -130,7 +130,7 @@ def resolve_params(
     spec: str | Path | Params | None, log: JointLog
 ) -> tuple[Params | None, str | None]:
     """Parameters from a YAML file, or "truth": those a bench log records; with a label."""
-    from identification.params import Params
+    from mboreplay.params import Params
 
     if spec is None:
         return None, None
@@ -168,14 +168,6 @@ def _model(
                 f"{sorted(spec.joint_names)}, the log has {sorted(log.joints)}"
             )
         return spec
-    if spec is None:
-        if log.meta.get("profile") != "quad-sdk":
-            raise ConfigError(
-                f"{log.meta.get('path', 'the log')}: give --model (a name or a "
-                f"URDF); only Quad-SDK logs default to spirit. Log joints: "
-                f"{list(log.joints)[:12]}"
-            )
-        spec = "spirit"
     return model_for_log(spec, log, lock=lock)
 
 
