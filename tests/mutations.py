@@ -47,7 +47,7 @@ FORMATS: dict[str, tuple[str, str | None, str]] = {
 # ------------------------------------------------------------------------------ the corpus
 def write_clean(directory: Path, name: str, duration_s: float = 1.0, seed: int = 0) -> Path:
     """An undamaged log of corpus format `name` (a CSV is the joint data of a synthetic bag)."""
-    from mboreplay.synthetic import write_synthetic_log
+    from mboreplay.sim.synthetic import write_synthetic_log
 
     fmt, compression, suffix = FORMATS[name]
     path = directory / f"clean-{name}{suffix}"
