@@ -16,16 +16,16 @@ independent chain (M is block-diagonal per chain); the pass handles any fixed-ba
 revolute and prismatic joints.
 
 Speed: the pass is traced once per model into a straight-line program of numpy ufunc calls
-(constants folded, exact zeros of the geometry dropped, common subexpressions shared, buffers
-reused through `out=`), then run chunk by chunk. cos and sin come from tan(θ/2), because numpy
-vectorises tan but not cos and sin. Each of the program's ~600 calls per chunk is made cheap:
-rows, buffers, ufuncs and constants are locals, `out` is positional, and the scratch rows start
-on cache lines (numpy's own large arrays do not, which costs ~15 % in split vector loads).
+(mboreplay.codegen: constants folded, exact zeros of the geometry dropped, common
+subexpressions shared, buffers reused through `out=`), then run chunk by chunk. cos and sin
+come from tan(θ/2), because numpy vectorises tan but not cos and sin. Each of the program's
+~600 calls per chunk is made cheap: rows, buffers, ufuncs and constants are locals, `out` is
+positional, and the scratch rows start on cache lines (numpy's own large arrays do not, which
+costs ~15 % in split vector loads).
 """
 
 from __future__ import annotations
 
-import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -33,332 +33,35 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pinocchio as pin
 
+from mboreplay.codegen import (
+    ZERO,
+    Comp,
+    Mat,
+    Tape,
+    Vec,
+    add,
+    compile_kernel,
+    const_mat,
+    const_vec,
+    cross,
+    dot,
+    matvec,
+    mul,
+    sub,
+    tan,
+    transpose,
+    vadd,
+    vscale,
+)
 from mboreplay.errors import ModelError
+from mboreplay.timegrid import aligned_empty
 
 if TYPE_CHECKING:
     from mboreplay.robot import RobotModel
 
 #: Samples per chunk: large enough to amortise numpy's per-call cost, small enough for the cache.
 CHUNK = 8192
-_ALIGN = 64  # bytes: a cache line, and one AVX-512 register
 _PAD = 8  # float64s between the rows of a scratch block (rows 2^k apart alias in the cache)
-
-
-def _aligned_empty(rows: int, cols: int, *, pad: int = 0) -> np.ndarray:
-    """An uninitialised rows × cols float64 array whose rows start on a cache line.
-
-    numpy's large arrays start 16 bytes past a page, so that every load of an elementwise
-    loop straddles cache lines; measured here, aligned rows make the pass about 15 % faster.
-    With `pad` > 0 the rows are `cols + pad` apart (a view, C-contiguous only when pad = 0).
-    """
-    stride = cols + pad
-    stride += -stride % (_ALIGN // 8)
-    if pad == 0 and cols % (_ALIGN // 8):
-        stride = cols  # contiguous: only the start is aligned
-    raw = np.empty(rows * stride + _ALIGN // 8)
-    start = (-raw.ctypes.data % _ALIGN) // 8
-    return raw[start:start + rows * stride].reshape(rows, stride)[:, :cols]
-
-
-# --------------------------------------------------------------------------- the tracer
-class _Sym:
-    """A per-sample array that exists only as a node of a `_Tape` while the pass is traced."""
-
-    __slots__ = ("id", "tape")
-    __array_ufunc__ = None  # numpy scalars defer to the operators below
-
-    def __init__(self, tape: _Tape, node_id: int) -> None:
-        self.tape = tape
-        self.id = node_id
-
-    def __add__(self, other: Any) -> Any:
-        return self.tape.op("add", self, other)
-
-    __radd__ = __add__
-
-    def __sub__(self, other: Any) -> Any:
-        return self.tape.op("sub", self, other)
-
-    def __rsub__(self, other: Any) -> Any:
-        return self.tape.op("sub", other, self)
-
-    def __mul__(self, other: Any) -> Any:
-        return self.tape.op("mul", self, other)
-
-    __rmul__ = __mul__
-
-    def __truediv__(self, other: Any) -> Any:
-        return self.tape.op("div", self, other)
-
-    def __rtruediv__(self, other: Any) -> Any:
-        return self.tape.op("div", other, self)
-
-    def __neg__(self) -> Any:
-        return self.tape.op("neg", self)
-
-
-_COMMUTATIVE = {"add", "mul"}
-_UFUNC = {"add": "add", "sub": "subtract", "mul": "multiply", "div": "divide",
-          "neg": "negative", "tan": "tan"}
-
-
-class _Tape:
-    """The trace: nodes (op, args), args being node ids or float constants; with CSE."""
-
-    def __init__(self) -> None:
-        self.nodes: list[tuple[str, tuple[int | float, ...]]] = []
-        self._memo: dict[tuple[str, tuple[Any, ...]], _Sym] = {}
-
-    def input(self, name: str, row: int) -> _Sym:
-        self.nodes.append((name, (row,)))
-        return _Sym(self, len(self.nodes) - 1)
-
-    def op(self, op: str, *args: Any) -> Any:
-        vals: list[int | float] = []
-        for a in args:
-            if isinstance(a, _Sym):
-                vals.append(a.id)
-            else:
-                vals.append(float(a))
-        consts = [isinstance(a, float) for a in vals]
-        if all(consts):  # fold constants
-            x = vals[0]
-            y = vals[1] if len(vals) > 1 else 0.0
-            return {"add": lambda: x + y, "sub": lambda: x - y, "mul": lambda: x * y,
-                    "div": lambda: x / y, "neg": lambda: -x, "tan": lambda: float(np.tan(x))}[op]()
-        if op == "mul" and 1.0 in (v for v, c in zip(vals, consts, strict=True) if c):
-            return args[1] if consts[0] else args[0]
-        if op == "mul" and -1.0 in (v for v, c in zip(vals, consts, strict=True) if c):
-            return self.op("neg", args[1] if consts[0] else args[0])
-        if op in ("add", "sub") and consts[1] and vals[1] == 0.0:
-            return args[0]
-        if op == "sub" and consts[1]:  # x − c → x + (−c), so constants can merge below
-            return self.op("add", args[0], -float(vals[1]))
-        if op in ("mul", "add") and consts.count(True) == 1:  # (y ∘ c1) ∘ c2 → y ∘ (c1 ∘ c2)
-            node = int(vals[0] if not consts[0] else vals[1])
-            c2 = float(vals[1] if consts[1] else vals[0])
-            inner_op, inner = self.nodes[node]
-            if inner_op == op and sum(isinstance(v, float) for v in inner) == 1:
-                y = next(v for v in inner if not isinstance(v, float))
-                c1 = next(v for v in inner if isinstance(v, float))
-                return self.op(op, _Sym(self, int(y)), c1 * c2 if op == "mul" else c1 + c2)
-        folded = self._fold_negation(op, vals, consts)
-        if folded is not None:
-            return folded
-        key_args = tuple(("c", v) if c else ("n", v) for v, c in zip(vals, consts, strict=True))
-        if op in _COMMUTATIVE:
-            key_args = tuple(sorted(key_args))
-        key = (op, key_args)
-        if key in self._memo:
-            return self._memo[key]
-        self.nodes.append((op, tuple(vals)))
-        sym = _Sym(self, len(self.nodes) - 1)
-        self._memo[key] = sym
-        return sym
-
-
-    def _sym(self, v: int | float) -> Any:
-        return _Sym(self, v) if isinstance(v, int) else v
-
-    def _fold_negation(self, op: str, vals: list[int | float], consts: list[bool]) -> Any:
-        """Rewrite so that no node is a bare negation where a sign can go elsewhere.
-
-        −(y·k) → y·(−k); −(−y) → y; −(a − b) → b − a; a + (−b) → a − b; a − (−b) → a + b;
-        (−a) + b → b − a; (−a)·k → a·(−k). Returns None when nothing applies.
-        """
-        def neg_of(i: int | float, is_const: bool) -> int | None:
-            if is_const:
-                return None
-            node_op, node_args = self.nodes[int(i)]
-            return int(node_args[0]) if node_op == "neg" else None
-
-        if op == "neg":
-            node_op, node_args = self.nodes[int(vals[0])]
-            if node_op == "neg":
-                return self._sym(node_args[0])
-            if node_op == "sub":
-                return self.op("sub", self._sym(node_args[1]), self._sym(node_args[0]))
-            if node_op == "mul" and any(isinstance(a, float) for a in node_args):
-                first_const = isinstance(node_args[0], float)
-                y, k = (node_args[1], node_args[0]) if first_const else node_args
-                return self.op("mul", self._sym(y), -float(k))
-            return None
-        if op in ("add", "sub", "mul") and len(vals) == 2:
-            a, b = vals
-            na, nb = neg_of(a, consts[0]), neg_of(b, consts[1])
-            if op == "add" and nb is not None:
-                return self.op("sub", self._sym(a), _Sym(self, nb))
-            if op == "sub" and nb is not None:
-                return self.op("add", self._sym(a), _Sym(self, nb))
-            if op == "add" and na is not None:
-                return self.op("sub", self._sym(b), _Sym(self, na))
-            if op == "mul" and na is not None and consts[1]:
-                return self.op("mul", _Sym(self, na), -float(b))
-            if op == "mul" and nb is not None and consts[0]:
-                return self.op("mul", _Sym(self, nb), -float(a))
-        return None
-
-
-def _tan(x: Any) -> Any:
-    return x.tape.op("tan", x) if isinstance(x, _Sym) else np.tan(x)
-
-
-def _compile(tape: _Tape, outputs: list[tuple[str, int, Any]]) -> tuple[Callable[..., None], int]:
-    """Python source for the traced program, and the number of scratch buffers it needs.
-
-    The function is `kernel(qt, qdt, p, beta, bufs)`: rows of `qt`/`qdt` are inputs, rows of
-    `p`/`beta` outputs, `bufs` scratch arrays of the chunk's length.
-    """
-    nodes = tape.nodes
-    wanted: dict[int, list[tuple[str, int]]] = {}
-    const_out: list[tuple[str, int, float]] = []
-    for target, row, value in outputs:
-        if isinstance(value, _Sym):
-            wanted.setdefault(value.id, []).append((target, row))
-        else:
-            const_out.append((target, row, 0.0 if value is None else float(value)))
-    live = set(wanted)
-    for i in range(len(nodes) - 1, -1, -1):  # dead-code elimination
-        if i in live:
-            op, args = nodes[i]
-            if op not in ("q", "qd"):
-                live.update(a for a in args if isinstance(a, int))
-    last_use: dict[int, int] = {}
-    for i in sorted(live):
-        op, args = nodes[i]
-        if op not in ("q", "qd"):
-            for a in args:
-                if isinstance(a, int):
-                    last_use[a] = i
-    where: dict[int, str] = {}
-    free: list[int] = []
-    n_bufs = 0
-    consts: dict[str, tuple[str, float]] = {}  # by float.hex(), which tells −0.0 from 0.0
-    body: list[str] = []
-
-    def ref(x: int | float) -> str:
-        if isinstance(x, int):
-            return where[x]
-        return consts.setdefault(float(x).hex(), (f"k{len(consts)}", float(x)))[0]
-
-    for i in sorted(live):
-        op, args = nodes[i]
-        if op in ("q", "qd"):
-            where[i] = f"{op}{args[0]}"
-            body.extend(f"    copyto({t}{r}, {where[i]})" for t, r in wanted.get(i, []))
-            continue
-        refs = [ref(a) for a in args]
-        for a in set(args):  # an elementwise ufunc may write over an argument it no longer needs
-            if isinstance(a, int) and last_use.get(a) == i and where[a].startswith("b_"):
-                free.append(int(where[a][2:]))
-        direct = wanted.get(i, [])
-        if direct and i not in last_use:
-            target, row = direct[0]
-            dest = f"{target}{row}"
-            direct = direct[1:]
-        else:
-            if free:
-                k = free.pop()
-            else:
-                k, n_bufs = n_bufs, n_bufs + 1
-            dest = f"b_{k}"
-        where[i] = dest
-        body.append(f"    {_UFUNC[op]}({', '.join(refs)}, {dest})")  # positional out: faster
-        body.extend(f"    copyto({target}{row}, {dest})" for target, row in direct)
-        if i not in last_use and dest.startswith("b_"):
-            free.append(int(dest[2:]))
-    for target, row, value in const_out:
-        body.append(f"    {target}{row}.fill({value!r})")
-    # Prologue: rows, buffers, ufuncs and constants bound to locals once per call, so that each
-    # of the hundreds of calls below pays no indexing or lookup; constants are float64 0-d
-    # arrays, which numpy takes faster than Python floats (same values, same arithmetic).
-    used = {name for line in body for name in re.findall(r"\b(?:qd?|p|beta)\d+\b", line)}
-    lines = ["def kernel(qt, qdt, p, beta, bufs):"]
-    for name in sorted(used):
-        base, row = re.fullmatch(r"([a-z]+)(\d+)", name).groups()  # type: ignore[union-attr]
-        array = {"q": "qt", "qd": "qdt"}.get(base, base)
-        lines.append(f"    {name} = {array}[{row}]")
-    if n_bufs:
-        lines.append(f"    {', '.join(f'b_{k}' for k in range(n_bufs))}, = bufs")
-    if consts:
-        lines.append(f"    {', '.join(name for name, _ in consts.values())}, = _CONSTS")
-    lines.append("    " + "; ".join(f"{name} = np.{name}" for name in _UFUNC.values())
-                 + "; copyto = np.copyto")
-    lines.extend(body)
-    lines.append("    return None")
-    namespace: dict[str, Any] = {"np": np,
-                                 "_CONSTS": tuple(np.array(c) for _, c in consts.values())}
-    exec(compile("\n".join(lines), "<mboreplay.dynamics kernel>", "exec"), namespace)
-    return namespace["kernel"], n_bufs
-
-
-# ------------------------------------------------------------------ zero-aware component algebra
-# A component of a 3-vector: a per-sample value (array or traced node), a constant, or None
-# for an exact zero. Zeros of the geometry are dropped before any per-sample work is done.
-Comp = Any
-Vec = tuple[Comp, Comp, Comp]
-Mat = tuple[Vec, Vec, Vec]  # rows
-_ZERO: Vec = (None, None, None)
-
-
-def _add(a: Comp, b: Comp) -> Comp:
-    if a is None:
-        return b
-    if b is None:
-        return a
-    return a + b
-
-
-def _sub(a: Comp, b: Comp) -> Comp:
-    if b is None:
-        return a
-    if a is None:
-        return -b
-    return a - b
-
-
-def _mul(a: Comp, b: Comp) -> Comp:
-    if a is None or b is None:
-        return None
-    return a * b
-
-
-def _vadd(x: Vec, y: Vec) -> Vec:
-    return (_add(x[0], y[0]), _add(x[1], y[1]), _add(x[2], y[2]))
-
-
-def _vscale(x: Vec, k: Comp) -> Vec:
-    return (_mul(x[0], k), _mul(x[1], k), _mul(x[2], k))
-
-
-def _cross(x: Vec, y: Vec) -> Vec:
-    return (
-        _sub(_mul(x[1], y[2]), _mul(x[2], y[1])),
-        _sub(_mul(x[2], y[0]), _mul(x[0], y[2])),
-        _sub(_mul(x[0], y[1]), _mul(x[1], y[0])),
-    )
-
-
-def _dot(x: Vec, y: Vec) -> Comp:
-    return _add(_add(_mul(x[0], y[0]), _mul(x[1], y[1])), _mul(x[2], y[2]))
-
-
-def _matvec(m: Mat, x: Vec) -> Vec:
-    return (_dot(m[0], x), _dot(m[1], x), _dot(m[2], x))
-
-
-def _transpose(m: Mat) -> Mat:
-    return ((m[0][0], m[1][0], m[2][0]), (m[0][1], m[1][1], m[2][1]),
-            (m[0][2], m[1][2], m[2][2]))
-
-
-def _const_vec(v: np.ndarray) -> Vec:
-    a, b, c = (None if float(x) == 0.0 else float(x) for x in v)
-    return (a, b, c)
-
-
-def _const_mat(m: np.ndarray) -> Mat:
-    return (_const_vec(m[0]), _const_vec(m[1]), _const_vec(m[2]))
 
 
 # --------------------------------------------------------------------------------- joints
@@ -443,15 +146,15 @@ def _joint_table(model: pin.Model) -> list[_Joint]:
             row=int(jm.idx_v),
             parent=int(model.parents[j]) - 1,
             prismatic=prismatic,
-            axis=_const_vec(axis),
+            axis=const_vec(axis),
             aligned=k if np.count_nonzero(axis) == 1 else -1,
             sign=float(np.sign(axis[k])),
-            rot_p=None if np.array_equal(rot, np.eye(3)) else _const_mat(rot),
-            pos_p=_const_vec(np.asarray(placement.translation)),
-            axis_parent=_const_vec(rot @ axis),
+            rot_p=None if np.array_equal(rot, np.eye(3)) else const_mat(rot),
+            pos_p=const_vec(np.asarray(placement.translation)),
+            axis_parent=const_vec(rot @ axis),
             mass=m,
-            mc=_const_vec(m * c),
-            inertia_o=_const_mat(i_o),
+            mc=const_vec(m * c),
+            inertia_o=const_mat(i_o),
             armature=float(model.armature[jm.idx_v]),
             subtree_mass=subtree[j],
         ))
@@ -466,7 +169,7 @@ class _Rotation:
         self.full: Mat | None = None
         if joint.prismatic:
             return
-        t = _tan(q * (0.5 * joint.sign))  # aligned: the angle about +e_k is sign·q
+        t = tan(q * (0.5 * joint.sign))  # aligned: the angle about +e_k is sign·q
         two_inv = 2.0 / (t * t + 1.0)
         self.c = two_inv - 1.0  # (1 − t²)/(1 + t²)
         self.s = t * two_inv  # 2t/(1 + t²)
@@ -480,43 +183,43 @@ class _Rotation:
                 for k in range(3):
                     entry = one_c * (a[i] * a[k]) if a[i] * a[k] != 0.0 else None
                     if i == k:
-                        entry = _add(entry, self.c)
+                        entry = add(entry, self.c)
                     if skew[i][k] != 0.0:
-                        entry = _add(entry, self.s * skew[i][k])
+                        entry = add(entry, self.s * skew[i][k])
                     row.append(entry)
                 rows.append((row[0], row[1], row[2]))
             self.full = (rows[0], rows[1], rows[2])
 
-    def _rot(self, x: Vec, transpose: bool) -> Vec:
+    def _rot(self, x: Vec, inverse: bool) -> Vec:
         """Rot(θ)·x, or Rot(θ)ᵀ·x."""
         if self.j.prismatic:
             return x
         if self.full is not None:
-            return _matvec(_transpose(self.full) if transpose else self.full, x)
+            return matvec(transpose(self.full) if inverse else self.full, x)
         k = self.j.aligned
         i, m = (k + 1) % 3, (k + 2) % 3
         xi, xm = x[i], x[m]
         out: list[Comp] = [None, None, None]
         out[k] = x[k]
-        if transpose:
-            out[i] = _add(_mul(xi, self.c), _mul(xm, self.s))
-            out[m] = _sub(_mul(xm, self.c), _mul(xi, self.s))
+        if inverse:
+            out[i] = add(mul(xi, self.c), mul(xm, self.s))
+            out[m] = sub(mul(xm, self.c), mul(xi, self.s))
         else:
-            out[i] = _sub(_mul(xi, self.c), _mul(xm, self.s))
-            out[m] = _add(_mul(xm, self.c), _mul(xi, self.s))
+            out[i] = sub(mul(xi, self.c), mul(xm, self.s))
+            out[m] = add(mul(xm, self.c), mul(xi, self.s))
         return (out[0], out[1], out[2])
 
     def to_child(self, x: Vec) -> Vec:
         """Rᵀ·x: a vector of the parent frame in the joint frame."""
         if self.j.rot_p is not None:
-            x = _matvec(_transpose(self.j.rot_p), x)
-        return self._rot(x, transpose=True)
+            x = matvec(transpose(self.j.rot_p), x)
+        return self._rot(x, inverse=True)
 
     def to_parent(self, x: Vec) -> Vec:
         """R·x: a vector of the joint frame in the parent frame."""
-        x = self._rot(x, transpose=False)
+        x = self._rot(x, inverse=False)
         if self.j.rot_p is not None:
-            x = _matvec(self.j.rot_p, x)
+            x = matvec(self.j.rot_p, x)
         return x
 
 
@@ -559,45 +262,45 @@ def _subtree_pass(joints: list[_Joint], tree: list[int], gravity: Vec, qt: Seque
         qj, qdj = qt[j.row], qdt[j.row]
         rot = _Rotation(j, qj)
         if j.parent < 0:
-            w_par, v_par, g_par = _ZERO, _ZERO, gravity
+            w_par, v_par, g_par = ZERO, ZERO, gravity
         else:
             w_par, v_par, g_par = omega[j.parent], vel[j.parent], grav[j.parent]
-        pos = _vadd(j.pos_p, _vscale(j.axis_parent, qj)) if j.prismatic else j.pos_p
+        pos = vadd(j.pos_p, vscale(j.axis_parent, qj)) if j.prismatic else j.pos_p
         w = rot.to_child(w_par)
-        v = rot.to_child(_vadd(v_par, _cross(w_par, pos)))
+        v = rot.to_child(vadd(v_par, cross(w_par, pos)))
         if j.prismatic:
-            v = _vadd(v, _vscale(j.axis, qdj))
+            v = vadd(v, vscale(j.axis, qdj))
         else:
-            w = _vadd(w, _vscale(j.axis, qdj))
+            w = vadd(w, vscale(j.axis, qdj))
         rots[idx] = rot
         offset[idx] = pos
         omega[idx] = w
         vel[idx] = v
         grav[idx] = rot.to_child(g_par)
-        mom_l[idx] = _vadd(_vscale(v, j.mass), _cross(w, j.mc))
-        mom_a[idx] = _vadd(_matvec(j.inertia_o, w), _cross(j.mc, v))
+        mom_l[idx] = vadd(vscale(v, j.mass), cross(w, j.mc))
+        mom_a[idx] = vadd(matvec(j.inertia_o, w), cross(j.mc, v))
         first[idx] = j.mc
     for idx in reversed(tree):  # backward: subtree sums, then the outputs
         j = joints[idx]
         h_l, h_a, mc, w, v, g = mom_l[idx], mom_a[idx], first[idx], omega[idx], vel[idx], grav[idx]
         if j.prismatic:
-            pk = _dot(j.axis, h_l)
-            coriolis = _dot(_cross(w, j.axis), h_l)
-            gk = _mul(_dot(j.axis, g), -j.subtree_mass)
+            pk = dot(j.axis, h_l)
+            coriolis = dot(cross(w, j.axis), h_l)
+            gk = mul(dot(j.axis, g), -j.subtree_mass)
         else:
-            pk = _dot(j.axis, h_a)
-            coriolis = _add(_dot(_cross(v, j.axis), h_l), _dot(_cross(w, j.axis), h_a))
-            gk = _dot(j.axis, _cross(g, mc))  # −a·(mc × g)
+            pk = dot(j.axis, h_a)
+            coriolis = add(dot(cross(v, j.axis), h_l), dot(cross(w, j.axis), h_a))
+            gk = dot(j.axis, cross(g, mc))  # −a·(mc × g)
         if j.armature:
-            pk = _add(pk, _mul(qdt[j.row], j.armature))
+            pk = add(pk, mul(qdt[j.row], j.armature))
         p[j.row] = pk
-        beta[j.row] = _sub(gk, coriolis)
+        beta[j.row] = sub(gk, coriolis)
         if j.parent >= 0:
             rot, pos, k = rots[idx], offset[idx], j.parent
             l_par = rot.to_parent(h_l)
-            mom_l[k] = _vadd(mom_l[k], l_par)
-            mom_a[k] = _vadd(mom_a[k], _vadd(rot.to_parent(h_a), _cross(pos, l_par)))
-            first[k] = _vadd(first[k], _vadd(rot.to_parent(mc), _vscale(pos, j.subtree_mass)))
+            mom_l[k] = vadd(mom_l[k], l_par)
+            mom_a[k] = vadd(mom_a[k], vadd(rot.to_parent(h_a), cross(pos, l_par)))
+            first[k] = vadd(first[k], vadd(rot.to_parent(mc), vscale(pos, j.subtree_mass)))
 
 
 # ------------------------------------------------------------------------------ the API
@@ -610,7 +313,7 @@ def _trace(joints: list[_Joint], gravity: Vec, order: list[int],
     """Trace the pass with symbolic rows in the caller's order, and compile it."""
     row_of = {v: i for i, v in enumerate(order)}  # v index → caller's row
     nv = len(order)
-    tape = _Tape()
+    tape = Tape()
     qs = [tape.input("q", row_of[v]) for v in range(nv)]
     qds = [tape.input("qd", row_of[v]) for v in range(nv)]
     p, beta = _momentum_pass(joints, gravity, qs, qds)
@@ -618,8 +321,8 @@ def _trace(joints: list[_Joint], gravity: Vec, order: list[int],
     for name, values in (("p", p), ("beta", beta)):
         for v, value in values.items():
             k = scales[name][row_of[v]]
-            outputs.append((name, row_of[v], value if k == 1.0 else _mul(value, k)))
-    return _compile(tape, outputs)
+            outputs.append((name, row_of[v], value if k == 1.0 else mul(value, k)))
+    return compile_kernel(tape, outputs)
 
 
 class BatchDynamics:
@@ -633,8 +336,8 @@ class BatchDynamics:
         self,
         robot: RobotModel | pin.Model,
         order: Sequence[int] | None = None,
-        scale: Sequence[float] | None = None,
-        beta_scale: Sequence[float] | None = None,
+        scale: Sequence[float] | np.ndarray | None = None,
+        beta_scale: Sequence[float] | np.ndarray | None = None,
     ) -> None:
         """Trace and compile the pass for `robot`.
 
@@ -647,7 +350,7 @@ class BatchDynamics:
         self.model = model
         self.nv = int(model.nv)
         self._joints = _joint_table(model)
-        self._gravity = _const_vec(np.asarray(model.gravity.linear))
+        self._gravity = const_vec(np.asarray(model.gravity.linear))
         order = list(range(self.nv)) if order is None else [int(i) for i in order]
         if sorted(order) != list(range(self.nv)):
             raise ValueError(f"order must be a permutation of 0..{self.nv - 1}")
@@ -679,10 +382,10 @@ class BatchDynamics:
     ) -> tuple[np.ndarray, np.ndarray]:
         """The same with time along the last axis: nv × N in, two nv × N arrays out."""
         n = qt.shape[1]
-        pt = _aligned_empty(self.nv, n)
-        bt = _aligned_empty(self.nv, n)
+        pt = aligned_empty(self.nv, n)
+        bt = aligned_empty(self.nv, n)
         size = min(chunk, n)
-        scratch = _aligned_empty(self._n_bufs + 2 * self.nv, size, pad=_PAD)
+        scratch = aligned_empty(self._n_bufs + 2 * self.nv, size, pad=_PAD)
         bufs = list(scratch[:self._n_bufs])
         qc = scratch[self._n_bufs:self._n_bufs + self.nv]
         qdc = scratch[self._n_bufs + self.nv:]
@@ -717,17 +420,17 @@ class BatchDynamics:
             rot_w: list[Mat] = []  # root ← joint rotation (table order = model order − 1)
             pos_w: list[Vec] = []
             for j in self._joints:
-                r_par, o_par = (eye, _ZERO) if j.parent < 0 else (rot_w[j.parent],
+                r_par, o_par = (eye, ZERO) if j.parent < 0 else (rot_w[j.parent],
                                                                      pos_w[j.parent])
-                pos = _vadd(j.pos_p, _vscale(j.axis_parent, qt[j.row])) if j.prismatic else j.pos_p
+                pos = vadd(j.pos_p, vscale(j.axis_parent, qt[j.row])) if j.prismatic else j.pos_p
                 rot = _Rotation(j, qt[j.row])
-                cols = [_matvec(r_par, rot.to_parent(u)) for u in units]
-                rot_w.append(_transpose((cols[0], cols[1], cols[2])))
-                pos_w.append(_vadd(o_par, _matvec(r_par, pos)))
+                cols = [matvec(r_par, rot.to_parent(u)) for u in units]
+                rot_w.append(transpose((cols[0], cols[1], cols[2])))
+                pos_w.append(vadd(o_par, matvec(r_par, pos)))
             for name, frame in wanted.items():
-                local = _const_vec(np.asarray(frame.placement.translation))
+                local = const_vec(np.asarray(frame.placement.translation))
                 jid = int(frame.parentJoint)
-                p = local if jid == 0 else _vadd(pos_w[jid - 1], _matvec(rot_w[jid - 1], local))
+                p = local if jid == 0 else vadd(pos_w[jid - 1], matvec(rot_w[jid - 1], local))
                 for c in range(3):
                     out[name][s:e, c] = 0.0 if p[c] is None else p[c]
         return out

@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 
 from mboreplay.errors import PhaseError
+from mboreplay.timegrid import TOL_S, first_at_or_after
 
 if TYPE_CHECKING:
     from mboreplay.log import JointLog
@@ -30,22 +31,11 @@ if TYPE_CHECKING:
 PhaseSource = Literal["plan", "measured", "inferred"]
 SOURCES: tuple[str, ...] = ("plan", "measured", "inferred")
 STREAM_OF: dict[str, str] = {"plan": "contact_plan", "measured": "contact_measured"}
-TOL_S = 0.25e-9  # s; stamps are whole ns, so this separates "at" from "just before"
 
 #: Defaults of the inference from forward kinematics.
 HEIGHT_TOL_M = 0.02  # foot within this of its ground level (5th percentile of its height)
 SPEED_TOL_MPS = 0.15  # and moving up or down slower than this
 MIN_PHASE_S = 0.04  # shorter stance or swing runs are merged into their neighbours
-
-
-def first_at_or_after(grid: np.ndarray, times: np.ndarray) -> np.ndarray:
-    """Per time, the index of the first grid point at or after it (len(grid) if none)."""
-    return np.searchsorted(grid, np.asarray(times, dtype=float) - TOL_S, side="left")
-
-
-def latest_at_or_before(grid: np.ndarray, times: np.ndarray) -> np.ndarray:
-    """Per time, the index of the last grid point at or before it (−1 if none)."""
-    return np.searchsorted(grid, np.asarray(times, dtype=float) + TOL_S, side="right") - 1
 
 
 @dataclass
@@ -133,7 +123,7 @@ class Phases:
         for name, leg in self.legs.items():
             rec: dict[str, Any] = {}
             for kind in ("stance", "swing"):
-                iv = leg.intervals(kind, end_s)  # type: ignore[arg-type]
+                iv = leg.intervals(kind, end_s)
                 rec[kind] = {"count": len(iv),
                              "mean_s": round(float(np.mean(iv[:, 1] - iv[:, 0])), 6)
                              if len(iv) else None}

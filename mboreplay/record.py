@@ -195,7 +195,8 @@ class Template:
 
     The inverse of the batch decoder: the example's byte layout gives the offset of every
     numeric field, so a new message is the example's bytes with those fields overwritten, one
-    numpy assignment per pattern. Strings and array lengths stay the example's.
+    numpy assignment per pattern (`fill`), or per pattern for a whole batch of messages
+    (`fill_batch`). Strings and array lengths stay the example's.
     """
 
     def __init__(self, store: Typestore, msgtype: str, example: bytes, cdr: bool) -> None:
@@ -209,6 +210,10 @@ class Template:
         self._stamps = [p[: -len(".sec")] for p in self.leaves if p.endswith("header.stamp.sec")]
 
     def _plan(self, pattern: str) -> tuple[np.dtype, np.ndarray]:
+        """The fields' dtype and byte index (fields × itemsize) of a pattern, found once."""
+        plan = self._plans.get(pattern)
+        if plan is not None:
+            return plan
         leaves = match_leaves(self.leaves, pattern)
         if not leaves or len({lf.dtype for lf in leaves}) != 1 or leaves[0].dtype == "str":
             raise ValueError(f"{pattern}: no numeric fields of one type in the template")
@@ -216,7 +221,13 @@ class Template:
         starts = [lf.offset + k * dtype.itemsize for lf in leaves
                   for k in range(1 if lf.count is None else lf.count)]
         index = np.asarray(starts)[:, None] + np.arange(dtype.itemsize)[None, :]
+        self._plans[pattern] = dtype, index
         return dtype, index
+
+    def _with_stamps(self, values: dict[str, Any], sec: Any, nanosec: Any) -> dict[str, Any]:
+        """`values` and every header stamp of the message set to (sec, nanosec)."""
+        return {**values, **{f"{p}.sec": sec for p in self._stamps},
+                **{f"{p}.nanosec": nanosec for p in self._stamps}}
 
     def fill(self, values: dict[str, Any], stamp_ns: int | None = None) -> bytes:
         """The example with each pattern's fields set, in order, to the given values.
@@ -224,16 +235,40 @@ class Template:
         With `stamp_ns`, every header stamp in the message is set too.
         """
         if stamp_ns is not None:
-            values = {**values, **{f"{p}.sec": stamp_ns // 1_000_000_000 for p in self._stamps},
-                      **{f"{p}.nanosec": stamp_ns % 1_000_000_000 for p in self._stamps}}
+            values = self._with_stamps(values, stamp_ns // 1_000_000_000,
+                                       stamp_ns % 1_000_000_000)
         buf = self.raw.copy()
         for pattern, value in values.items():
-            plan = self._plans.get(pattern)
-            if plan is None:
-                plan = self._plans[pattern] = self._plan(pattern)
-            dtype, index = plan
+            dtype, index = self._plan(pattern)
             flat = np.ascontiguousarray(np.ravel(value), dtype=dtype)
             if len(flat) != len(index):
                 raise ValueError(f"{pattern}: {len(flat)} values for {len(index)} fields")
             buf[index] = flat.view(np.uint8).reshape(index.shape)
         return buf.tobytes()
+
+    def fill_batch(self, values: dict[str, Any], stamps_ns: np.ndarray | None = None) -> np.ndarray:
+        """Many messages at once, as the (n, size) uint8 rows of their bytes.
+
+        Row i is `fill({pattern: v[i] for pattern, v in values.items()}, stamps_ns[i])`: each
+        pattern's values are an (n, fields) array, or (n,) for one field. One assignment per
+        pattern for the whole batch, so that millions of messages cost numpy time only.
+        """
+        if stamps_ns is not None:
+            stamps = np.asarray(stamps_ns, dtype=np.int64)
+            values = self._with_stamps(values, stamps // 1_000_000_000, stamps % 1_000_000_000)
+        if not values:
+            raise ValueError("fill_batch: no values and no stamps: how many messages?")
+        n = len(next(iter(values.values())))
+        rows = np.tile(self.raw, (n, 1))
+        for pattern, value in values.items():
+            dtype, index = self._plan(pattern)
+            block = np.ascontiguousarray(value, dtype=dtype)
+            if block.shape[:1] != (n,) or block.size != n * len(index):
+                raise ValueError(f"{pattern}: values of shape {block.shape} for {n} messages "
+                                 f"of {len(index)} fields")
+            cols = index.ravel()
+            where: slice | np.ndarray = cols
+            if cols[-1] - cols[0] == len(cols) - 1 and np.all(np.diff(cols) == 1):
+                where = slice(int(cols[0]), int(cols[-1]) + 1)  # one run of bytes: a slice
+            rows[:, where] = block.reshape(n, len(index)).view(np.uint8)
+        return rows

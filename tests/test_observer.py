@@ -648,12 +648,12 @@ def test_reset_policies_do_what_they_say(clean_log, sim: Sim) -> None:
 
 
 def test_chunk_boundaries_change_nothing(clean_log, monkeypatch: pytest.MonkeyPatch) -> None:
-    from mboreplay import observer
+    from mboreplay.observer import run as observer_run
 
     log = ingest(clean_log)
     for preset in ("exact", "quad-sdk"):
         whole = replay(log, preset=preset, params="truth").estimate
-        monkeypatch.setattr(observer, "_CHUNK", 97)
+        monkeypatch.setattr(observer_run, "CHUNK", 97)
         pieces = replay(log, preset=preset, params="truth").estimate
         monkeypatch.undo()
         for pol in whole.tau_ext:
@@ -723,10 +723,10 @@ def test_exact_preset_equals_a_per_sample_loop(gain, chunk, monkeypatch) -> None
     # The same exact discretisation written as a plain loop over samples, with every policy's
     # resets applied where the module docstring says, across a gap and chunk boundaries. The
     # second case (K·span > 600 in a chunk) takes the direct-exponential path.
-    from mboreplay import observer
     from mboreplay.dynamics import BatchDynamics
+    from mboreplay.observer import run as observer_run
 
-    monkeypatch.setattr(observer, "_CHUNK", chunk)
+    monkeypatch.setattr(observer_run, "CHUNK", chunk)
     log = _loop_log(5000, 0, 0.2, 3000)
     robot = RobotModel.load("spirit")
     ph = detect_phases(log, robot, "plan")
@@ -769,10 +769,10 @@ def test_exact_preset_equals_a_per_sample_loop(gain, chunk, monkeypatch) -> None
 
 @pytest.mark.parametrize("gain", [25.0, 100.0, 62.5])  # real, complex and double roots
 def test_quad_sdk_preset_equals_a_tick_loop_on_a_uniform_grid(gain, monkeypatch) -> None:
-    from mboreplay import observer
     from mboreplay.dynamics import BatchDynamics
+    from mboreplay.observer import run as observer_run
 
-    monkeypatch.setattr(observer, "_CHUNK", 1000)
+    monkeypatch.setattr(observer_run, "CHUNK", 1000)
     log = _loop_log(3000, 1, 0.0, None)
     robot = RobotModel.load("spirit")
     ph = detect_phases(log, robot, "plan")
@@ -810,9 +810,9 @@ def test_quad_sdk_preset_equals_a_tick_loop_on_a_uniform_grid(gain, monkeypatch)
 
 
 def test_the_fast_median_is_numpys() -> None:
-    # observer._median skips a full partition of long dt arrays; it must return np.median's
+    # timegrid.median skips a full partition of long dt arrays; it must return np.median's
     # value exactly, including ties (jitter-free logs), outliers (gaps), NaN and even lengths.
-    from mboreplay.observer import _median
+    from mboreplay.timegrid import median
 
     rng = np.random.default_rng(5)
     cases = [np.full(70_000, 0.002), rng.integers(0, 3, 70_001).astype(float)]
@@ -825,5 +825,5 @@ def test_the_fast_median_is_numpys() -> None:
     cases += [with_nan, rng.standard_cauchy(80_000), np.arange(1000.0)]
     for x in cases:
         want = float(np.median(x))
-        got = _median(x)
+        got = median(x)
         assert (np.isnan(want) and np.isnan(got)) or got == want, (len(x), got, want)

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from mboreplay.ingest import ingest
-from mboreplay.replay import ReplayError, replay, write_output
+from mboreplay.outputs import write_output
+from mboreplay.replay import ReplayError, replay
 from mboreplay.synthetic import write_synthetic_log
 from tests.test_observer import simulate, two_link_urdf, write_sim_log
 

@@ -15,8 +15,9 @@ import pinocchio as pin
 import pytest
 
 from mboreplay.ingest import ingest
+from mboreplay.metrics import filtered_truth, held_truth
 from mboreplay.quadsdk import JOINT_NAMES
-from mboreplay.replay import _filtered, _held_truth, replay
+from mboreplay.replay import replay
 from mboreplay.robot import RobotModel
 
 LOGS = Path(__file__).resolve().parents[1] / "logs"
@@ -124,8 +125,8 @@ def test_exact_is_true_in_stance_against_the_floor_truth(name: str) -> None:
     # The floor's share is what the estimate follows there: against the obstacles alone the
     # stance error would be the whole stance torque.
     est = true.estimate
-    obstacles, _ = _held_truth(est, log.stream("truth_tau_ext"), "truth_tau_ext")
-    off = est.tau_ext["none"] - _filtered(est, obstacles, true.phases, "none")
+    obstacles, _ = held_truth(est, log.stream("truth_tau_ext"), "truth_tau_ext")
+    off = est.tau_ext["none"] - filtered_truth(est, obstacles, true.phases, "none")
     stance = np.column_stack([np.repeat(est.stance[leg][:, None], 3, axis=1) for leg in est.legs])
     stance &= (est.t > 0.5)[:, None]
     assert all(np.sqrt(np.mean(off[stance[:, j], j] ** 2)) > 1.0 for j in range(12))
@@ -180,8 +181,8 @@ def test_contacts_are_detectable_by_a_threshold_after_rezeroing() -> None:
     # the default controller (no reaction) has 20 swings with obstacle contact.
     log, true, _ = _replays("bungee_default.bag")
     est, contact = true.estimate, log.stream("truth_contact")
-    held, _ = _held_truth(est, log.stream("truth_tau_ext"), "truth_tau_ext")
-    ideal = _filtered(est, held, true.phases, "none")  # obstacle torque through the filter
+    held, _ = held_truth(est, log.stream("truth_tau_ext"), "truth_tau_ext")
+    ideal = filtered_truth(est, held, true.phases, "none")  # obstacle torque through the filter
     free_peaks, hit_peaks = [], []
     for leg, joints in est.legs.items():
         cols = [est.joints.index(n) for n in joints[1:]]  # hip and knee: pushed positive

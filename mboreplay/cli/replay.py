@@ -109,8 +109,8 @@ def replay(
 ) -> None:
     """Replay the momentum observer on a log, with and without swing re-zeroing."""
     from mboreplay.config import pick
+    from mboreplay.outputs import write_output
     from mboreplay.replay import replay as run_replay
-    from mboreplay.replay import write_output
 
     ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock)
     cfg = STATE.config

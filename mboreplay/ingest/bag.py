@@ -21,6 +21,7 @@ from mboreplay.ingest.profiles import Profile, Role, choose
 from mboreplay.ingest.sources import Source, open_source
 from mboreplay.log import JointLog, Stream
 from mboreplay.quadsdk import COMMAND_FIELDS, LEGS, legs_of
+from mboreplay.timegrid import find_gaps
 
 if TYPE_CHECKING:
     from collections.abc import Iterable
@@ -210,7 +211,7 @@ def build(
     ns = ns[order]
     asm.start_ns = int(ns[0])
     t = (ns - asm.start_ns) * 1e-9
-    gaps, warn = timing.find_gaps(t, asm.topic_of["joints"])
+    gaps, warn = find_gaps(t, asm.topic_of["joints"])
     asm.warnings += warn
     legs = legs_of(names) if profile.base == "quad-sdk" else {}
     leg_names = tuple(legs) or LEGS

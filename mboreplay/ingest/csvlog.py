@@ -37,6 +37,7 @@ from mboreplay.ingest import timing
 from mboreplay.ingest.profiles import Profile
 from mboreplay.log import JointLog, Stream
 from mboreplay.quadsdk import LEGS
+from mboreplay.timegrid import find_gaps
 
 QUANTITIES = ("position", "velocity", "effort")
 
@@ -184,7 +185,7 @@ def _assemble(
     if len(order) == 0:
         raise LogFormatError(f"{path}: no usable rows")
     t = t_s[order] - t_s[order[0]]
-    gaps, warn = timing.find_gaps(t, path.name)
+    gaps, warn = find_gaps(t, path.name)
     warnings += warn
     streams = {}
     if contact:

@@ -1,14 +1,12 @@
-"""Time-base choice and repairs: out-of-order and duplicate stamps, NaN rows, gaps.
+"""Time-base choice and repairs: out-of-order and duplicate stamps, NaN rows.
 
 Nothing is repaired silently: every function returns the warnings that describe what it did.
+Gaps are found by the one gap rule of `mboreplay.timegrid.find_gaps`.
 """
 
 from __future__ import annotations
 
 import numpy as np
-
-#: A step longer than this many times the median sample period is a gap.
-GAP_FACTOR = 2.5
 
 
 def stamps_ns(
@@ -36,7 +34,7 @@ def stamps_ns(
 
 def order_and_dedupe(ns: np.ndarray, what: str) -> tuple[np.ndarray, list[str]]:
     """Row indices that sort `ns` (stably) and keep the last of each duplicated stamp."""
-    warnings = []
+    warnings: list[str] = []
     n = len(ns)
     if n == 0:
         return np.zeros(0, dtype=np.int64), warnings
@@ -64,22 +62,3 @@ def finite_rows(arrays: list[np.ndarray], what: str) -> tuple[np.ndarray, list[s
             ok &= np.isfinite(arr.reshape(n, -1)).all(axis=1)
     bad = n - int(ok.sum())
     return ok, [f"{what}: {bad} samples with NaN or inf dropped"] if bad else []
-
-
-def find_gaps(t: np.ndarray, what: str) -> tuple[list[tuple[float, float]], list[str]]:
-    """Spans (last sample before, first after) where the sampling stops for a while."""
-    if len(t) < 3:
-        return [], []
-    dt = np.diff(t)
-    median = float(np.median(dt))
-    if median <= 0:
-        return [], []
-    idx = np.flatnonzero(dt > GAP_FACTOR * median)
-    gaps = [(float(t[i]), float(t[i + 1])) for i in idx]
-    if not gaps:
-        return [], []
-    longest = max(b - a for a, b in gaps)
-    return gaps, [
-        f"{what}: {len(gaps)} gaps in the samples (longest {longest:.3f} s,"
-        f" median period {median * 1e3:.2f} ms)"
-    ]
