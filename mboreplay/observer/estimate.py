@@ -14,13 +14,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from mboreplay.errors import ConfigError, ObserverError
+from mboreplay.observer.config import ObserverConfig
 from mboreplay.observer.euler import EulerRun
 from mboreplay.observer.exact import ExactRun
 from mboreplay.observer.run import Run
 
 if TYPE_CHECKING:
     from mboreplay.log import JointLog
-    from mboreplay.observer.config import ObserverConfig
     from mboreplay.phases import Phases
     from mboreplay.robot import RobotModel
 

@@ -323,7 +323,7 @@ class ExactRun(Run):
             on = np.repeat(active, plan.group_len[ci])
             res[rows[on], cols[on]] = exact[on]
         last = plan.row_last[ci]
-        k_rows = gain[:1] if uniform else gain
-        moved = y_last + dev[last] * np.exp(-k_rows * (t[-1] - t[cols[last]]))
+        row_gain = gain[:1] if uniform else gain
+        moved = y_last + dev[last] * np.exp(-row_gain * (t[-1] - t[cols[last]]))
         row_on = np.repeat(active, plan.group_rows)
         return np.where(row_on, moved, y_last)
