@@ -25,9 +25,9 @@ import numpy as np
 
 from mboreplay.errors import ReplayError
 from mboreplay.observer import QUAD_SDK_SIGNS, per_joint
-from mboreplay.observer.kernels import foh_coefficients, scan
+from mboreplay.observer.kernels import foh_weights, scan
 from mboreplay.observer.resets import MOMENTUM, reset_points
-from mboreplay.timegrid import TOL_S, latest_at_or_before
+from mboreplay.timegrid import TOL_S, first_at_or_after, latest_at_or_before
 
 if TYPE_CHECKING:
     from collections.abc import Mapping, Sequence
@@ -128,11 +128,9 @@ class TruthFilter:
         self.est = est
         k = est.config.gain[:, None]
         dt = np.diff(est.t)[None, :]
-        self.x = k * dt
-        phi1, phi2 = foh_coefficients(self.x)
-        b1 = dt * phi2
+        self.x, b01, b1 = foh_weights(k, dt)
         tau = truth.T
-        self.f = k * ((dt * phi1 - b1) * tau[:, :-1] + b1 * tau[:, 1:])
+        self.f = k * (b01 * tau[:, :-1] + b1 * tau[:, 1:])
         groups = [(leg, [est.joints.index(n) for n in joints])
                   for leg, joints in est.legs.items()]
         rest = sorted(set(range(len(est.joints))) - {j for _, cols in groups for j in cols})
@@ -240,7 +238,7 @@ def _nonempty(stream: Stream | None) -> Stream | None:
 def _touches(stream: Stream, joints: Sequence[str], start_s: float, stop_s: float) -> bool:
     """Whether a truth torque stream is nonzero on these joints in [start_s, stop_s)."""
     cols = _columns(stream.columns, joints, "truth torque")
-    a, b = np.searchsorted(stream.t, [start_s - TOL_S, stop_s - TOL_S])
+    a, b = first_at_or_after(stream.t, [start_s, stop_s])
     return bool(np.any(np.abs(np.asarray(stream.fields["tau"])[a:b][:, cols]) > 1e-9))
 
 
@@ -290,7 +288,7 @@ def early_swing_bias(est: Estimate, phases: Phases | None, log: JointLog) -> dic
             if contact is not None:
                 if touched is None:
                     continue
-                a, b = np.searchsorted(contact.t, [lo - TOL_S, lo + hi_s - TOL_S])
+                a, b = first_at_or_after(contact.t, [lo, lo + hi_s])
                 held = latest_at_or_before(contact.t, np.array([lo]))[0]
                 if touched[a:b].any() or (held >= 0 and touched[held]):
                     continue
@@ -298,7 +296,7 @@ def early_swing_bias(est: Estimate, phases: Phases | None, log: JointLog) -> dic
                 continue
             if ground is not None and _touches(ground, joints, lo + lo_s, end):
                 continue
-            a, b = np.searchsorted(est.t, [lo + lo_s - TOL_S, end - TOL_S])
+            a, b = first_at_or_after(est.t, [lo + lo_s, end])
             pts = np.arange(a, b)
             pts = pts[est.valid[pts]]
             if len(pts) == 0:
@@ -306,7 +304,7 @@ def early_swing_bias(est: Estimate, phases: Phases | None, log: JointLog) -> dic
             used += 1
             picks[leg].append(pts)
             if retract is not None and commands is not None and leg in retract:
-                a, b = np.searchsorted(commands.t, [lo - TOL_S, lo + est.config.window_s - TOL_S])
+                a, b = first_at_or_after(commands.t, [lo, lo + est.config.window_s])
                 starts[leg].append(bool(retract[leg][a:b].any()))
     out: dict[str, Any] = {
         "window_ms": [lo_s * 1e3, hi_s * 1e3],

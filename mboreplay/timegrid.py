@@ -16,6 +16,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 TOL_S = 0.25e-9  # s; stamps are whole ns, so this separates "at" from "just before"
 #: A step longer than this many times the median sample period is a gap.
@@ -23,12 +24,12 @@ GAP_FACTOR = 2.5
 _ALIGN = 64  # bytes: a cache line, and one AVX-512 register
 
 
-def first_at_or_after(grid: np.ndarray, times: np.ndarray) -> np.ndarray:
+def first_at_or_after(grid: np.ndarray, times: ArrayLike) -> np.ndarray:
     """Per time, the index of the first grid point at or after it (len(grid) if none)."""
     return np.searchsorted(grid, np.asarray(times, dtype=float) - TOL_S, side="left")
 
 
-def latest_at_or_before(grid: np.ndarray, times: np.ndarray) -> np.ndarray:
+def latest_at_or_before(grid: np.ndarray, times: ArrayLike) -> np.ndarray:
     """Per time, the index of the last grid point at or before it (−1 if none)."""
     return np.searchsorted(grid, np.asarray(times, dtype=float) + TOL_S, side="right") - 1
 

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from mboreplay.observer.kernels import MAX_EXPONENT, foh_coefficients, scan
+from mboreplay.observer.kernels import MAX_EXPONENT, foh_coefficients, foh_weights, scan
 from mboreplay.observer.resets import CARRIED, MOMENTUM, ResetPlan, flat_plan
 from mboreplay.observer.run import Run
 from mboreplay.timegrid import aligned_empty
@@ -171,11 +171,7 @@ class ExactRun(Run):
         restarts = self.grid.restarts
         into = restarts[(restarts > a) & (restarts < a + len(t))] - a - 1
         dt[into] = 0.0
-        lam = self.k_rows * dt[None, :]
-        phi1, phi2 = foh_coefficients(lam)
-        b1 = dt[None, :] * phi2
-        b01 = dt[None, :] * phi1 - b1
-        return lam, b01, b1
+        return foh_weights(self.k_rows, dt[None, :])
 
     def _fused_response(self, lam: np.ndarray, b01: np.ndarray, b1: np.ndarray, p: np.ndarray,
                         w: np.ndarray, x0: np.ndarray, r_free: np.ndarray) -> FusedResponse:

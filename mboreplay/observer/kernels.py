@@ -1,8 +1,9 @@
 """The observer's numerical kernels: closed forms of the linear recursions it is made of.
 
 Between resets the observer is a linear filter, so a whole chunk of samples is solved at once:
-- `foh_coefficients`: the exact discretisation of ẋ = −K·x + w with w linear between samples
-  (first-order hold), used by the exact runner and by the truth filter of mboreplay.metrics;
+- `foh_coefficients`, `foh_weights`: the exact discretisation of ẋ = −K·x + w with w linear
+  between samples (first-order hold), used by the exact runner and by the truth filter of
+  mboreplay.metrics;
 - `scan`: the first-order recursion x_{n+1} = e^{−λ_n}·x_n + f_n, in blocked closed form;
 - `second_order`: the fixed-step Euler scheme's two-term recursion, split into two `scan`s;
 - `euler_phi_table`: that scheme's homogeneous response, by which a reset's deviation decays.
@@ -35,6 +36,19 @@ def foh_coefficients(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         phi1[small] = 1.0 - xs / 2.0 + xs * xs / 6.0 - xs**3 / 24.0 + xs**4 / 120.0
         phi2[small] = 0.5 - xs / 6.0 + xs * xs / 24.0 - xs**3 / 120.0 + xs**4 / 720.0
     return phi1, phi2
+
+
+def foh_weights(gain: np.ndarray, dt: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The exact steps of ẋ = −K·x + w for w linear between samples, as (λ, b0 − b1, b1).
+
+    For gains K (rows × 1) and steps Δt (1 × L): x_{n+1} = e^{−λ_n}·x_n + (b0 − b1)_n·w_n +
+    b1_n·w_{n+1} with λ = K·Δt (the form `scan` takes).
+    """
+    lam = gain * dt
+    phi1, phi2 = foh_coefficients(lam)
+    b1 = dt * phi2
+    b01 = dt * phi1 - b1
+    return lam, b01, b1
 
 
 def scan(lam: np.ndarray, f: np.ndarray, x0: np.ndarray) -> np.ndarray:
