@@ -5,9 +5,10 @@ unknown section or key, or a value of the wrong type, is a ConfigError that name
 the key and what was found.
 
 The sections `ingest`, `model` and `replay` are mboreplay's own. A package built on mboreplay
-adds its section with `register_section` (identification registers `[identify]` when
-`identification.options` is imported; the CLI imports it), so that mboreplay never imports the
-packages that use it. `MismatchError`, `check_bool`, `check_number` and `check_choice` are the
+adds its section with `register_section` when it is imported, and names that module under the
+entry-point group `mboreplay.config` (identification's `[identify]`, in pyproject.toml). A file
+with a section not yet registered loads the group's plugins first: mboreplay discovers the
+packages that use it without ever naming them. `MismatchError`, `check_bool`, `check_number` and `check_choice` are the
 building blocks of a section's checks.
 """
 
@@ -16,6 +17,7 @@ from __future__ import annotations
 import copy
 import math
 import tomllib
+from importlib.metadata import entry_points
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -191,6 +193,15 @@ def register_section(name: str, defaults: Mapping[str, Any], checks: Mapping[str
     CHECKS[name] = dict(checks)
 
 
+PLUGIN_GROUP = "mboreplay.config"
+
+
+def load_section_plugins() -> None:
+    """Import every module registered under the entry-point group `mboreplay.config`."""
+    for point in entry_points(group=PLUGIN_GROUP):
+        point.load()
+
+
 def load_config(path: str | Path | None = None, cwd: Path | None = None) -> dict[str, Any]:
     """The effective configuration: defaults, then the file (given, or ./mboreplay.toml)."""
     cfg: dict[str, Any] = copy.deepcopy(DEFAULTS)  # the sections, and "source"
@@ -206,6 +217,9 @@ def load_config(path: str | Path | None = None, cwd: Path | None = None) -> dict
         data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{path}: invalid TOML ({err})") from None
+    if any(section not in DEFAULTS for section in data):
+        load_section_plugins()
+        cfg.update({k: copy.deepcopy(v) for k, v in DEFAULTS.items() if k not in cfg})
     for section, values in data.items():
         if section not in DEFAULTS or not isinstance(values, dict):
             raise ConfigError(f"{path}: unknown section [{section}]; known: {', '.join(DEFAULTS)}")

@@ -50,22 +50,26 @@ def test_no_library_module_imports_identification_even_lazily() -> None:
 
 
 def test_identification_registers_its_configuration_section(tmp_path: Path) -> None:
-    """Without identification, [identify] is unknown; importing its options registers it."""
+    """[identify] comes from identification's entry point, loaded only when a file needs it."""
     cfg = tmp_path / "mboreplay.toml"
     cfg.write_text('[identify]\nsolver = "scs"\ntie = true\n')
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[identifyy]\nx = 1\n")
     code = (
         "import json, sys\n"
-        "from mboreplay.config import load_config\n"
+        "from mboreplay.config import DEFAULTS, load_config\n"
         "from mboreplay.errors import ConfigError\n"
-        "try:\n"
-        f"    load_config({str(cfg)!r})\n"
-        "except ConfigError as err:\n"
-        "    before = str(err)\n"
-        "import identification.options\n"
+        "plain = load_config(cwd=__import__('pathlib').Path('/'))\n"
+        "untouched = 'identification' not in sys.modules and 'identify' not in DEFAULTS\n"
         f"after = load_config({str(cfg)!r})['identify']\n"
-        "print(json.dumps([before, after]))"
+        "try:\n"
+        f"    load_config({str(bad)!r})\n"
+        "except ConfigError as err:\n"
+        "    unknown = str(err)\n"
+        "print(json.dumps([untouched, 'identification' in sys.modules, after, unknown]))"
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    before, after = json.loads(proc.stdout)
-    assert "unknown section [identify]" in before
+    untouched, loaded, after, unknown = json.loads(proc.stdout)
+    assert untouched and loaded  # imported only once a file had a section mboreplay lacks
     assert after["solver"] == "SCS" and after["tie"] is True and after["method"] == "geometric"
+    assert "unknown section [identifyy]" in unknown and "identify" in unknown
