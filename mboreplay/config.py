@@ -8,8 +8,8 @@ The sections `ingest`, `model` and `replay` are mboreplay's own. A package built
 adds its section with `register_section` when it is imported, and names that module under the
 entry-point group `mboreplay.config` (identification's `[identify]`, in pyproject.toml). A file
 with a section not yet registered loads the group's plugins first: mboreplay discovers the
-packages that use it without ever naming them. `MismatchError`, `check_bool`, `check_number` and `check_choice` are the
-building blocks of a section's checks.
+packages that use it without ever naming them. `MismatchError`, `check_bool`, `check_number`
+and `check_choice` are the building blocks of a section's checks.
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ from __future__ import annotations
 import copy
 import math
 import tomllib
-from importlib.metadata import entry_points
 from collections.abc import Callable, Mapping
+from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any
 
