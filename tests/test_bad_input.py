@@ -29,7 +29,7 @@ from rosbags.typesys import get_types_from_msg
 
 from mboreplay.errors import ProfileError, TruncatedLogError
 from mboreplay.ingest import ingest
-from mboreplay.ingest.sources import open_source
+from mboreplay.ingest.containers import open_source
 from mboreplay.log import JointLog
 from mboreplay.quadsdk import Builders
 from mboreplay.record import FORMATS, LogWriter

@@ -19,7 +19,7 @@ from mboreplay.errors import MboreplayError
 if TYPE_CHECKING:
     from collections.abc import Iterator
 
-    from mboreplay.ingest.bag import Progress as ProgressFn
+    from mboreplay.ingest.assemble import Progress as ProgressFn
     from mboreplay.log import JointLog
 
 #: Files larger than this get a progress bar while they are decoded.

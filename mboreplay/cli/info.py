@@ -20,7 +20,7 @@ from mboreplay.cli.common import (
     print_json,
     read_choices,
 )
-from mboreplay.ingest.bag import survey
+from mboreplay.ingest.containers import survey
 from mboreplay.log import JointLog
 
 

@@ -1,4 +1,10 @@
-"""Log ingestion: any supported log file → JointLog, through a profile, with a cache."""
+"""Log ingestion: any supported log file → JointLog, through a profile, with a cache.
+
+The stages, each in its module: `containers` detects the container and opens it as a
+`source.Source` (one module per container: `rosbag1`, `rosbag2`, `mcapfile`); `profiles`
+chooses which topic holds what; `columnar` decodes those topics column-wise; `assemble` builds
+the JointLog, with `timing`'s repairs. CSV and text files go through `csvlog` instead.
+"""
 
 from __future__ import annotations
 
@@ -7,10 +13,10 @@ from typing import TYPE_CHECKING
 
 from mboreplay import cache
 from mboreplay.errors import LogFormatError
-from mboreplay.ingest.bag import Progress, read_bag
+from mboreplay.ingest.assemble import Progress, read_container
+from mboreplay.ingest.containers import detect
 from mboreplay.ingest.csvlog import read_csv
 from mboreplay.ingest.profiles import Profile, load_profile
-from mboreplay.ingest.sources import detect
 from mboreplay.log import JointLog
 
 if TYPE_CHECKING:
@@ -38,7 +44,7 @@ def ingest(
     if isinstance(profile, (str, Path)):
         profile = load_profile(profile)
     files_layout = profile is not None and profile.options.get("csv", {}).get("layout") == "files"
-    if files_layout and not path.is_dir():
+    if profile is not None and files_layout and not path.is_dir():
         raise LogFormatError(f"{path}: profile {profile.name} reads a directory of text files")
     kind = "csv" if files_layout else detect(path)
     if kind == "csv" or (profile is not None and profile.base == "csv"):
@@ -69,7 +75,7 @@ def ingest(
     if profile is not None and profile.base == "csv":
         log = read_csv(path, profile)
     else:
-        log, profile = read_bag(
+        log, profile = read_container(
             path,
             profile,
             allow_partial=allow_partial,

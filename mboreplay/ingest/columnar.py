@@ -95,6 +95,11 @@ def _resolve(obj: Any, parts: list[str]) -> list[Any]:
     return _resolve(getattr(obj, head), rest)
 
 
+def _string_span(leaf: Leaf) -> tuple[int, int]:
+    """Where a string leaf's bytes start and end in its message (its count is a byte count)."""
+    return leaf.offset, leaf.offset + (leaf.count or 0)
+
+
 @dataclass
 class TopicData:
     """Decoded columns of one topic, in message order.
@@ -235,7 +240,7 @@ class TopicDecoder:
             check.append(np.arange(0, 4))
         for spec in self.specs:
             if spec.kind == "str":
-                check.extend(np.arange(lf.offset, lf.offset + lf.count) for lf in matched[spec.key])
+                check.extend(np.arange(*_string_span(lf)) for lf in matched[spec.key])
         good = np.ones(len(rows), dtype=bool)
         if check and len(rows) > 1:
             idx = np.concatenate(check)
@@ -248,7 +253,7 @@ class TopicDecoder:
             leaves = matched[spec.key]
             if spec.kind == "str":
                 value = tuple(
-                    bytes(arr[0, lf.offset : lf.offset + lf.count]).decode("utf-8", "replace")
+                    bytes(arr[0, slice(*_string_span(lf))]).decode("utf-8", "replace")
                     for lf in leaves
                 )
                 table = self._str_values[spec.key]
@@ -291,9 +296,9 @@ class TopicDecoder:
                     f"{err}"
                 ) from None
             for spec in self.specs:
-                values = _resolve(msg, parts[spec.key])
+                resolved = _resolve(msg, parts[spec.key])
                 if spec.kind == "str":
-                    value = tuple(str(v) for v in values)
+                    value = tuple(str(v) for v in resolved)
                     table = self._str_values[spec.key]
                     code = table.setdefault(value, len(table))
                     self._pieces[spec.key].append(
@@ -301,7 +306,7 @@ class TopicDecoder:
                     )
                 else:
                     dtype = self._dtype[spec.key]
-                    flat = [np.atleast_1d(np.asarray(v)).astype(dtype) for v in values]
+                    flat = [np.atleast_1d(np.asarray(v)).astype(dtype) for v in resolved]
                     row = np.concatenate(flat) if flat else np.zeros(0, dtype=dtype)
                     num[spec.key].append(row)
         self._fallback += len(rows)

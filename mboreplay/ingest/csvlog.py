@@ -1,5 +1,9 @@
 """CSV and plain-text logs → JointLog.
 
+A table holds no serialized messages and no type definitions, so it does not open as a
+`source.Source`: it is read and assembled here in one step, with `timing`'s repairs, while
+bags and MCAP files go through `containers` and `assemble`.
+
 The default layout: a `time` column in seconds, `<joint>.position`, `<joint>.velocity` and
 `<joint>.effort` columns, and optional `<leg>.contact` columns. A TOML profile maps other
 layouts:

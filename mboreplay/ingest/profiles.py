@@ -22,7 +22,7 @@ from mboreplay.quadsdk import COMMAND_FIELDS, TOPICS
 if TYPE_CHECKING:
     from rosbags.typesys.store import Typestore
 
-    from mboreplay.ingest.sources import TopicInfo
+    from mboreplay.ingest.source import TopicInfo
 
 BUILTIN = ("quad-sdk", "joint-state", "csv")
 ROBOT_STATE = "quad_msgs/msg/RobotState"

@@ -11,6 +11,7 @@ from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
+from rosbags.interfaces import MessageDefinitionFormat
 from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 
 from mboreplay.errors import MessageTypeError
@@ -18,6 +19,7 @@ from mboreplay.errors import MessageTypeError
 if TYPE_CHECKING:
     from collections.abc import Iterable
 
+    from rosbags.interfaces import Connection
     from rosbags.typesys.store import Typestore
 
 Flavor = Literal["ros1", "ros2"]
@@ -105,6 +107,34 @@ def make_store(
         register(store, definitions_in_dir(Path(directory)))
     register(store, shipped_definitions(legacy_body_force=legacy_body_force))
     return store
+
+
+def store_for(
+    flavor: Flavor,
+    embedded: list[tuple[str, str, str]],
+    n_topics: int,
+    msg_dirs: Iterable[Path],
+    distro: str | None,
+) -> tuple[Typestore, str]:
+    """A log's type store (see `make_store`), and where its definitions come from.
+
+    "embedded": the log embeds one per topic or more; "mixed": fewer; "fallback": none (the
+    standard, `--msg-dir` and shipped types decode it).
+    """
+    store = make_store(flavor, distro=distro, msg_dirs=msg_dirs, embedded=embedded)
+    if not embedded:
+        return store, "fallback"
+    return store, "embedded" if len(embedded) >= n_topics else "mixed"
+
+
+def embedded_definition(conn: Connection, flavor: Flavor) -> tuple[str, str, str] | None:
+    """The (type name, schema encoding, text) that a rosbags connection embeds, if any."""
+    fmt = conn.msgdef.format
+    if fmt == MessageDefinitionFormat.MSG and conn.msgdef.data:
+        return (conn.msgtype, "ros1msg" if flavor == "ros1" else "ros2msg", conn.msgdef.data)
+    if fmt == MessageDefinitionFormat.IDL and conn.msgdef.data:
+        return (conn.msgtype, "ros2idl", conn.msgdef.data)
+    return None
 
 
 def split_schema(text: str, name: str) -> dict[str, str]:

@@ -1,14 +1,15 @@
-"""Bags and MCAP files → JointLog.
+"""Decoded message streams → JointLog: the assembly of a log from any message container.
 
-One pass over the raw messages decodes only what the profile needs; then come the time-base
-choice, the repairs and the assembly.
+After a container is open as a `Source` (`containers`) and a profile has chosen its roles
+(`profiles`), one pass over the raw messages decodes only what the roles need (`columnar`);
+then come the time-base choice, the repairs (`timing`) and the assembly of the JointLog's
+joints, streams and meta. CSV logs are assembled by `csvlog`.
 """
 
 from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -17,8 +18,9 @@ import numpy as np
 from mboreplay.errors import LogFormatError, ProfileError
 from mboreplay.ingest import timing
 from mboreplay.ingest.columnar import TopicData, TopicDecoder
+from mboreplay.ingest.containers import open_source
 from mboreplay.ingest.profiles import Profile, Role, choose
-from mboreplay.ingest.sources import Source, open_source
+from mboreplay.ingest.source import Source, TopicCount
 from mboreplay.log import JointLog, Stream
 from mboreplay.quadsdk import COMMAND_FIELDS, LEGS, legs_of
 
@@ -28,29 +30,22 @@ if TYPE_CHECKING:
 Progress = Callable[[int, int | None], None]
 
 
-@dataclass
-class _Counter:
-    count: int = 0
-    first: int = 0
-    last: int = 0
-
-
 def scan(
     source: Source, roles: list[Role], progress: Progress | None = None
-) -> tuple[dict[str, TopicData], dict[str, _Counter]]:
+) -> tuple[dict[str, TopicData], dict[str, TopicCount]]:
     """Decode the roles' topics and count every topic, in one pass."""
     decoders: dict[str, list[tuple[Role, TopicDecoder]]] = {}
     for role in roles:
         info = source.topics[role.topic]
         dec = TopicDecoder(source.store, role.msgtype, info.cdr, role.specs, topic=role.topic)
         decoders.setdefault(role.topic, []).append((role, dec))
-    counters: dict[str, _Counter] = {name: _Counter() for name in source.topics}
+    counters: dict[str, TopicCount] = {name: TopicCount() for name in source.topics}
     total = sum(t.count or 0 for t in source.topics.values()) or None
     done = 0
     for topic, t_ns, raw in source.messages():
         c = counters.get(topic)
         if c is None:
-            c = counters[topic] = _Counter()
+            c = counters[topic] = TopicCount()
         if c.count == 0:
             c.first = t_ns
         c.count += 1
@@ -96,12 +91,11 @@ class _Assembler:
         names = sets[int(np.argmax(counts))]
         if not names:
             raise LogFormatError(f"{self.path}: {topic} messages carry no joint names")
-        arrays = [d.fields[k] for k in ("position", "velocity", "effort")]
-        arrays = [
-            self._by_name(a, sets, codes, names, topic, k)
-            for a, k in zip(arrays, ("position", "velocity", "effort"), strict=True)
-        ]
-        return ns, names, *arrays, base, codes
+        q, qd, tau = (
+            self._by_name(d.fields[k], sets, codes, names, topic, k)
+            for k in ("position", "velocity", "effort")
+        )
+        return ns, names, q, qd, tau, base, codes
 
     def _by_name(
         self,
@@ -195,7 +189,7 @@ def build(
     profile: Profile,
     roles: list[Role],
     data: dict[str, TopicData],
-    counters: dict[str, Any],
+    counters: dict[str, TopicCount],
 ) -> JointLog:
     """Assemble a JointLog from decoded topics."""
     asm = _Assembler(path, data, roles)
@@ -278,12 +272,9 @@ def build(
             meta["truth_params"] = text
     topics = []
     for name, info in source.topics.items():
-        c = counters.get(name)
-        count = c.count if c else 0
-        span_s = (c.last - c.first) * 1e-9 if c else 0.0
-        rate = (count - 1) / span_s if span_s > 0 else 0.0
+        seen = counters.get(name, TopicCount())
         topics.append(
-            {"name": name, "type": info.msgtype, "count": count, "rate_hz": round(rate, 3)}
+            {"name": name, "type": info.msgtype, "count": seen.count, "rate_hz": seen.rate_hz}
         )
     fallback = sum(d.fallback_messages for d in data.values())
     meta.update(
@@ -309,7 +300,7 @@ def build(
     return JointLog(t, asm.start_ns, tuple(names), q[order], qd[order], tau[order], streams, meta)
 
 
-def read_bag(
+def read_container(
     path: Path,
     profile: Profile | None,
     *,
@@ -332,53 +323,3 @@ def read_bag(
     log = build(path, source, chosen, roles, data, counters)
     log.meta["profile"] = chosen.name
     return log, chosen
-
-
-def survey(
-    path: Path,
-    *,
-    allow_partial: bool = False,
-    msg_dirs: Iterable[Path] = (),
-    distro: str | None = None,
-) -> dict[str, Any]:
-    """What a container holds, without a profile.
-
-    Topics, types, counts, rates, and whether each topic's first message decodes with the type
-    store (embedded or fallback).
-    """
-    source = open_source(path, allow_partial=allow_partial, msg_dirs=msg_dirs, distro=distro)
-    counters: dict[str, _Counter] = {}
-    first: dict[str, bytes] = {}
-    for topic, t_ns, raw in source.messages():
-        c = counters.setdefault(topic, _Counter(first=t_ns))
-        c.count += 1
-        c.last = t_ns
-        first.setdefault(topic, raw)
-    topics = []
-    for name, info in source.topics.items():
-        c = counters.get(name, _Counter())
-        span_s = (c.last - c.first) * 1e-9
-        decodes = None
-        if name in first:
-            decode = source.store.deserialize_cdr if info.cdr else source.store.deserialize_ros1
-            try:
-                decode(first[name], info.msgtype)
-                decodes = True
-            except Exception:  # any decoder failure means "not decodable"; reported, not raised
-                decodes = False
-        topics.append(
-            {
-                "name": name,
-                "type": info.msgtype,
-                "count": c.count,
-                "rate_hz": round((c.count - 1) / span_s, 3) if span_s > 0 else 0.0,
-                "decodes": decodes,
-            }
-        )
-    return {
-        "path": str(path),
-        "format": source.format,
-        "definitions": source.definitions,
-        "topics": topics,
-        "partial": source.partial,
-    }

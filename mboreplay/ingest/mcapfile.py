@@ -1,0 +1,257 @@
+"""MCAP files (ros1 and cdr message encodings): opening, streaming, and the recovery scan.
+
+A whole file is read with the mcap reader, through its summary. A file without a summary (cut
+off while recording) is read record by record, into a chunk that the file cuts short, up to the
+first record that is not whole. Standalone `.mcap` logs open here; so does the data file of a
+rosbag2 bag with MCAP storage when rosbags cannot open the bag (`rosbag2`). One of the
+containers behind `Source` (see `containers`).
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+from mboreplay.errors import LogFormatError, MessageTypeError
+from mboreplay.ingest.source import (
+    Message,
+    Partial,
+    RecoveredSource,
+    Source,
+    TopicInfo,
+    cut_off,
+)
+from mboreplay.ingest.typestore import ros2_name, store_for
+
+if TYPE_CHECKING:
+    from collections.abc import Iterator
+    from pathlib import Path
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+#: The message encodings read: ROS 1 and CDR (ROS 2). Channels in others are skipped.
+ENCODINGS = ("ros1", "cdr")
+
+
+def open_mcap(
+    path: Path,
+    allow_partial: bool,
+    msg_dirs: list[Path],
+    distro: str | None,
+    fmt: str | None,
+) -> Source:
+    """Open an MCAP file; one without a summary (cut off) is scanned for whole records.
+
+    `fmt` names the format in the Source (default "mcap-ros1" or "mcap-ros2").
+    """
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+
+    size = path.stat().st_size
+    summary = None
+    with path.open("rb") as f:
+        f.seek(max(size - len(MCAP_MAGIC), 0))
+        whole = f.read() == MCAP_MAGIC  # a cut-off file lacks the closing magic
+        f.seek(0)
+        try:
+            summary = make_reader(f).get_summary() if whole else None
+        except (McapError, EOFError, ValueError, OSError, struct.error):
+            summary = None
+    found: list[Message] = []
+    stop: tuple[int, str] | None = None
+    if summary is not None:
+        channels = summary.channels
+        schemas = summary.schemas
+        counts = summary.statistics.channel_message_counts if summary.statistics else {}
+    else:
+        channels, schemas, found, stop = _scan(path)
+        counts = {}
+        if stop is not None and (not allow_partial or not found):
+            raise cut_off(path, stop[0], len(found), stop[1])
+    encodings = {c.message_encoding for c in channels.values()}
+    unsupported = encodings - set(ENCODINGS)
+    if unsupported and not (encodings - unsupported):
+        raise LogFormatError(
+            f"{path}: MCAP with message encoding {', '.join(sorted(unsupported))};"
+            " only ros1 and cdr (ROS 2) are supported"
+        )
+    if not channels:
+        raise MessageTypeError(f"{path}: the MCAP file has no channels")
+    ros1 = "ros1" in encodings
+    topics: dict[str, TopicInfo] = {}
+    embedded = []
+    for cid, ch in channels.items():
+        if ch.message_encoding not in ENCODINGS:
+            continue
+        schema = schemas.get(ch.schema_id)
+        msgtype = ros2_name(schema.name) if schema else "unknown"
+        ti = topics.setdefault(ch.topic, TopicInfo(ch.topic, msgtype, 0, cdr=not ros1))
+        ti.count = None if summary is None else (ti.count or 0) + counts.get(cid, 0)
+        if schema is not None and schema.data:
+            embedded.append((msgtype, schema.encoding, schema.data.decode("utf-8", "replace")))
+    store, defs = store_for("ros1" if ros1 else "ros2", embedded, len(topics), msg_dirs, distro)
+    name = fmt or ("mcap-ros1" if ros1 else "mcap-ros2")
+    if summary is None:
+        partial: Partial | None = None
+        if stop is not None:
+            partial = {"offset": stop[0], "messages_read": len(found), "error": stop[1]}
+        return RecoveredSource(
+            path=path,
+            format=name,
+            topics=topics,
+            store=store,
+            definitions=defs,
+            allow_partial=allow_partial,
+            partial=partial,
+            size=size,
+            found=found,
+        )
+    return McapSource(
+        path=path,
+        format=name,
+        topics=topics,
+        store=store,
+        definitions=defs,
+        allow_partial=allow_partial,
+        size=size,
+        file=path,
+    )
+
+
+@dataclass(kw_only=True)
+class McapSource(Source):
+    """An MCAP file with a summary; streams its ros1/cdr messages in file order.
+
+    `file` is the MCAP file; `path` is what was opened (the file, or a rosbag2 bag holding it).
+    """
+
+    file: Path
+
+    def messages(self) -> Iterator[Message]:
+        """Every message; a read error part-way is a cut (see `Source.stopped`)."""
+        from mcap.exceptions import McapError
+        from mcap.reader import make_reader
+
+        count = 0
+        with self.file.open("rb") as f:
+            reader = make_reader(f)
+            try:
+                for _schema, channel, message in reader.iter_messages(log_time_order=False):
+                    if channel.message_encoding not in ENCODINGS:
+                        continue
+                    count += 1
+                    yield channel.topic, message.log_time, message.data
+            except (McapError, EOFError, ValueError, OSError, struct.error) as err:
+                self.stopped(f.tell(), count, err, file=self.file)
+
+
+def _scan(
+    path: Path,
+) -> tuple[dict[int, Any], dict[int, Any], list[Message], tuple[int, str] | None]:
+    """Channels, schemas and messages of an MCAP without a summary (cut off), record by record.
+
+    Reads into a chunk that the file cuts short. Returns also where and why reading stopped,
+    or None when the records end with the footer and the magic (a whole file, no summary).
+    """
+    import io
+    import mmap
+
+    import lz4.frame
+    import zstandard
+    from mcap.data_stream import ReadDataStream
+    from mcap.exceptions import McapError
+    from mcap.opcode import Opcode
+    from mcap.records import Channel, Schema
+    from mcap.records import Message as McapMessage
+
+    channels: dict[int, Any] = {}
+    schemas: dict[int, Any] = {}
+    found: list[Message] = []
+    ended: int | None = None  # where the footer record ends
+
+    def chunk(
+        body: bytes, length: int, base: int, where: int, exact: bool
+    ) -> tuple[int, str] | None:
+        # message start/end time, uncompressed size, crc, compression, records length, records
+        try:
+            (clen,) = struct.unpack_from("<I", body, 28)
+            compression = bytes(body[32 : 32 + clen]).decode()
+            (rlen,) = struct.unpack_from("<Q", body, 32 + clen)
+        except (struct.error, UnicodeDecodeError):
+            return (where, "chunk header ends early")
+        records = body[40 + clen : 40 + clen + rlen]
+        plain = compression == "" and exact
+        try:
+            if compression == "":
+                inner = records
+            elif compression == "zstd":
+                inner = zstandard.ZstdDecompressor().decompressobj().decompress(records)
+            elif compression == "lz4":
+                inner = lz4.frame.LZ4FrameDecompressor().decompress(records)
+            else:
+                return (where, f"unsupported chunk compression {compression!r}")
+        except (zstandard.ZstdError, RuntimeError, ValueError) as err:
+            return (where, f"chunk cannot be decompressed: {err}")
+        cut = parse(inner, 0, base + 40 + clen if plain else where, plain)
+        if cut is None and len(body) < length:
+            cut = (base + len(body) if plain else where, "chunk ends early")
+        return cut
+
+    def kind(op: int) -> str:
+        try:
+            return Opcode(op).name.lower()
+        except ValueError:
+            return f"opcode {op:#04x}"
+
+    def parse(buf: Any, pos: int, base: int, exact: bool) -> tuple[int, str] | None:
+        # `exact`: offsets in `buf` are file offsets minus `base`; else report `base`, the
+        # start of the compressed chunk that holds the records.
+        nonlocal ended
+        while pos < len(buf):
+            where = base + pos if exact else base
+            if len(buf) - pos < 9:
+                return (where, "record header ends early")
+            op, length = struct.unpack_from("<BQ", buf, pos)
+            body = buf[pos + 9 : pos + 9 + length]
+            if op == Opcode.CHUNK:
+                cut = chunk(body, length, base + pos + 9, where, exact)
+                if cut is not None:
+                    return cut
+            elif len(body) < length:
+                return (where, f"{kind(op)} record ends early")
+            elif op == Opcode.FOOTER:
+                ended = base + pos + 9 + length
+                return None
+            elif op in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE):
+                stream = ReadDataStream(io.BytesIO(body))
+                try:
+                    if op == Opcode.SCHEMA:
+                        schema = Schema.read(stream)
+                        schemas[schema.id] = schema
+                    elif op == Opcode.CHANNEL:
+                        channel = Channel.read(stream)
+                        channels[channel.id] = channel
+                    else:
+                        msg = McapMessage.read(stream, length)
+                        ch = channels.get(msg.channel_id)
+                        if ch is not None and ch.message_encoding in ENCODINGS:
+                            found.append((ch.topic, msg.log_time, msg.data))
+                except (McapError, struct.error, UnicodeDecodeError) as err:
+                    return (where, f"bad {kind(op)} record: {err}")
+            pos += 9 + length
+        return None
+
+    with path.open("rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+        if mm[: len(MCAP_MAGIC)] != MCAP_MAGIC:
+            raise LogFormatError(f"{path}: not an MCAP file; it starts with {mm[:12]!r}")
+        stop = parse(mm, len(MCAP_MAGIC), 0, True)
+        footer_end: int | None = ended  # set by `parse`
+        if stop is None and footer_end is None:
+            stop = (len(mm), "the file ends before the MCAP footer")
+        elif (
+            stop is None
+            and footer_end is not None
+            and mm[footer_end : footer_end + len(MCAP_MAGIC)] != MCAP_MAGIC
+        ):
+            stop = (footer_end, "the file ends without the closing MCAP magic")
+    return channels, schemas, found, stop

@@ -1,0 +1,115 @@
+"""The interface every container reader gives: topics, a type store and a raw message stream.
+
+Ingestion's first stage. One module per container opens a file as a `Source` (`rosbag1`,
+`rosbag2`, `mcapfile`); `containers` says which container a path is and dispatches to it; the
+assembly (`assemble`) sees only this interface, never a container's reader. A cut-off file is
+reported with where reading stopped and how many whole messages came before; with
+`allow_partial` those messages are yielded and the cut is recorded in `Source.partial`.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, TypedDict
+
+from mboreplay.errors import TruncatedLogError
+
+if TYPE_CHECKING:
+    from collections.abc import Iterator
+    from pathlib import Path
+
+    from rosbags.typesys.store import Typestore
+
+#: One raw message: (topic, log time ns, serialized bytes).
+Message = tuple[str, int, bytes]
+
+
+class Partial(TypedDict):
+    """Where reading a cut-off log stopped (a byte offset, None where unknown) and why."""
+
+    offset: int | None
+    messages_read: int
+    error: str
+
+
+@dataclass
+class TopicInfo:
+    """One topic as the container describes it."""
+
+    name: str
+    msgtype: str
+    count: int | None  # from the container's index; None where it keeps none
+    cdr: bool
+
+
+@dataclass
+class TopicCount:
+    """How many messages of one topic a pass over a Source saw, first and last log time (ns)."""
+
+    count: int = 0
+    first: int = 0
+    last: int = 0
+
+    @property
+    def rate_hz(self) -> float:
+        """Messages per second from the first to the last (0 when they are at one time)."""
+        span_s = (self.last - self.first) * 1e-9
+        return round((self.count - 1) / span_s, 3) if span_s > 0 else 0.0
+
+
+@dataclass(kw_only=True)
+class Source(ABC):
+    """An open log: its topics, a type store that decodes them, and a raw message stream."""
+
+    path: Path
+    format: str
+    topics: dict[str, TopicInfo]
+    store: Typestore
+    definitions: str  # "embedded", "fallback" or "mixed"
+    allow_partial: bool = False
+    partial: Partial | None = None
+    size: int = 0  # bytes of the container's data files
+
+    @abstractmethod
+    def messages(self) -> Iterator[Message]:
+        """Every message, as (topic, log time ns, serialized bytes), in file order."""
+
+    def stopped(
+        self, offset: int | None, count: int, err: object, *, file: Path | None = None
+    ) -> None:
+        """Reading stopped at `offset` after `count` messages: raise, or record the cut.
+
+        Called from a container's stream when its reader fails part-way; without
+        `allow_partial` the cut is a TruncatedLogError that names `file` (default `path`).
+        """
+        if not self.allow_partial:
+            raise cut_off(file or self.path, offset or 0, count, err) from None
+        self.partial = Partial(offset=offset, messages_read=count, error=str(err))
+
+
+@dataclass(kw_only=True)
+class RecoveredSource(Source):
+    """The whole messages a recovery scan read from a damaged file, held in memory."""
+
+    found: list[Message] = field(default_factory=list, repr=False)
+
+    def messages(self) -> Iterator[Message]:
+        """The recovered messages, in file order."""
+        return iter(self.found)
+
+
+def one_line(err: object) -> str:
+    """An error's text on one line (YAML and SQLite errors span several)."""
+    return " ".join(str(err).split())
+
+
+def cut_off(path: Path, offset: int, count: int, err: object) -> TruncatedLogError:
+    """The error for a log that is cut off or corrupt at byte `offset` after `count` messages."""
+    hint = "--allow-partial reads those messages" if count else "nothing before it is readable"
+    return TruncatedLogError(
+        f"{path}: the log is cut off or corrupt at byte {offset} after {count} whole messages"
+        f" ({one_line(err)}); {hint}",
+        offset=offset,
+        messages_read=count,
+    )
