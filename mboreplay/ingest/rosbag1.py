@@ -13,11 +13,17 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from mboreplay.errors import LogFormatError
-from mboreplay.ingest.source import Message, RecoveredSource, Source, TopicInfo, cut_off
+from mboreplay.ingest.source import (
+    Message,
+    ReaderSource,
+    RecoveredSource,
+    Source,
+    TopicInfo,
+    cut_off,
+)
 from mboreplay.ingest.typestore import embedded_definition, store_for
 
 if TYPE_CHECKING:
-    from collections.abc import Iterator
     from pathlib import Path
 
     from rosbags.rosbag1 import Reader
@@ -55,26 +61,22 @@ def open_rosbag1(
 
 
 @dataclass(kw_only=True)
-class Bag1Source(Source):
-    """A ROS 1 bag that rosbags' reader opened; streams its messages in file order."""
+class Bag1Source(ReaderSource):
+    """A ROS 1 bag that rosbags' reader opened, through its index."""
 
     reader: Reader = field(repr=False)
 
-    def messages(self) -> Iterator[Message]:
-        """Every message; a read error part-way is a cut (see `Source.stopped`)."""
+    def read_errors(self) -> tuple[type[Exception], ...]:
+        """Rosbags' ReaderError, and the file and value errors of a damaged chunk."""
         from rosbags.rosbag1 import ReaderError
 
+        return (ReaderError, OSError, ValueError)
+
+    def offset(self) -> int:
+        """Where the reader's file handle is."""
         from mboreplay.ingest.rosbags_internals import reader_offset
 
-        count = 0
-        try:
-            for conn, t_ns, raw in self.reader.messages():
-                count += 1
-                yield conn.topic, t_ns, raw
-        except (ReaderError, OSError, ValueError) as err:
-            self.stopped(reader_offset(self.reader), count, err)
-        finally:
-            self.reader.close()
+        return reader_offset(self.reader)
 
 
 def _scan(

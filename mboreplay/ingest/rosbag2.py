@@ -19,6 +19,7 @@ from mboreplay.errors import LogFormatError
 from mboreplay.ingest.mcapfile import open_mcap
 from mboreplay.ingest.source import (
     Message,
+    ReaderSource,
     RecoveredSource,
     Source,
     TopicInfo,
@@ -89,24 +90,16 @@ def open_rosbag2(
 
 
 @dataclass(kw_only=True)
-class Bag2Source(Source):
-    """A rosbag2 bag that rosbags' reader opened; streams its messages in storage order."""
+class Bag2Source(ReaderSource):
+    """A rosbag2 bag that rosbags' reader opened (either storage)."""
 
     reader: Reader = field(repr=False)
 
-    def messages(self) -> Iterator[Message]:
-        """Every message; a read error part-way is a cut (see `Source.stopped`)."""
+    def read_errors(self) -> tuple[type[Exception], ...]:
+        """Rosbags' ReaderError, and the database, file and value errors of damaged storage."""
         from rosbags.rosbag2 import ReaderError
 
-        count = 0
-        try:
-            for conn, t_ns, raw in self.reader.messages():
-                count += 1
-                yield conn.topic, t_ns, raw
-        except (ReaderError, sqlite3.DatabaseError, OSError, ValueError) as err:
-            self.stopped(None, count, err)
-        finally:
-            self.reader.close()
+        return (ReaderError, sqlite3.DatabaseError, OSError, ValueError)
 
 
 @dataclass(kw_only=True)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, TypedDict
+from typing import TYPE_CHECKING, Protocol, TypedDict
 
 from mboreplay.errors import TruncatedLogError
 
@@ -19,6 +19,7 @@ if TYPE_CHECKING:
     from collections.abc import Iterator
     from pathlib import Path
 
+    from rosbags.interfaces import Connection
     from rosbags.typesys.store import Typestore
 
 #: One raw message: (topic, log time ns, serialized bytes).
@@ -86,6 +87,53 @@ class Source(ABC):
         if not self.allow_partial:
             raise cut_off(file or self.path, offset or 0, count, err) from None
         self.partial = Partial(offset=offset, messages_read=count, error=str(err))
+
+
+class ConnectionReader(Protocol):
+    """An open reader that streams (connection, log time ns, raw) and then closes.
+
+    rosbags' ROS 1 and rosbag2 readers are such readers.
+    """
+
+    def messages(self) -> Iterator[tuple[Connection, int, bytes]]:
+        """Every message with its connection, in file order."""
+        ...
+
+    def close(self) -> None:
+        """Release the file."""
+        ...
+
+
+@dataclass(kw_only=True)
+class ReaderSource(Source):
+    """A container that a third-party reader opened; streams through it in file order.
+
+    Each container names the reader's errors that mean the file is cut off or damaged
+    (`read_errors`) and where its reader stopped (`offset`).
+    """
+
+    reader: ConnectionReader = field(repr=False)
+
+    @abstractmethod
+    def read_errors(self) -> tuple[type[Exception], ...]:
+        """The reader's exceptions that mean the file ends or is damaged where it stopped."""
+
+    def offset(self) -> int | None:
+        """Where the reader stopped, in bytes of the file; None where it cannot tell."""
+        return None
+
+    def messages(self) -> Iterator[Message]:
+        """Every message; a read error part-way is a cut (see `stopped`)."""
+        errors = self.read_errors()
+        count = 0
+        try:
+            for conn, t_ns, raw in self.reader.messages():
+                count += 1
+                yield conn.topic, t_ns, raw
+        except errors as err:
+            self.stopped(self.offset(), count, err)
+        finally:
+            self.reader.close()
 
 
 @dataclass(kw_only=True)
