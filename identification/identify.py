@@ -298,7 +298,7 @@ def _regression(
     windows: Sequence[tuple[float, float]] = ((-np.inf, np.inf),),
 ) -> tuple[list[Regression], str | None, list[str]]:
     """Filter one log as a whole, and build the rows of each time window [t0, t1) of it."""
-    label = str(log.meta.get("path", "log"))
+    label = str(log.meta.path or "log")
     missing = set(robot.joint_names) - set(log.joints)
     if missing:
         raise ModelMismatchError(
@@ -544,8 +544,8 @@ def _identify(
         info=info,
         results=results,
         failures=failures,
-        logs=[str(lg.meta.get("path", "")) for lg in logs],
-        test_logs=[str(lg.meta.get("path", "")) for lg in validate],
+        logs=[str(lg.meta.path or "") for lg in logs],
+        test_logs=[str(lg.meta.path or "") for lg in validate],
         contact_source=source,
         warnings=warnings,
         seconds=time.perf_counter() - t_start,

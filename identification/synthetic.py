@@ -14,14 +14,13 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 import pinocchio as pin
 
 from identification.excitation import Excitation
 from identification.inertia import phi_from_parts, urdf_inertial
-from mboreplay.log import JointLog
+from mboreplay.log import JointLog, LogMeta
 from mboreplay.params import JointParams, Params
 from mboreplay.robot import RobotModel
 
@@ -121,15 +120,9 @@ def measure(
     qd = ex.qd + rng.normal(0.0, sensors.velocity_noise, ex.qd.shape)
     sigma = np.array([sensors.torque_noise(j) for j in joints])
     effort = tau + rng.normal(0.0, 1.0, tau.shape) * sigma
-    meta: dict[str, Any] = {
-        "source": "identification.synthetic",
-        "format": "synthetic",
-        "path": f"synthetic(seed={seed})",
-        "sensors": {
-            "encoder_counts": sensors.encoder_counts,
-            "velocity_noise_rad_s": sensors.velocity_noise,
-            "current_noise_a": sensors.current_noise,
-        },
-        "warnings": [],
-    }
+    meta = LogMeta(
+        format="synthetic",
+        path=f"synthetic(seed={seed})",
+        sources={"joints": "identification.synthetic"},  # the sensor model is the caller's
+    )
     return JointLog(ex.t.copy(), 0, joints, q, qd, effort, {}, meta)

@@ -7,10 +7,11 @@ in the log's own sign convention.
 
 from __future__ import annotations
 
+import copy
 import json
 import zipfile
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +33,52 @@ STREAM_NAMES: tuple[str, ...] = (
     "mode",  # control mode (Quad-SDK control/mode)
 )
 _FORMAT_VERSION = 1
+
+
+@dataclass
+class LogMeta:
+    """Provenance of a JointLog: where it came from, how it was read, what was repaired.
+
+    `topics` lists each container topic as {name, type, count, rate_hz}; `sources` names the
+    topic (or file) behind each stream; `gaps` are (last sample before, first after) in s;
+    `partial` describes a cut-off file read with --allow-partial; `truth_params` is the
+    simulator's recorded truth (parsed JSON, or the raw text), None on real logs.
+    """
+
+    path: str | None = None
+    format: str | None = None
+    profile: str | None = None
+    sha256: str | None = None
+    cache: str | None = None  # "hit", "miss", or None when the cache was not used
+    definitions: str | None = None  # "embedded", "fallback" or "mixed" message definitions
+    topics: list[dict[str, Any]] = field(default_factory=list)
+    time_base: str | None = None  # "header" or "log"
+    gaps: list[tuple[float, float]] = field(default_factory=list)
+    legs: dict[str, list[str]] = field(default_factory=dict)
+    sources: dict[str, str] = field(default_factory=dict)
+    decoded_by_rosbags: int = 0  # messages whose layout the batch decoder handed to rosbags
+    partial: dict[str, Any] | None = None
+    warnings: list[str] = field(default_factory=list)
+    truth_params: Any = None
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data for JSON (the order of the fields)."""
+        return {f.name: copy.deepcopy(getattr(self, f.name)) for f in fields(self)}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> LogMeta:
+        """The record `to_dict` wrote; unknown keys are a LogFormatError."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise LogFormatError(f"log meta has unknown keys {unknown}")
+        meta = cls(**copy.deepcopy(dict(data)))
+        meta.gaps = [(float(a), float(b)) for a, b in meta.gaps]
+        return meta
+
+    def copy(self) -> LogMeta:
+        """A deep copy, so that a derived log never shares its lists with the original."""
+        return LogMeta.from_dict(self.to_dict())
 
 
 @dataclass
@@ -79,7 +126,7 @@ class JointLog:
     qd: np.ndarray
     tau: np.ndarray
     streams: dict[str, Stream] = field(default_factory=dict)
-    meta: dict[str, Any] = field(default_factory=dict)
+    meta: LogMeta = field(default_factory=LogMeta)
 
     def __post_init__(self) -> None:
         n, j = len(self.t), len(self.joints)
@@ -121,7 +168,7 @@ class JointLog:
             k = (s.t >= t0 - 1.0) & (s.t < t1 + 1.0)
             streams[name] = replace(s, t=s.t[k], fields={f: a[k] for f, a in s.fields.items()})
         return JointLog(self.t[keep], self.start_ns, self.joints, self.q[keep], self.qd[keep],
-                        self.tau[keep], streams, dict(self.meta))
+                        self.tau[keep], streams, self.meta.copy())
 
     def summary(
         self, legs: Mapping[str, Sequence[str]] | None = None, warnings: Sequence[str] = ()
@@ -133,15 +180,15 @@ class JointLog:
         """
         meta = self.meta
         return {
-            "path": meta.get("path"),
-            "format": meta.get("format"),
-            "profile": meta.get("profile"),
+            "path": meta.path,
+            "format": meta.format,
+            "profile": meta.profile,
             "duration_s": round(self.duration_s, 6),
             "start_ns": int(self.start_ns),
-            "topics": meta.get("topics", []),
+            "topics": copy.deepcopy(meta.topics),
             "joints": list(self.joints),
             "legs": ({k: list(v) for k, v in legs.items()} if legs is not None
-                     else meta.get("legs", {})),
+                     else copy.deepcopy(meta.legs)),
             "streams": {
                 "joints": {"count": len(self), "rate_hz": round(self.rate_hz, 3)},
                 **{
@@ -149,8 +196,8 @@ class JointLog:
                     for name, s in self.streams.items()
                 },
             },
-            "time_base": meta.get("time_base"),
-            "warnings": [*meta.get("warnings", []), *warnings],
+            "time_base": meta.time_base,
+            "warnings": [*meta.warnings, *warnings],
         }
 
     # --- persistence --------------------------------------------------------------------
@@ -168,7 +215,7 @@ class JointLog:
             "version": _FORMAT_VERSION,
             "start_ns": int(self.start_ns),
             "joints": list(self.joints),
-            "meta": self.meta,
+            "meta": self.meta.to_dict(),
             "streams": {},
         }
         for name, s in self.streams.items():
@@ -215,7 +262,7 @@ class JointLog:
                     qd=npz["qd"],
                     tau=npz["tau"],
                     streams=streams,
-                    meta=header["meta"],
+                    meta=LogMeta.from_dict(header["meta"]),
                 )
         except (OSError, KeyError, ValueError, zipfile.BadZipFile, json.JSONDecodeError) as err:
             raise LogFormatError(f"{path}: not a readable JointLog file ({err})") from None

@@ -137,11 +137,11 @@ def phases_from_stream(log: JointLog, source: str, legs: list[str]) -> Phases:
     stream = log.stream(name)
     if stream is None or len(stream) == 0:
         have = ", ".join(s for s in STREAM_OF.values() if log.stream(s)) or "none"
-        raise PhaseError(f"{log.meta.get('path', 'the log')}: phases from {source!r} need the "
+        raise PhaseError(f"{(log.meta.path or 'the log')}: phases from {source!r} need the "
                          f"stream {name}, which the log lacks (contact streams it has: {have})")
     missing = [leg for leg in legs if leg not in stream.columns]
     if missing:
-        raise PhaseError(f"{log.meta.get('path', 'the log')}: stream {name} has legs "
+        raise PhaseError(f"{(log.meta.path or 'the log')}: stream {name} has legs "
                          f"{list(stream.columns)}, not the model's {missing}")
     contact = np.asarray(stream.fields["contact"], dtype=bool)
     out = {leg: LegPhases.from_samples(leg, stream.t, contact[:, stream.columns.index(leg)])

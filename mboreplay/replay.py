@@ -102,8 +102,8 @@ def resolve_params(
     if isinstance(spec, Params):
         return spec, str(spec.provenance.get("source", "given"))
     if str(spec) == "truth":
-        where = log.meta.get("path", "the log")
-        truth = log.meta.get("truth_params")
+        where = (log.meta.path or "the log")
+        truth = log.meta.truth_params
         if not isinstance(truth, dict) or not isinstance(truth.get("params"), dict):
             found = (
                 "none"
@@ -129,7 +129,7 @@ def _model(
     if isinstance(spec, RobotModel):
         if set(spec.joint_names) != set(log.joints):
             raise ModelMismatchError(
-                f"{log.meta.get('path', 'the log')}: model {spec.name!r} moves joints "
+                f"{(log.meta.path or 'the log')}: model {spec.name!r} moves joints "
                 f"{sorted(spec.joint_names)}, the log has {sorted(log.joints)}"
             )
         return spec
@@ -137,7 +137,7 @@ def _model(
 
 
 def _logged_torque_factor(log: JointLog) -> Any:
-    truth = log.meta.get("truth_params")
+    truth = log.meta.truth_params
     if isinstance(truth, dict) and isinstance(truth.get("observer"), dict):
         return truth["observer"].get("torque_factor")
     return None
@@ -205,7 +205,7 @@ def replay(
         friction=friction,
         policies=wanted,
         window_s=None if window_ms is None else window_ms * 1e-3,
-        quad_sdk_signs=log.meta.get("profile") == "quad-sdk",
+        quad_sdk_signs=log.meta.profile == "quad-sdk",
     )
     est = observe(log, robot, cfg, ph, ticks=ticks)
     if est.restarts.size > 1:
@@ -214,7 +214,7 @@ def replay(
             f"after each (longest {max(b - a for a, b in est.gaps):.3f} s)"
         )
     return ReplayResult(
-        log_path=log.meta.get("path"),
+        log_path=log.meta.path,
         model=robot.name,
         params=prm_label,
         estimate=est,

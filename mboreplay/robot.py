@@ -670,11 +670,11 @@ def default_model(log: JointLog) -> str:
 
     Quad-SDK logs come from Spirit 40; any other log needs a model named. Raises ConfigError.
     """
-    profile = log.meta.get("profile")
+    profile = log.meta.profile
     if isinstance(profile, str) and profile in DEFAULT_MODELS:
         return DEFAULT_MODELS[profile]
     raise ConfigError(
-        f"{log.meta.get('path', 'the log')}: no robot model for a {profile} log; give --model "
+        f"{(log.meta.path or 'the log')}: no robot model for a {profile} log; give --model "
         f"NAME or a URDF path (only Quad-SDK logs default to spirit). Log joints: "
         f"{list(log.joints)[:_MAX_LISTED]}"
     )
@@ -692,4 +692,4 @@ def model_for_log(
     try:
         return RobotModel.load(spec, joints=log.joints, lock=lock)
     except ModelMismatchError as err:
-        raise ModelMismatchError(f"{log.meta.get('path', 'the log')}: {err}") from None
+        raise ModelMismatchError(f"{(log.meta.path or 'the log')}: {err}") from None

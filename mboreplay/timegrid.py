@@ -105,7 +105,7 @@ def segment_starts(
 ) -> tuple[np.ndarray, list[tuple[float, float]]]:
     """Indices of the samples that start a gap-free segment (0 first), and the gap spans.
 
-    Gaps are those of the gap rule and the `known` spans (e.g. JointLog.meta["gaps"]): a known
+    Gaps are those of the gap rule and the `known` spans (e.g. JointLog.meta.gaps): a known
     gap ends at the first sample at or after its end.
     """
     starts = {0}

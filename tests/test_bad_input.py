@@ -302,14 +302,14 @@ def test_truncated_log(
         assert np.array_equal(part.q, written.q[:k])
         assert np.array_equal(part.qd, written.qd[:k])
         assert np.array_equal(part.tau, written.tau[:k])
-        assert part.meta["partial"] == {
+        assert part.meta.partial == {
             "offset": offset,
             "messages_read": read,
-            "error": part.meta["partial"]["error"],
+            "error": part.meta.partial["error"],
         }
         assert any(
             f"cut off at byte {offset}" in w and f"{read} whole messages" in w
-            for w in part.meta["warnings"]
+            for w in part.meta.warnings
         )
         if where == "60%":
             result = run_cli(["info", log, "--json", "--allow-partial"], tmp_path)
@@ -686,8 +686,8 @@ def test_stamps_and_values_repaired_and_reported(fmt: str, tmp_path: Path) -> No
     assert all(w.startswith("/joint_states: ") for w in warnings), warnings
 
     log_in = ingest(log, use_cache=False)
-    assert log_in.meta["warnings"] == warnings
-    assert log_in.meta["time_base"] == "header"
+    assert log_in.meta.warnings == warnings
+    assert log_in.meta.time_base == "header"
     assert np.all(np.diff(log_in.t) > 0)  # sorted, no duplicates
     assert np.isfinite(log_in.q).all() and np.isfinite(log_in.qd).all()
     assert np.isfinite(log_in.tau).all()
@@ -697,7 +697,7 @@ def test_stamps_and_values_repaired_and_reported(fmt: str, tmp_path: Path) -> No
     assert np.array_equal(log_in.q, q)  # the last of the duplicated pair was kept
     t_before = (2_000_000_000 + GAP_AFTER * 2_000_000 - stamps[0]) * 1e-9
     t_after = t_before + (2_000_000 + GAP_NS) * 1e-9
-    assert len(log_in.meta["gaps"]) == 1
-    np.testing.assert_allclose(log_in.meta["gaps"][0], (t_before, t_after), atol=1e-12)
+    assert len(log_in.meta.gaps) == 1
+    np.testing.assert_allclose(log_in.meta.gaps[0], (t_before, t_after), atol=1e-12)
     assert digest(log) == before
     assert_cache_clean(tmp_path / "cache", entries=1)

@@ -389,7 +389,7 @@ def test_holdout_and_bad_requests(spirit: RobotModel) -> None:
     assert min(b.t.min() for b in res.test.blocks.values()) >= t_split + guard
     # validation logs: another run of the same robot is the test set
     other, _ = _simulated(spirit, 6.0, seed=42)
-    other.meta["path"] = "other-run"
+    other.meta.path = "other-run"
     val = identify([log], spirit, IdentifyOptions(method="ols"), validate=[other])
     assert val.test is not None and val.test.rows > 0 and val.test_logs == ["other-run"]
     assert val.to_dict()["validation_logs"] == ["other-run"]

@@ -27,7 +27,7 @@ KNEES = ("1", "3", "5", "7")
 def bench():
     log = ingest(LOG)
     robot = RobotModel.load("spirit")
-    truth = Params.from_dict(log.meta["truth_params"]["params"])
+    truth = Params.from_dict(log.meta.truth_params["params"])
     result = identify([log], robot, IdentifyOptions(method="geometric", holdout=0.3))
     return log, robot, truth, result
 

@@ -102,7 +102,7 @@ def test_urdf_out_keeps_the_toe_and_reloads_exactly(spirit, short_log, tmp_path)
     prov = loaded.provenance
     assert prov["method"] == "geometric" and prov["gamma"] > 0
     assert prov["filter"]["kind"] == "butter"
-    assert prov["tool"].startswith("mboreplay ") and prov["logs"] == [log.meta["path"]]
+    assert prov["tool"].startswith("mboreplay ") and prov["logs"] == [log.meta.path]
     assert loaded.links["1"] == "lower0"
 
 

@@ -62,8 +62,8 @@ def test_roundtrip_exact(synthetic_logs, fmt: str, legacy: bool) -> None:
     before = _sha(path)
     log = ingest(path, use_cache=False)
     assert _sha(path) == before, "ingestion modified its input"
-    assert log.meta["profile"] == "quad-sdk"
-    assert log.meta["time_base"] == "header"
+    assert log.meta.profile == "quad-sdk"
+    assert log.meta.time_base == "header"
     assert log.joints == JOINT_NAMES
     assert log.start_ns == w.stamps_ns[0]
     np.testing.assert_array_equal(log.t, (w.stamps_ns - w.stamps_ns[0]) * 1e-9)
@@ -91,16 +91,16 @@ def test_roundtrip_exact(synthetic_logs, fmt: str, legacy: bool) -> None:
     np.testing.assert_array_equal(
         s["mode"].t, (w.streams["mode"]["t_ns"] + 150_000 - w.stamps_ns[0]) * 1e-9
     )
-    assert log.meta["truth_params"] == w.params
-    counts = {t["name"].rsplit("robot_1/", 1)[1]: t["count"] for t in log.meta["topics"]}
+    assert log.meta.truth_params == w.params
+    counts = {t["name"].rsplit("robot_1/", 1)[1]: t["count"] for t in log.meta.topics}
     assert counts["state/ground_truth"] == len(w.q)
     assert counts["body_force/joint_torques"] == len(obs["tau"])
-    rates = {t["name"].rsplit("robot_1/", 1)[1]: t["rate_hz"] for t in log.meta["topics"]}
+    rates = {t["name"].rsplit("robot_1/", 1)[1]: t["rate_hz"] for t in log.meta.topics}
     # 500 Hz logging and 250 Hz observer, as written (DOMAIN.md §2), on the log (receive) times.
     assert rates["state/ground_truth"] == pytest.approx(500.0, rel=1e-6)
     assert rates["body_force/joint_torques"] == pytest.approx(250.0, rel=1e-6)
-    assert log.meta["warnings"] == []
-    assert log.meta["decoded_by_rosbags"] == 0  # the column-wise path decoded everything
+    assert log.meta.warnings == []
+    assert log.meta.decoded_by_rosbags == 0  # the column-wise path decoded everything
 
 
 def test_planned_contact_from_local_plan(tmp_path: Path) -> None:
@@ -161,36 +161,36 @@ def test_state_joints_variant_and_namespace(tmp_path: Path) -> None:
                 b.joint_state(s, order if k % 2 else JOINT_NAMES, q[::-1] if k % 2 else q, q, q),
             )
     log = ingest(path, use_cache=False)
-    assert log.meta["profile"] == "quad-sdk"
+    assert log.meta.profile == "quad-sdk"
     assert log.joints == JOINT_NAMES
     # Rows written in reversed joint order map back by name.
     np.testing.assert_array_equal(log.q, np.tile(q, (10, 1)))
-    assert log.meta["legs"] == legs_of(JOINT_NAMES)
-    assert any("joint name lists" in w for w in log.meta["warnings"])
+    assert log.meta.legs == legs_of(JOINT_NAMES)
+    assert any("joint name lists" in w for w in log.meta.warnings)
 
 
 def test_cache_hit_skips_decoding_and_keys_on_profile(synthetic_logs) -> None:
     path, w = synthetic_logs[("bag", False)]
     first = ingest(path)
-    assert first.meta["cache"] == "miss"
+    assert first.meta.cache == "miss"
     second = ingest(path)
-    assert second.meta["cache"] == "hit"
+    assert second.meta.cache == "hit"
     np.testing.assert_array_equal(second.q, w.q)
     assert set(second.streams) == set(first.streams)
     for name, s in first.streams.items():
         for f, arr in s.fields.items():
             np.testing.assert_array_equal(second.streams[name].fields[f], arr)
-    assert ingest(path, "quad-sdk").meta["cache"] == "miss"  # another profile, another key
-    assert second.meta["sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
+    assert ingest(path, "quad-sdk").meta.cache == "miss"  # another profile, another key
+    assert second.meta.sha256 == hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def test_cache_misses_after_the_file_changes(tmp_path: Path) -> None:
     path = tmp_path / "a.bag"
     write_synthetic_log(path, "bag", duration_s=0.2, seed=1)
-    assert ingest(path).meta["cache"] == "miss"
+    assert ingest(path).meta.cache == "miss"
     w = write_synthetic_log(path, "bag", duration_s=0.2, seed=2)
     log = ingest(path)
-    assert log.meta["cache"] == "miss"
+    assert log.meta.cache == "miss"
     np.testing.assert_array_equal(log.tau, w.tau)
 
 
@@ -198,7 +198,8 @@ def test_jointlog_save_load_roundtrip(tmp_path: Path, synthetic_logs) -> None:
     log = ingest(synthetic_logs[("mcap-ros2", False)][0], use_cache=False)
     out = log.save(tmp_path / "x.npz")
     back = JointLog.load(out)
-    assert back.joints == log.joints and back.meta == json.loads(json.dumps(log.meta))
+    assert back.joints == log.joints and back.meta == log.meta
+    assert back.meta.to_dict() == json.loads(json.dumps(log.meta.to_dict()))
     np.testing.assert_array_equal(back.qd, log.qd)
     assert [p.name for p in tmp_path.iterdir()] == ["x.npz"]  # no temporary file left
 
@@ -231,7 +232,7 @@ def test_default_csv_layout(tmp_path: Path) -> None:
     )
     np.savetxt(path, rows, delimiter=",", header=",".join(header), comments="", fmt="%.17g")
     log = ingest(path)
-    assert log.meta["profile"] == "csv" and log.joints == ("a", "b")
+    assert log.meta.profile == "csv" and log.joints == ("a", "b")
     np.testing.assert_array_equal(log.q, q)
     np.testing.assert_array_equal(log.qd, -q)
     np.testing.assert_array_equal(log.tau, 2 * q)
@@ -296,7 +297,7 @@ def test_real_panda_text_files(thirdparty: Path) -> None:
     assert log.q.shape == (20544, 7)
     assert log.duration_s == pytest.approx(21.0, abs=0.1)
     assert log.rate_hz == pytest.approx(1000.0, rel=0.03)
-    assert any("gaps" in w for w in log.meta["warnings"])  # the jitter is reported, not hidden
+    assert any("gaps" in w for w in log.meta.warnings)  # the jitter is reported, not hidden
 
 
 def _twolink_profile(directory: Path) -> Path:
@@ -337,7 +338,7 @@ def test_real_ext_observer_csv(thirdparty: Path, tmp_path: Path) -> None:
 def test_real_joint_state_bag_matches_plain_rosbags(thirdparty: Path) -> None:
     path = thirdparty / "plotjuggler" / "fake_joint_state.bag"
     log = ingest(path)
-    assert log.meta["profile"] == "joint-state"
+    assert log.meta.profile == "joint-state"
     positions = []
     with AnyReader([path]) as reader:  # an independent reading of the same bag
         for conn, _, raw in reader.messages():

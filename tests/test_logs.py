@@ -25,10 +25,10 @@ def test_sample_log(name: str) -> None:
     path = LOGS / name
     assert _size(path) <= 5_000_000
     log = ingest(path, use_cache=False)
-    assert log.meta["profile"] == "quad-sdk"
+    assert log.meta.profile == "quad-sdk"
     assert set(log.streams) >= ALL_STREAMS
     assert log.rate_hz == pytest.approx(500.0, rel=1e-6)
-    params = log.meta["truth_params"]
+    params = log.meta.truth_params
     assert params["truth_seed"] == 1 and "bodies" in params["params"]
     scenario = params["scenario"]
     contact = log.streams["truth_contact"].fields["contact"]
@@ -74,7 +74,7 @@ def test_slice_and_summary_leave_the_log_alone() -> None:
     plan, whole = part.streams["contact_plan"], log.streams["contact_plan"]
     # a second of context either side, so that values held from before t0 are known
     np.testing.assert_array_equal(plan.t, whole.t[(whole.t >= 0.0) & (whole.t < 3.0)])
-    part.meta["sliced"] = True
+    part.meta.warnings.append("sliced")  # the slice's meta is its own
     rec = log.summary({"FL": ("8", "0", "1")}, ["a model warning"])
     assert rec["legs"] == {"FL": ["8", "0", "1"]} and rec["warnings"][-1] == "a model warning"
     assert rec["streams"]["joints"]["count"] == len(log)

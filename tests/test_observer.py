@@ -11,7 +11,7 @@ RK4 stages. `write_sim_log` writes it as a Quad-SDK log at 500 Hz, with the trut
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cache
 from pathlib import Path
 
@@ -21,7 +21,7 @@ import pytest
 
 from mboreplay.errors import ConfigError
 from mboreplay.ingest import ingest
-from mboreplay.log import JointLog, Stream
+from mboreplay.log import JointLog, LogMeta, Stream
 from mboreplay.observer import (
     QUAD_SDK_FRICTION_F,
     QUAD_SDK_FRICTION_V,
@@ -587,7 +587,7 @@ def test_exact_discretisation_on_irregular_samples(tmp_path: Path) -> None:
     t0 = t[1200]
     p = np.maximum(t - t0, 0.0)
     log = JointLog(t, 0, ("j1",), np.zeros((len(t), 1)), (p / inertia)[:, None],
-                   np.zeros((len(t), 1)), {}, {"gaps": []})
+                   np.zeros((len(t), 1)), {}, LogMeta())
     cfg = make_config("exact", ("j1",), {}, policies=("none",))
     est = observe(log, robot, cfg)
     truth = np.where(t > t0, 1 - np.exp(-K_O * (t - t0)), 0.0)
@@ -602,21 +602,21 @@ def test_never_integrates_across_a_gap(clean_log) -> None:
     full = ingest(clean_log)
     keep = np.r_[0:600, 700:len(full.t)]  # 0.2 s of joint samples missing
     cut = JointLog(full.t[keep], full.start_ns, full.joints, full.q[keep], full.qd[keep],
-                   full.tau[keep], full.streams, {**full.meta, "gaps": []})
+                   full.tau[keep], full.streams, replace(full.meta, gaps=[]))
     res = replay(cut, params="truth", policies=["none", "match"])
     est = res.estimate
     assert len(est.gaps) == 1 and est.gaps[0] == pytest.approx((full.t[599], full.t[700]))
     assert est.restarts.tolist() == [0, 600]
     # after the gap the observer is exactly a fresh one started there (p̂ = p: r = 0)
     tail = JointLog(full.t[700:] - 0.0, full.start_ns, full.joints, full.q[700:], full.qd[700:],
-                    full.tau[700:], full.streams, {**full.meta, "gaps": []})
+                    full.tau[700:], full.streams, replace(full.meta, gaps=[]))
     fresh = replay(tail, params="truth", policies=["none", "match"]).estimate
     for pol in ("none", "match"):
         np.testing.assert_allclose(est.tau_ext[pol][600:], fresh.tau_ext[pol], atol=1e-9)
         assert not est.tau_ext[pol][600].any()
-    # meta["gaps"] alone also restarts it, even where dt looks regular
+    # meta.gaps alone also restarts it, even where dt looks regular
     marked = JointLog(full.t, full.start_ns, full.joints, full.q, full.qd, full.tau,
-                      full.streams, {**full.meta, "gaps": [(full.t[999], full.t[1000])]})
+                      full.streams, replace(full.meta, gaps=[(full.t[999], full.t[1000])]))
     again = replay(marked, params="truth", policies=["none"]).estimate
     assert again.restarts.tolist() == [0, 1000] and not again.tau_ext["none"][1000].any()
     assert any("gaps" in w for w in res.warnings)
@@ -676,7 +676,7 @@ def test_options_and_errors(clean_log, tmp_path: Path) -> None:
         make_config("exact", log.joints, legs, gain=[1, 2])
     arm = _one_link(tmp_path / "one.urdf")
     one = JointLog(log.t[:100], 0, ("j1",), log.q[:100, :1], log.qd[:100, :1],
-                   log.tau[:100, :1], {}, {"gaps": []})
+                   log.tau[:100, :1], {}, LogMeta())
     with pytest.raises(ConfigError, match="quad-sdk needs legs"):
         make_config("quad-sdk", ("j1",), arm.legs)
     with pytest.raises(ObserverError, match="--reset none"):
@@ -703,7 +703,7 @@ def _loop_log(n: int, seed: int, jitter: float, gap_at: int | None) -> JointLog:
     tc = np.arange(0, t[-1], 1 / 333.0) + 0.0007
     contact = ((tc[:, None] / PERIOD_S + np.asarray(OFFSETS)) % 1.0) < DUTY
     return JointLog(t, 0, JOINT_NAMES, q, qd, rng.normal(0, 1, (n, 12)),
-                    {"contact_plan": Stream(tc, {"contact": contact}, LEGS)}, {"gaps": []})
+                    {"contact_plan": Stream(tc, {"contact": contact}, LEGS)}, LogMeta())
 
 
 def _windows(ph, leg: str, grid: np.ndarray, window_s: float) -> list[tuple[int, int]]:

@@ -12,7 +12,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from mboreplay.log import JointLog, Stream
+from mboreplay.log import JointLog, LogMeta, Stream
 from mboreplay.phases import (
     HEIGHT_TOL_M,
     SPEED_TOL_MPS,
@@ -34,7 +34,7 @@ def _log(n: int, streams: dict[str, Stream], q: np.ndarray | None = None) -> Joi
     t = ns * 1e-9
     q = np.tile(NOMINAL, (n, 4)) if q is None else q
     return JointLog(t, START_NS, JOINT_NAMES, q, np.zeros((n, 12)), np.zeros((n, 12)), streams,
-                    {"gaps": []})
+                    LogMeta())
 
 
 def _contact_stream(duration_s: float) -> Stream:

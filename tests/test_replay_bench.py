@@ -69,7 +69,7 @@ def _white_noise_floor_nm(log) -> np.ndarray:
     from mboreplay.params import Params
     from mboreplay.sim.sensors import KT
 
-    truth = log.meta["truth_params"]
+    truth = log.meta.truth_params
     sensors = truth["sensors"]
     robot = Params.from_dict(truth["params"]).apply(RobotModel.load("spirit"))
     model, data = robot.model, robot.model.createData()

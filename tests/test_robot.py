@@ -10,7 +10,7 @@ import pinocchio as pin
 import pytest
 
 from mboreplay.errors import ConfigError, ModelError, ModelMismatchError
-from mboreplay.log import JointLog
+from mboreplay.log import JointLog, LogMeta
 from mboreplay.robot import (
     KNOWN_MODELS,
     LEG_NAMES,
@@ -550,7 +550,7 @@ def test_default_model_by_profile() -> None:
     def log(profile: str) -> JointLog:
         n, j = 3, len(SPIRIT_LOG_ORDER)
         z = np.zeros((n, j))
-        meta = {"profile": profile, "path": f"x.{profile}"}
+        meta = LogMeta(profile=profile, path=f"x.{profile}")
         return JointLog(np.arange(n) * 0.002, 0, tuple(SPIRIT_LOG_ORDER), z, z, z, meta=meta)
 
     assert default_model(log("quad-sdk")) == "spirit"

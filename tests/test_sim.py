@@ -114,7 +114,7 @@ def test_free_run_truth_is_zero_and_streams_present(free_runs) -> None:
     assert not log.streams["truth_contact"].fields["contact"].any()
     assert log.rate_hz == pytest.approx(500.0, rel=1e-6)
     assert log.streams["observer_logged"].rate_hz == pytest.approx(250.0, rel=1e-6)
-    params = log.meta["truth_params"]
+    params = log.meta.truth_params
     assert params["truth_seed"] == 2 and params["observer"]["gain"] == 25.0
     assert summary["obstacles"] == {"total": 0, "cleared": 0}
 
@@ -164,7 +164,7 @@ def test_simulate_cli_json_and_bad_names(tmp_path: Path) -> None:
         "retractions_per_leg",
         "wall_s",
     } <= set(summary)
-    assert ingest(out, use_cache=False).meta["format"] == "rosbag2-mcap"
+    assert ingest(out, use_cache=False).meta.format == "rosbag2-mcap"
     bad = subprocess.run(
         [sys.executable, "-m", "mboreplay", "simulate", "swamp", "--out", str(tmp_path / "y.bag")],
         capture_output=True,

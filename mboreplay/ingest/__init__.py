@@ -69,8 +69,8 @@ def ingest(
             except LogFormatError:
                 key.unlink(missing_ok=True)
             else:
-                log.meta["path"] = str(path)
-                log.meta["cache"] = "hit"
+                log.meta.path = str(path)
+                log.meta.cache = "hit"
                 return log
     if profile is not None and profile.base == "csv":
         log = read_csv(path, profile)
@@ -83,12 +83,12 @@ def ingest(
             distro=distro,
             progress=progress,
         )
-    log.meta["path"] = str(path)
-    log.meta["sha256"] = sha
-    log.meta["cache"] = "miss"
+    log.meta.path = str(path)
+    log.meta.sha256 = sha
+    log.meta.cache = "miss"
     if key is not None:
         try:
             log.save(key)
         except OSError as err:
-            log.meta["warnings"].append(f"cache not written ({err})")
+            log.meta.warnings.append(f"cache not written ({err})")
     return log

@@ -21,7 +21,7 @@ from mboreplay.ingest.columnar import TopicData, TopicDecoder
 from mboreplay.ingest.containers import open_source
 from mboreplay.ingest.profiles import Profile, Role, choose
 from mboreplay.ingest.source import Source, TopicCount
-from mboreplay.log import JointLog, Stream
+from mboreplay.log import JointLog, LogMeta, Stream
 from mboreplay.quadsdk import COMMAND_FIELDS, LEGS, legs_of
 from mboreplay.timegrid import find_gaps
 
@@ -263,14 +263,14 @@ def build(
     if "mode" in data and len(data["mode"]):
         d = data["mode"]
         streams["mode"] = asm.stream("mode", {"mode": d.fields["mode"].reshape(-1, 1)}, ("mode",))
-    meta: dict[str, Any] = {}
+    truth_params: Any = None
     if "truth_params" in data and len(data["truth_params"]):
         values, codes = data["truth_params"].strings["text"]
         text = values[int(codes[-1])][0] if values and values[int(codes[-1])] else ""
         try:
-            meta["truth_params"] = json.loads(text)
+            truth_params = json.loads(text)
         except json.JSONDecodeError:
-            meta["truth_params"] = text
+            truth_params = text
     topics = []
     for name, info in source.topics.items():
         seen = counters.get(name, TopicCount())
@@ -278,23 +278,21 @@ def build(
             {"name": name, "type": info.msgtype, "count": seen.count, "rate_hz": seen.rate_hz}
         )
     fallback = sum(d.fallback_messages for d in data.values())
-    meta.update(
-        {
-            "format": source.format,
-            "definitions": source.definitions,
-            "topics": topics,
-            "time_base": base,
-            "gaps": gaps,
-            "legs": legs,
-            "sources": {k: v.source for k, v in streams.items()}
-            | {"joints": asm.topic_of["joints"]},
-            "decoded_by_rosbags": fallback,
-            "partial": source.partial,
-            "warnings": asm.warnings,
-        }
+    meta = LogMeta(
+        format=source.format,
+        definitions=source.definitions,
+        topics=topics,
+        time_base=base,
+        gaps=gaps,
+        legs=legs,
+        sources={k: v.source for k, v in streams.items()} | {"joints": asm.topic_of["joints"]},
+        decoded_by_rosbags=fallback,
+        partial=dict(source.partial) if source.partial else None,
+        warnings=asm.warnings,
+        truth_params=truth_params,
     )
     if source.partial:
-        meta["warnings"].append(
+        meta.warnings.append(
             f"the log is cut off at byte {source.partial['offset']}: read the"
             f" {source.partial['messages_read']} whole messages before it"
         )
@@ -322,5 +320,5 @@ def read_container(
         )
     data, counters = scan(source, roles, progress)
     log = build(path, source, chosen, roles, data, counters)
-    log.meta["profile"] = chosen.name
+    log.meta.profile = chosen.name
     return log, chosen

@@ -39,7 +39,7 @@ import numpy as np
 from mboreplay.errors import LogFormatError, ProfileError
 from mboreplay.ingest import timing
 from mboreplay.ingest.profiles import Profile
-from mboreplay.log import JointLog, Stream
+from mboreplay.log import JointLog, LogMeta, Stream
 from mboreplay.quadsdk import LEGS
 from mboreplay.timegrid import find_gaps
 
@@ -201,18 +201,14 @@ def _assemble(
             "csv",
             "log",
         )
-    meta = {
-        "format": fmt,
-        "profile": profile.name,
-        "definitions": None,
-        "topics": [],
-        "time_base": "log",
-        "gaps": gaps,
-        "legs": {},
-        "sources": {"joints": path.name},
-        "partial": None,
-        "warnings": warnings,
-    }
+    meta = LogMeta(
+        format=fmt,
+        profile=profile.name,
+        time_base="log",
+        gaps=gaps,
+        sources={"joints": path.name},
+        warnings=warnings,
+    )
     return JointLog(
         t,
         round(float(t_s[order[0]]) * 1e9),

@@ -26,7 +26,7 @@ the exact ODE, two modal ones for the fixed-step Euler scheme), and each reset a
 homogeneous response that moves y's state onto the reset value, x = y + Φ(n − n_j)·(s_j −
 s_y(n_j)) from the latest reset n_j (for the exact preset, all joints' resets of a chunk at
 once, from a plan of them made before the first chunk). Nothing is integrated across a gap
-(JointLog.meta["gaps"], or mboreplay.timegrid's gap rule): every policy restarts after it, and
+(JointLog.meta.gaps, or mboreplay.timegrid's gap rule): every policy restarts after it, and
 the restarts are reported.
 
 The package, in the order of a replay:

@@ -71,7 +71,7 @@ def observe(
     elif ticks not in ("auto", "logged", "uniform"):
         raise ConfigError(f"ticks: {ticks!r}; choose auto, logged or uniform")
     if len(log) < 2:
-        raise ObserverError(f"{log.meta.get('path', 'the log')}: {len(log)} joint samples; "
+        raise ObserverError(f"{(log.meta.path or 'the log')}: {len(log)} joint samples; "
                             "the observer needs at least 2")
     runner: type[Run] = EulerRun if config.rate_hz is not None else ExactRun
     run = runner(log, robot, config, phases, tick_t)

@@ -50,7 +50,7 @@ class Run(ABC):
         # the compiled pass reads the log's columns and writes σ·p and −σ·β in the log's order
         self.dyn = BatchDynamics(robot, [robot.v_index[n] for n in joints], config.signs,
                                  -config.signs)
-        seg_starts, self.gaps = segment_starts(log.t, log.meta.get("gaps", []))
+        seg_starts, self.gaps = segment_starts(log.t, log.meta.gaps)
         self.grid = observer_grid(log, config.rate_hz, ticks, seg_starts)
         needs_phases = [p for p in config.policies if p != "none"]
         if needs_phases and phases is None:

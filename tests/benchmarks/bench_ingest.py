@@ -228,9 +228,9 @@ def main(argv: list[str] | None = None) -> int:
         cold_s, cold = best_of(args.repeats, lambda: ingest(path, use_cache=False))
         assert isinstance(cold, JointLog)
         problems += check_log(cold, "cold ingest", samples)
-        if cold.meta.get("decoded_by_rosbags"):
+        if cold.meta.decoded_by_rosbags:
             print(
-                f"note: {cold.meta['decoded_by_rosbags']} messages were decoded by rosbags"
+                f"note: {cold.meta.decoded_by_rosbags} messages were decoded by rosbags"
                 " (not the columnar fast path)"
             )
 
@@ -244,13 +244,13 @@ def main(argv: list[str] | None = None) -> int:
         try:
             miss_s, miss = best_of(args.repeats, fill_fresh_cache)
             assert isinstance(miss, JointLog)
-            if miss.meta.get("cache") != "miss":
-                problems.append(f"empty cache: meta cache is {miss.meta.get('cache')!r}")
+            if miss.meta.cache != "miss":
+                problems.append(f"empty cache: meta cache is {miss.meta.cache!r}")
             problems += check_log(miss, "cold ingest, empty cache", samples)
             hit_s, hit = best_of(args.repeats, lambda: ingest(path))
             assert isinstance(hit, JointLog)
-            if hit.meta.get("cache") != "hit":
-                problems.append(f"filled cache: meta cache is {hit.meta.get('cache')!r}")
+            if hit.meta.cache != "hit":
+                problems.append(f"filled cache: meta cache is {hit.meta.cache!r}")
             problems += check_log(hit, "from the cache", samples)
         finally:
             if saved_env is None:
