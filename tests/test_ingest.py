@@ -417,3 +417,20 @@ def test_model_mismatch_lists_both_sets(tmp_path: Path) -> None:
     write_synthetic_log(path, "bag", duration_s=0.1)
     log = ingest(path)
     assert RobotModel.load("spirit", joints=log.joints).legs["BR"] == ("11", "6", "7")
+
+
+def test_connection_topics_sum_counts_and_keep_first_or_last_type() -> None:
+    from types import SimpleNamespace
+
+    from mboreplay.ingest.source import connection_topics
+
+    conns = [  # stand-ins for rosbags' Connection: only topic, msgtype and msgcount are read
+        SimpleNamespace(topic="/a", msgtype="pkg/msg/Old", msgcount=2),
+        SimpleNamespace(topic="/b", msgtype="pkg/msg/B", msgcount=1),
+        SimpleNamespace(topic="/a", msgtype="pkg/msg/New", msgcount=3),
+    ]
+    first = connection_topics(conns, cdr=True, first_type=True)  # type: ignore[arg-type]
+    last = connection_topics(conns, cdr=False, first_type=False)  # type: ignore[arg-type]
+    assert list(first) == list(last) == ["/a", "/b"]
+    assert (first["/a"].msgtype, first["/a"].count, first["/a"].cdr) == ("pkg/msg/Old", 5, True)
+    assert (last["/a"].msgtype, last["/a"].count, last["/a"].cdr) == ("pkg/msg/New", 5, False)

@@ -19,9 +19,10 @@ from mboreplay.ingest.source import (
     RecoveredSource,
     Source,
     TopicInfo,
+    connection_topics,
     cut_off,
 )
-from mboreplay.ingest.typestore import embedded_definition, store_for
+from mboreplay.ingest.typestore import store_for, store_for_connections
 
 if TYPE_CHECKING:
     from pathlib import Path
@@ -42,16 +43,11 @@ def open_rosbag1(
         reader.open()
     except ReaderError as err:
         return _scan(path, allow_partial, msg_dirs, distro, err)
-    conns = reader.connections
-    topics = {c.topic: TopicInfo(c.topic, c.msgtype, 0, cdr=False) for c in conns}
-    for c in conns:
-        topics[c.topic].count = (topics[c.topic].count or 0) + c.msgcount
-    embedded = [d for c in conns if (d := embedded_definition(c, "ros1"))]
-    store, defs = store_for("ros1", embedded, len(conns), msg_dirs, distro)
+    store, defs = store_for_connections("ros1", reader.connections, msg_dirs, distro)
     return Bag1Source(
         path=path,
         format="ros1-bag",
-        topics=topics,
+        topics=connection_topics(reader.connections, cdr=False, first_type=False),
         store=store,
         definitions=defs,
         allow_partial=allow_partial,

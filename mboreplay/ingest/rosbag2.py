@@ -23,10 +23,11 @@ from mboreplay.ingest.source import (
     RecoveredSource,
     Source,
     TopicInfo,
+    connection_topics,
     cut_off,
     one_line,
 )
-from mboreplay.ingest.typestore import embedded_definition, ros2_name, store_for
+from mboreplay.ingest.typestore import ros2_name, store_for, store_for_connections
 
 if TYPE_CHECKING:
     from collections.abc import Iterator
@@ -70,17 +71,11 @@ def open_rosbag2(
         if str(info.get("compression_mode") or "").lower() == "message":
             return ZstdMessages.around(source)
         return source
-    conns = reader.connections
-    topics: dict[str, TopicInfo] = {}
-    for c in conns:
-        ti = topics.setdefault(c.topic, TopicInfo(c.topic, c.msgtype, 0, cdr=True))
-        ti.count = (ti.count or 0) + c.msgcount
-    embedded = [d for c in conns if (d := embedded_definition(c, "ros2"))]
-    store, defs = store_for("ros2", embedded, len(conns), msg_dirs, distro)
+    store, defs = store_for_connections("ros2", reader.connections, msg_dirs, distro)
     return Bag2Source(
         path=path,
         format=f"rosbag2-{storage}",
-        topics=topics,
+        topics=connection_topics(reader.connections, cdr=True, first_type=True),
         store=store,
         definitions=defs,
         allow_partial=allow_partial,

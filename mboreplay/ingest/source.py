@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Protocol, TypedDict
 from mboreplay.errors import TruncatedLogError
 
 if TYPE_CHECKING:
-    from collections.abc import Iterator
+    from collections.abc import Iterable, Iterator
     from pathlib import Path
 
     from rosbags.interfaces import Connection
@@ -145,6 +145,23 @@ class RecoveredSource(Source):
     def messages(self) -> Iterator[Message]:
         """The recovered messages, in file order."""
         return iter(self.found)
+
+
+def connection_topics(
+    conns: Iterable[Connection], *, cdr: bool, first_type: bool
+) -> dict[str, TopicInfo]:
+    """The topics of a log that rosbags' reader opened, with counts summed over connections.
+
+    A topic recorded under several connections takes the type of its first connection
+    (`first_type`, as rosbag2 bags are read) or of its last (as ROS 1 bags are read).
+    """
+    topics: dict[str, TopicInfo] = {}
+    for c in conns:
+        ti = topics.setdefault(c.topic, TopicInfo(c.topic, c.msgtype, 0, cdr=cdr))
+        if not first_type:
+            ti.msgtype = c.msgtype
+        ti.count = (ti.count or 0) + c.msgcount
+    return topics
 
 
 def one_line(err: object) -> str:

@@ -17,7 +17,7 @@ from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_
 from mboreplay.errors import MessageTypeError
 
 if TYPE_CHECKING:
-    from collections.abc import Iterable
+    from collections.abc import Iterable, Sequence
 
     from rosbags.interfaces import Connection
     from rosbags.typesys.store import Typestore
@@ -125,6 +125,17 @@ def store_for(
     if not embedded:
         return store, "fallback"
     return store, "embedded" if len(embedded) >= n_topics else "mixed"
+
+
+def store_for_connections(
+    flavor: Flavor, conns: Sequence[Connection], msg_dirs: Iterable[Path], distro: str | None
+) -> tuple[Typestore, str]:
+    """The type store of a log that rosbags' reader opened (see `store_for`).
+
+    Built from the definitions its connections embed; each connection counts as a topic.
+    """
+    embedded = [d for c in conns if (d := embedded_definition(c, flavor))]
+    return store_for(flavor, embedded, len(conns), msg_dirs, distro)
 
 
 def embedded_definition(conn: Connection, flavor: Flavor) -> tuple[str, str, str] | None:
