@@ -87,3 +87,73 @@ def test_contact_equals_the_sources_on_the_reference_log(thirdparty: Path) -> No
     late = PlanMessages(plans.arrival_ns + 1, plans.state_ns, plans.offsets_ns, plans.n_states,
                         plans.contact, LEGS)
     assert not np.array_equal(late.contact_at(ticks)[0], expected)
+
+
+def test_the_model_and_the_plan_rule_reproduce_the_source_end_to_end(thirdparty: Path) -> None:
+    """Quad-SDK's estimator, tick by tick, from this project's leg model and plan rule.
+
+    A plain per-tick loop (DOMAIN.md §3a: latest state and plan at or before each tick, the
+    t_up re-zero rule, sign(0) = −1, k = MO_ktau, forward Euler in the source's order) on the
+    reference log equals the source's own output to 1e-6 Nm RMS and 1e-5 Nm at worst (the bound
+    of issue 10; measured 7.3e-8 and 2.4e-7). It checks the pieces the faithful preset is built
+    from, independently of the observer's vectorised runner.
+    """
+    from rosbags.highlevel import AnyReader
+
+    from mboreplay.quadsdk_leg import estimator_leg, mirror_sign, source_momentum
+
+    bag = thirdparty / "quad-sdk" / "estimator_input_free.bag"
+    ref = thirdparty / "quad-sdk" / "estimator_reference_free.csv"
+    if not bag.is_file() or not ref.is_file():
+        pytest.skip(f"{bag} or {ref} is absent")
+    names = ["8", "0", "1", "9", "2", "3", "10", "4", "5", "11", "6", "7"]
+    states: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
+    arrival, state_ts, offsets, contact = [], [], [], []
+    with AnyReader([bag]) as reader:
+        for conn, t_ns, raw in reader.messages():
+            if conn.topic.endswith("/state/ground_truth"):
+                msg = reader.deserialize(raw, conn.msgtype)
+                idx = [list(msg.joints.name).index(n) for n in names]
+                states.append((t_ns, *(np.asarray(getattr(msg.joints, f))[idx]
+                                       for f in ("position", "velocity", "effort"))))
+            elif conn.topic.endswith("/local_plan"):
+                msg = reader.deserialize(raw, conn.msgtype)
+                stamps = [s.header.stamp.sec * 10**9 + s.header.stamp.nanosec for s in msg.states]
+                arrival.append(t_ns)
+                state_ts.append(msg.state_timestamp.sec * 10**9 + msg.state_timestamp.nanosec)
+                offsets.append([s - stamps[0] for s in stamps])
+                contact.append([[f.contact for f in s.feet.feet] for s in msg.states])
+    plans = PlanMessages(np.array(arrival), np.array(state_ts), np.array(offsets),
+                         np.array([len(o) for o in offsets]), np.array(contact, dtype=bool), LEGS)
+    with ref.open() as f:
+        rows = list(csv.DictReader(f))
+    ticks = np.array([int(r["stamp_ns"]) for r in rows])
+    expected = np.array([[float(r[f"r.{n}"]) for n in names] for r in rows])
+    planned, _ = plans.contact_at(ticks)
+    state_ns = np.array([s[0] for s in states])
+    dirs, k = np.array([1.0, -1.0, 1.0]), np.array([0.546, 0.546, 1.092])
+    f_c, f_v = np.array([-0.1977, -0.2242, -0.4360]), np.array([0.0354, 0.0451, -0.0265])
+    gain, dt = 25.0, 1.0 / 250.0
+    legs = [estimator_leg(mirror_sign(leg)) for leg in LEGS]
+    p_hat, r, t_up = np.zeros((4, 3)), np.zeros((4, 3)), np.zeros(4, dtype=np.int64)
+    out = np.zeros_like(expected)
+    for n, tick in enumerate(ticks):
+        _, q, qd, effort = states[int(np.searchsorted(state_ns, tick, side="right")) - 1]
+        for leg in range(4):
+            js = slice(3 * leg, 3 * leg + 3)
+            q_o, qd_o = dirs * q[js], dirs * qd[js]
+            tau = k * dirs * effort[js] + np.where(qd_o > 0, 1.0, -1.0) * f_c + f_v * qd_o
+            if planned[n, leg]:
+                t_up[leg] = tick
+            if not planned[n, leg] and tick - t_up[leg] < 30_000_000:
+                p_hat[leg], r[leg] = 0.0, 0.0
+                continue
+            model = legs[leg]
+            p = source_momentum(model.mass_matrix(q_o) @ qd_o, qd_o)
+            dp_hat = tau - model.beta(q_o, qd_o) + r[leg]
+            r[leg] = gain * (p - p_hat[leg])
+            p_hat[leg] = p_hat[leg] + dp_hat * dt
+        out[n] = r.ravel()
+    err = out - expected
+    assert np.sqrt(np.mean(err**2, axis=0)).max() < 1e-6  # Nm RMS per joint
+    assert np.abs(err).max() < 1e-5  # Nm at worst
