@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import csv
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -48,11 +50,26 @@ def test_to_ns_is_exact_for_whole_ns_stamps() -> None:
     assert np.array_equal(to_ns(ns / 1e9), ns)
 
 
-def test_contact_equals_the_sources_on_the_reference_log(thirdparty: Path) -> None:
-    """On Quad-SDK's known answer: the planned contact its estimator read, at every tick.
+NAMES = ["8", "0", "1", "9", "2", "3", "10", "4", "5", "11", "6", "7"]
 
-    The plans are read here with rosbags directly, independently of the project's ingestion.
-    """
+
+@dataclass
+class Reference:
+    """Quad-SDK's reference log read with rosbags directly (not the project's ingestion)."""
+
+    plans: PlanMessages
+    state_ns: np.ndarray  # arrival of each state/ground_truth
+    q: np.ndarray  # (N, 12) in NAMES order, log convention
+    qd: np.ndarray
+    effort: np.ndarray
+    ticks: np.ndarray  # the source's ticks (ns)
+    r: np.ndarray  # the source's r per tick (observer convention, NAMES order)
+    contact: np.ndarray  # the planned contact the source read per tick and leg
+
+
+@pytest.fixture(scope="module")
+def reference(thirdparty: Path) -> Reference:
+    """Read once for the tests that use it."""
     from rosbags.highlevel import AnyReader
 
     bag = thirdparty / "quad-sdk" / "estimator_input_free.bag"
@@ -60,25 +77,43 @@ def test_contact_equals_the_sources_on_the_reference_log(thirdparty: Path) -> No
     if not bag.is_file() or not ref.is_file():
         pytest.skip(f"{bag} or {ref} is absent")
 
-    def ns(stamp: object) -> int:
-        return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)  # type: ignore[attr-defined]
+    def ns(stamp: Any) -> int:
+        return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
     arrival, state, offsets, contact = [], [], [], []
+    state_ns, joints = [], []
     with AnyReader([bag]) as reader:
-        conns = [c for c in reader.connections if c.topic.endswith("/local_plan")]
-        for conn, t_ns, raw in reader.messages(connections=conns):
-            msg = reader.deserialize(raw, conn.msgtype)
-            stamps = [ns(s.header.stamp) for s in msg.states]
-            arrival.append(t_ns)
-            state.append(ns(msg.state_timestamp))
-            offsets.append([s - stamps[0] for s in stamps])
-            contact.append([[f.contact for f in s.feet.feet] for s in msg.states])
+        for conn, t_ns, raw in reader.messages():
+            if conn.topic.endswith("/state/ground_truth"):
+                msg = reader.deserialize(raw, conn.msgtype)
+                idx = [list(msg.joints.name).index(n) for n in NAMES]
+                state_ns.append(t_ns)
+                joints.append([np.asarray(getattr(msg.joints, f))[idx]
+                               for f in ("position", "velocity", "effort")])
+            elif conn.topic.endswith("/local_plan"):
+                msg = reader.deserialize(raw, conn.msgtype)
+                stamps = [ns(s.header.stamp) for s in msg.states]
+                arrival.append(t_ns)
+                state.append(ns(msg.state_timestamp))
+                offsets.append([s - stamps[0] for s in stamps])
+                contact.append([[f.contact for f in s.feet.feet] for s in msg.states])
     plans = PlanMessages(np.array(arrival), np.array(state), np.array(offsets),
                          np.array([len(o) for o in offsets]), np.array(contact, dtype=bool), LEGS)
     with ref.open() as f:
         rows = list(csv.DictReader(f))
-    ticks = np.array([int(r["stamp_ns"]) for r in rows])
-    expected = np.array([[int(r[f"contact.{leg}"]) for leg in LEGS] for r in rows], dtype=bool)
+    q, qd, effort = (np.array([j[k] for j in joints]) for k in range(3))
+    return Reference(
+        plans, np.array(state_ns), q, qd, effort,
+        np.array([int(r["stamp_ns"]) for r in rows]),
+        np.array([[float(r[f"r.{n}"]) for n in NAMES] for r in rows]),
+        np.array([[int(r[f"contact.{leg}"]) for leg in LEGS] for r in rows], dtype=bool),
+    )
+
+
+def test_contact_equals_the_sources_on_the_reference_log(reference: Reference) -> None:
+    """On Quad-SDK's known answer: the planned contact its estimator read, at every tick."""
+    ref = reference
+    plans, ticks, expected = ref.plans, ref.ticks, ref.contact
     got, has = plans.contact_at(ticks)
     assert has.all()
     assert np.array_equal(got, expected)
@@ -89,7 +124,7 @@ def test_contact_equals_the_sources_on_the_reference_log(thirdparty: Path) -> No
     assert not np.array_equal(late.contact_at(ticks)[0], expected)
 
 
-def test_the_model_and_the_plan_rule_reproduce_the_source_end_to_end(thirdparty: Path) -> None:
+def test_the_model_and_the_plan_rule_reproduce_the_source_end_to_end(reference: Reference) -> None:
     """Quad-SDK's estimator, tick by tick, from this project's leg model and plan rule.
 
     A plain per-tick loop (DOMAIN.md §3a: latest state and plan at or before each tick, the
@@ -98,39 +133,11 @@ def test_the_model_and_the_plan_rule_reproduce_the_source_end_to_end(thirdparty:
     of issue 10; measured 7.3e-8 and 2.4e-7). It checks the pieces the faithful preset is built
     from, independently of the observer's vectorised runner.
     """
-    from rosbags.highlevel import AnyReader
-
     from mboreplay.quadsdk_leg import estimator_leg, mirror_sign, source_momentum
 
-    bag = thirdparty / "quad-sdk" / "estimator_input_free.bag"
-    ref = thirdparty / "quad-sdk" / "estimator_reference_free.csv"
-    if not bag.is_file() or not ref.is_file():
-        pytest.skip(f"{bag} or {ref} is absent")
-    names = ["8", "0", "1", "9", "2", "3", "10", "4", "5", "11", "6", "7"]
-    states: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
-    arrival, state_ts, offsets, contact = [], [], [], []
-    with AnyReader([bag]) as reader:
-        for conn, t_ns, raw in reader.messages():
-            if conn.topic.endswith("/state/ground_truth"):
-                msg = reader.deserialize(raw, conn.msgtype)
-                idx = [list(msg.joints.name).index(n) for n in names]
-                states.append((t_ns, *(np.asarray(getattr(msg.joints, f))[idx]
-                                       for f in ("position", "velocity", "effort"))))
-            elif conn.topic.endswith("/local_plan"):
-                msg = reader.deserialize(raw, conn.msgtype)
-                stamps = [s.header.stamp.sec * 10**9 + s.header.stamp.nanosec for s in msg.states]
-                arrival.append(t_ns)
-                state_ts.append(msg.state_timestamp.sec * 10**9 + msg.state_timestamp.nanosec)
-                offsets.append([s - stamps[0] for s in stamps])
-                contact.append([[f.contact for f in s.feet.feet] for s in msg.states])
-    plans = PlanMessages(np.array(arrival), np.array(state_ts), np.array(offsets),
-                         np.array([len(o) for o in offsets]), np.array(contact, dtype=bool), LEGS)
-    with ref.open() as f:
-        rows = list(csv.DictReader(f))
-    ticks = np.array([int(r["stamp_ns"]) for r in rows])
-    expected = np.array([[float(r[f"r.{n}"]) for n in names] for r in rows])
-    planned, _ = plans.contact_at(ticks)
-    state_ns = np.array([s[0] for s in states])
+    ref = reference
+    ticks, expected = ref.ticks, ref.r
+    planned, _ = ref.plans.contact_at(ticks)
     dirs, k = np.array([1.0, -1.0, 1.0]), np.array([0.546, 0.546, 1.092])
     f_c, f_v = np.array([-0.1977, -0.2242, -0.4360]), np.array([0.0354, 0.0451, -0.0265])
     gain, dt = 25.0, 1.0 / 250.0
@@ -138,7 +145,8 @@ def test_the_model_and_the_plan_rule_reproduce_the_source_end_to_end(thirdparty:
     p_hat, r, t_up = np.zeros((4, 3)), np.zeros((4, 3)), np.zeros(4, dtype=np.int64)
     out = np.zeros_like(expected)
     for n, tick in enumerate(ticks):
-        _, q, qd, effort = states[int(np.searchsorted(state_ns, tick, side="right")) - 1]
+        latest = int(np.searchsorted(ref.state_ns, tick, side="right")) - 1
+        q, qd, effort = ref.q[latest], ref.qd[latest], ref.effort[latest]
         for leg in range(4):
             js = slice(3 * leg, 3 * leg + 3)
             q_o, qd_o = dirs * q[js], dirs * qd[js]
