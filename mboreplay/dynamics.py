@@ -58,6 +58,7 @@ from mboreplay.timegrid import aligned_empty
 
 if TYPE_CHECKING:
     from mboreplay.robot import RobotModel
+    from mboreplay.rotors import GearedModel
 
 #: Samples per chunk: large enough to amortise numpy's per-call cost, small enough for the cache.
 CHUNK = 8192
@@ -434,6 +435,30 @@ class BatchDynamics:
                 for c in range(3):
                     out[name][s:e, c] = 0.0 if p[c] is None else p[c]
         return out
+
+
+class GearedDynamics:
+    """Batch p = M·q̇ and β = G − Cᵀ·q̇ on the driven joints of a model with rotor bodies.
+
+    The extended model (links and rotors, mboreplay.rotors) runs through BatchDynamics at
+    q_ext = T·q, q̇_ext = T·q̇; then p = Tᵀ·p_ext and β = Tᵀ·β_ext (T the gear map), so the rotors'
+    spin and its coupling with the links that carry them are in both.
+    """
+
+    def __init__(self, geared: GearedModel) -> None:
+        self.geared = geared
+        self.nv = int(geared.gear_map.shape[1])
+        self._batch = BatchDynamics(geared.model)
+        self._gear = np.ascontiguousarray(geared.gear_map)
+
+    def momentum_beta_rows(
+        self, qt: np.ndarray, qdt: np.ndarray, *, chunk: int = CHUNK
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(p, β), nv × N each, from joint angles and velocities nv × N (rad, rad/s)."""
+        p_ext, beta_ext = self._batch.momentum_beta_rows(
+            self._gear @ qt, self._gear @ qdt, chunk=chunk
+        )
+        return self._gear.T @ p_ext, self._gear.T @ beta_ext
 
 
 def momentum_and_beta(

@@ -22,7 +22,10 @@ from mboreplay.errors import LogFormatError
 
 #: Streams a profile may fill, and what their columns are.
 STREAM_NAMES: tuple[str, ...] = (
-    "contact_plan",  # per leg, bool: planned contact (local_plan or control/grfs)
+    "contact_plan",  # per leg, bool: planned contact (local_plan as the robot reads it, DOMAIN
+    # §3a; control/grfs when a log has no plan)
+    "contact_grfs",  # per leg, bool: control/grfs' contact_states, when the log also has a plan
+    "local_plan",  # per plan: state_ns, offsets_ns, n_states, contact (mboreplay.plan)
     "contact_measured",  # per leg, bool
     "observer_logged",  # per joint: the robot's own observer output, in its sign convention
     "command",  # per joint: kp, kd, pos_setpoint, vel_setpoint, torque_ff

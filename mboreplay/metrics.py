@@ -53,7 +53,8 @@ def _warm(est: Estimate, times: np.ndarray) -> np.ndarray:
     return ok
 
 
-def _columns(stream_cols: Sequence[str], joints: Sequence[str], what: str) -> list[int]:
+def stream_columns(stream_cols: Sequence[str], joints: Sequence[str], what: str) -> list[int]:
+    """The columns of a per-joint stream in `joints` order; a ReplayError if some are missing."""
     missing = [j for j in joints if j not in stream_cols]
     if missing:
         raise ReplayError(f"stream {what} lacks joints {missing}; it has {list(stream_cols)}")
@@ -72,7 +73,7 @@ def compare_logged(
     stream = log.stream("observer_logged")
     if stream is None or len(stream) == 0 or len(est.t) == 0:
         return None
-    cols = _columns(stream.columns, est.joints, "observer_logged")
+    cols = stream_columns(stream.columns, est.joints, "observer_logged")
     logged = np.asarray(stream.fields["tau"], dtype=float)[:, cols]
     three = bool(legs) and {len(v) for v in legs.values()} == {3}
     robot_signs = per_joint(QUAD_SDK_SIGNS if three else 1.0, est.joints, legs, "signs")
@@ -164,7 +165,7 @@ def held_truth(est: Estimate, stream: Stream, what: str) -> tuple[np.ndarray, np
     Each point holds the stream's latest sample at or before it (0 and index −1 before the
     first).
     """
-    cols = _columns(stream.columns, est.joints, what)
+    cols = stream_columns(stream.columns, est.joints, what)
     truth = np.asarray(stream.fields["tau"], dtype=float)[:, cols] * est.config.signs
     idx = latest_at_or_before(stream.t, est.t)
     return truth[np.maximum(idx, 0)] * (idx >= 0)[:, None], idx
@@ -237,7 +238,7 @@ def _nonempty(stream: Stream | None) -> Stream | None:
 
 def _touches(stream: Stream, joints: Sequence[str], start_s: float, stop_s: float) -> bool:
     """Whether a truth torque stream is nonzero on these joints in [start_s, stop_s)."""
-    cols = _columns(stream.columns, joints, "truth torque")
+    cols = stream_columns(stream.columns, joints, "truth torque")
     a, b = first_at_or_after(stream.t, [start_s, stop_s])
     return bool(np.any(np.abs(np.asarray(stream.fields["tau"])[a:b][:, cols]) > 1e-9))
 

@@ -72,6 +72,24 @@ class PlanMessages:
         out[has] = self.contact[plan[has], state[has]]
         return out, has
 
+    def contact_changes(self) -> tuple[np.ndarray, np.ndarray]:
+        """Planned contact as a held signal: the times (ns) where it may change, and its value.
+
+        Between two plan arrivals the contact changes only where the active plan's next state
+        begins, so evaluating `contact_at` at the arrivals and those state starts gives the
+        whole signal.
+        """
+        if len(self) == 0:
+            return np.zeros(0, np.int64), np.zeros((0, len(self.legs)), bool)
+        starts = self.state_ns[:, None] + self.offsets_ns
+        until = np.append(self.arrival_ns[1:], np.iinfo(np.int64).max)
+        index = np.arange(self.offsets_ns.shape[1])[None, :]
+        inside = ((starts > self.arrival_ns[:, None]) & (starts < until[:, None])
+                  & (index >= 1) & (index < self.n_states[:, None]))
+        times = np.unique(np.concatenate([self.arrival_ns, starts[inside]]))
+        flags, _ = self.contact_at(times)
+        return times, flags
+
 
 def to_ns(t_s: np.ndarray) -> np.ndarray:
     """Float seconds from the log start (whole-ns stamps) back to exact integer ns."""

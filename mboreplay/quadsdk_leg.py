@@ -11,11 +11,12 @@ lives in `source_momentum` and nowhere else: only the faithful `quad-sdk` replay
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 import pinocchio as pin
 
+from mboreplay.errors import ModelMismatchError
 from mboreplay.rotors import GearedModel, Rotor, with_rotors
 
 GEARS = (6.0, 6.0, 12.0)  # abad, hip, knee
@@ -119,6 +120,46 @@ def toe_jacobian(q: np.ndarray, rl: int) -> np.ndarray:
         jac[..., 1, j] = -s0 * dz
         jac[..., 2, j] = c0 * dz
     return jac
+
+
+LEG_ORDER = ("FL", "BL", "FR", "BR")
+
+
+class EstimatorDynamics:
+    """The robot estimator's p and β for a log's Spirit joints, over many samples at once.
+
+    Rows in and out are the log's joints (`joints`); `legs` maps each of FL, BL, FR, BR to its
+    (abad, hip, knee) joint names. Inputs are in the log's convention and `signs` takes them to
+    the observer's; outputs are the observer convention's p (with the source's quirk) and −β,
+    the pair the observer's runners take from a batch dynamics.
+    """
+
+    def __init__(self, joints: Sequence[str], legs: Mapping[str, Sequence[str]],
+                 signs: np.ndarray) -> None:
+        from mboreplay.dynamics import GearedDynamics
+
+        missing = [leg for leg in LEG_ORDER if leg not in legs or len(legs[leg]) != 3]
+        if missing:
+            raise ModelMismatchError(
+                f"the estimator's leg model needs legs {', '.join(LEG_ORDER)} of 3 joints "
+                f"(abad, hip, knee); the model's legs: {dict(legs)}"
+            )
+        self.signs = np.asarray(signs, dtype=float)
+        self.rows = {leg: [list(joints).index(n) for n in legs[leg]] for leg in LEG_ORDER}
+        by_sign = {rl: GearedDynamics(estimator_leg(rl)) for rl in (-1, 1)}
+        self.legs = {leg: by_sign[mirror_sign(leg)] for leg in LEG_ORDER}
+
+    def momentum_beta_rows(self, qt: np.ndarray, qdt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(p, −β), observer convention, J × N each, from log-convention q and q̇ (J × N)."""
+        sig = self.signs[:, None]
+        q_o, qd_o = qt * sig, qdt * sig
+        p = np.zeros_like(q_o)
+        minus_beta = np.zeros_like(q_o)
+        for leg, rows in self.rows.items():
+            p_leg, beta_leg = self.legs[leg].momentum_beta_rows(q_o[rows], qd_o[rows])
+            p[rows] = source_momentum(p_leg.T, qd_o[rows].T).T
+            minus_beta[rows] = -beta_leg
+        return p, minus_beta
 
 
 def source_momentum(p: np.ndarray, qd: np.ndarray) -> np.ndarray:

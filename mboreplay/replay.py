@@ -9,7 +9,7 @@ The ReplayResult it returns is what mboreplay.outputs writes (`write_output`: a 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -19,6 +19,7 @@ from mboreplay.errors import ModelMismatchError, ReplayError
 from mboreplay.metrics import compare_logged, compare_truth, early_swing_bias
 from mboreplay.observer import Estimate, Friction, make_config, observe
 from mboreplay.phases import Phases, detect_phases
+from mboreplay.torque_factor import fit_torque_factor
 
 if TYPE_CHECKING:
     from collections.abc import Mapping, Sequence
@@ -26,6 +27,10 @@ if TYPE_CHECKING:
     from mboreplay.log import JointLog
     from mboreplay.params import Params
     from mboreplay.robot import RobotModel
+
+#: Above this residual (Nm RMS), a fitted torque factor does not explain the logged estimates:
+#: the faithful replay reproduces the source to ~1e-7 Nm, so anything near 1e-3 is a difference.
+AUTO_RESIDUAL_NM = 1e-3
 
 __all__ = [
     "ReplayError",
@@ -51,14 +56,21 @@ class ReplayResult:
     start_ns: int
     torque_factor_source: str
     warnings: list[str]
+    torque_factor_fit: dict[str, Any] | None = None
 
     def table(self) -> dict[str, np.ndarray]:
-        """Columns: `time` (s from the log start), then `tau_ext.<policy>.<joint>` (Nm)."""
+        """The output table's columns, each one value per grid point.
+
+        `time` (s from the log start), `tau_ext.<policy>.<joint>` (Nm), then the planned
+        contact the replay used, `contact.<leg>` (1 stance, 0 swing).
+        """
         est = self.estimate
         cols: dict[str, np.ndarray] = {"time": est.t}
         for pol, values in est.tau_ext.items():
             for j, name in enumerate(est.joints):
                 cols[f"tau_ext.{pol}.{name}"] = values[:, j]
+        for leg, stance in est.stance.items():
+            cols[f"contact.{leg}"] = stance.astype(np.int8)
         return cols
 
     def to_dict(self, out: str | Path | None = None) -> dict[str, Any]:
@@ -81,7 +93,8 @@ class ReplayResult:
             "phases": self.phases.summary(end) if self.phases else None,
             "gaps": [[round(a, 9), round(b, 9)] for a, b in est.gaps],
             "restarts": len(est.restarts),
-            "observer": {**cfg.to_dict(), "torque_factor_source": self.torque_factor_source},
+            "observer": {**cfg.to_dict(), "torque_factor_source": self.torque_factor_source,
+                         "torque_factor_fit": self.torque_factor_fit},
             "out": None if out is None else str(out),
             "vs_logged": self.vs_logged,
             "vs_truth": self.vs_truth,
@@ -136,13 +149,6 @@ def _model(
     return model_for_log(spec, log, lock=lock)
 
 
-def _logged_torque_factor(log: JointLog) -> Any:
-    truth = log.meta.truth_params
-    if isinstance(truth, dict) and isinstance(truth.get("observer"), dict):
-        return truth["observer"].get("torque_factor")
-    return None
-
-
 def replay(
     log: JointLog,
     model: str | Path | RobotModel | None = None,
@@ -182,13 +188,24 @@ def replay(
                 "robot's friction compensation"
             )
     legs = {k: list(v) for k, v in robot.legs.items()}
-    factor_source = "option" if torque_factor is not None else "preset default"
-    if preset == "quad-sdk" and torque_factor is None:
-        logged = _logged_torque_factor(log)
-        if logged is not None:
-            torque_factor, factor_source = logged, "log (truth_params.observer)"
-        else:
-            factor_source = "Quad-SDK default"
+    logged_stream = log.stream("observer_logged")
+    has_logged = logged_stream is not None and len(logged_stream) > 0
+    auto = preset == "quad-sdk" and (
+        (isinstance(torque_factor, str) and torque_factor == "auto")
+        or (torque_factor is None and bool(has_logged))
+    )
+    if isinstance(torque_factor, str) and torque_factor == "auto" and not auto:
+        raise ReplayError("--torque-factor auto needs --preset quad-sdk and a log with the "
+                          "robot's logged estimates (body_force/joint_torques)")
+    if auto:
+        torque_factor, factor_source = None, "auto"
+    elif torque_factor is not None:
+        factor_source = "option"
+    else:
+        factor_source = "Quad-SDK default" if preset == "quad-sdk" else "preset default"
+    # the robot's own estimator model, unless a model or parameters are given (what-if runs)
+    dynamics = ("quad-sdk-estimator"
+                if preset == "quad-sdk" and model is None and prm is None else "model")
     wanted = None if policies is None else list(policies)
     ph = None
     if robot.is_legged or phases is not None:
@@ -206,7 +223,22 @@ def replay(
         policies=wanted,
         window_s=None if window_ms is None else window_ms * 1e-3,
         quad_sdk_signs=log.meta.profile == "quad-sdk",
+        dynamics=dynamics,
     )
+    fit = None
+    if auto:
+        fit = fit_torque_factor(log, robot, cfg, ph)
+        if fit is not None:
+            cfg = replace(cfg, torque_factor=fit.factor.copy())
+            worst = float(np.max(fit.residual_rms_nm)) if fit.ticks else float("nan")
+            factor_source = (f"auto: fitted to the logged estimates on {fit.ticks} ticks "
+                             f"(residual ≤ {worst:.3g} Nm RMS per joint)")
+            if not worst <= AUTO_RESIDUAL_NM:
+                warnings.append(
+                    f"--torque-factor auto: no factor reproduces the logged estimates (residual "
+                    f"up to {worst:.3g} Nm RMS): the estimator that logged them is not the one "
+                    "replayed (its model, plan timing or rules differ)"
+                )
     est = observe(log, robot, cfg, ph, ticks=ticks)
     if est.restarts.size > 1:
         warnings.append(
@@ -225,5 +257,6 @@ def replay(
         early_swing_bias=early_swing_bias(est, ph, log),
         start_ns=int(log.start_ns),
         torque_factor_source=factor_source,
+        torque_factor_fit=None if fit is None else fit.to_dict(),
         warnings=warnings,
     )

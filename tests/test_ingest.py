@@ -70,8 +70,9 @@ def test_roundtrip_exact(synthetic_logs, fmt: str, legacy: bool) -> None:
     for name, arr in (("q", w.q), ("qd", w.qd), ("tau", w.tau)):
         np.testing.assert_array_equal(getattr(log, name), arr, err_msg=name)
     s = log.streams
-    np.testing.assert_array_equal(s["contact_plan"].fields["contact"], w.contact)
-    assert s["contact_plan"].columns == LEGS
+    np.testing.assert_array_equal(s["contact_grfs"].fields["contact"], w.contact)
+    assert s["contact_grfs"].columns == LEGS == s["contact_plan"].columns
+    assert s["contact_plan"].source.endswith("local_plan")
     obs = w.streams["observer_logged"]
     np.testing.assert_array_equal(s["observer_logged"].fields["tau"], obs["tau"])
     np.testing.assert_array_equal(s["observer_logged"].t, (obs["t_ns"] - w.stamps_ns[0]) * 1e-9)

@@ -229,30 +229,23 @@ def naive_quad_sdk(t_ns: np.ndarray, q: np.ndarray, qd: np.ndarray, effort: np.n
     """DOMAIN.md §3 in its own words, one tick at a time, with per-tick pinocchio calls.
 
     At each 250 Hz tick: the latest joint sample and the latest planned contact; observer
-    q = dirs·q; τ = k·dirs·effort + f·sign(q̇) + v·q̇; r_new = K(p − p̂); p̂ += (τ − β + r_old)/250;
-    for 30 ms after a planned lift-off (measured from the plan's own transition stamp), p̂ and r
-    of that leg are set to 0. Starts from p̂ = r = 0.
+    q = dirs·q; τ = k·dirs·effort + f·s + v·q̇ with s = +1 if q̇ > 0 else −1 (DOMAIN §3a);
+    r_new = K(p − p̂); p̂ += (τ − β + r_old)/250; a leg in planned contact sets t_up = tick, and
+    a leg out of contact with tick − t_up < 30 ms has p̂ = r = 0 (t_up starts at 0). Starts from
+    p̂ = r = 0.
     """
     robot = RobotModel.load("spirit")  # the robot's estimator uses its URDF prior
     model, data = robot.model, robot.model.createData()
     vi = np.array([robot.v_index[n] for n in JOINT_NAMES])
     f, v = np.tile(QUAD_SDK_FRICTION_F, 4), np.tile(QUAD_SDK_FRICTION_V, 4)
     p_hat, r_old = np.zeros(12), np.zeros(12)
-    lift_ns = np.full(4, -(10**18), dtype=np.int64)
-    was = None
+    t_up = np.zeros(4, dtype=np.int64)
     out = np.zeros((len(ticks_ns), 12))
     for k, tick in enumerate(ticks_ns):
         i = int(np.flatnonzero(t_ns <= tick)[-1])
         j = int(np.flatnonzero(plan_ns <= tick)[-1])
         stance = plan[j]
-        if was is not None:
-            for leg in range(4):
-                if was[leg] and not stance[leg]:  # find the plan message where swing began
-                    jj = j
-                    while jj > 0 and not plan[jj - 1][leg]:
-                        jj -= 1
-                    lift_ns[leg] = plan_ns[jj]
-        was = stance
+        t_up[stance] = tick
         qo, qdo = DIRS * q[i], DIRS * qd[i]
         qp, vp = np.zeros(12), np.zeros(12)
         qp[vi], vp[vi] = DIRS * qo, DIRS * qdo  # back to the URDF's convention for pinocchio
@@ -266,11 +259,11 @@ def naive_quad_sdk(t_ns: np.ndarray, q: np.ndarray, qd: np.ndarray, effort: np.n
         g_o = d @ grav[vi]
         p = m_o @ qdo
         beta = g_o - c_o.T @ qdo
-        tau = factor * DIRS * effort[i] + f * np.sign(qdo) + v * qdo
+        tau = factor * DIRS * effort[i] + f * np.where(qdo > 0, 1.0, -1.0) + v * qdo
         r_new = K_O * (p - p_hat)
         p_hat = p_hat + (tau - beta + r_old) / 250.0
         for leg in range(4):
-            if not stance[leg] and tick - lift_ns[leg] < window_ns:
+            if not stance[leg] and tick - t_up[leg] < window_ns:
                 r_new[3 * leg : 3 * leg + 3] = 0.0
                 p_hat[3 * leg : 3 * leg + 3] = 0.0
         r_old = r_new
@@ -356,12 +349,16 @@ def test_simulation_is_physical(sim: Sim) -> None:
 def test_quad_sdk_preset_matches_a_naive_tick_by_tick_estimator(faithful_log) -> None:
     path, written = faithful_log
     log = ingest(path)
-    res = replay(log, preset="quad-sdk", policies=["swing", "none", "match"])
+    # the reference estimator runs on the URDF prior, so the replay is told the model (the
+    # preset's default is the robot estimator's own leg model, tested in test_quadsdk_replay)
+    res = replay(log, "spirit", preset="quad-sdk", policies=["swing", "none", "match"])
     est = res.estimate
     assert est.grid == "ticks:logged"
-    # The factor came from the log (1.0), not Quad-SDK's 0.546/1.092: the reference used 1.0.
-    assert res.torque_factor_source.startswith("log")
-    np.testing.assert_array_equal(est.config.torque_factor, np.ones(12))
+    assert est.config.dynamics == "model"
+    # The factor is fitted to the logged estimates (made with 1.0, not Quad-SDK's 0.546/1.092);
+    # the fit is a closed form on the same recursion, exact to rounding.
+    assert res.torque_factor_source.startswith("auto")
+    np.testing.assert_allclose(est.config.torque_factor, np.ones(12), rtol=0, atol=1e-9)
     ref = written["estimate"]
     err = est.tau_ext["swing"] - ref
     rms = np.sqrt(np.mean(err**2, axis=0))
@@ -375,10 +372,13 @@ def test_quad_sdk_preset_matches_a_naive_tick_by_tick_estimator(faithful_log) ->
     assert res.vs_logged["aligned"] == "same ticks"
     # the other policies are different observers: they must not match the robot's
     assert min(v["rms"] for v in res.vs_logged["policies"]["none"].values()) > 1e-3
-    # the re-zeroing is visible: zeros during the 30 ms after each lift-off
+    # the re-zeroing is visible: zeros on the ticks less than 30 ms after the last stance tick
+    # (7 at 250 Hz), and the update resumes on the 8th
     lo = res.phases.legs["FL"].lift_off_s[0]
-    window = (est.t >= lo) & (est.t < lo + 0.030)
-    assert window.sum() == 8 and not est.tau_ext["swing"][window][:, :3].any()
+    t_up = est.t[est.t < lo - 1e-9][-1]
+    window = (est.t > t_up + 1e-9) & (est.t < t_up + 0.030 - 1e-9)
+    assert window.sum() == 7 and not est.tau_ext["swing"][window][:, :3].any()
+    assert est.tau_ext["swing"][np.flatnonzero(window)[-1] + 1, :3].any()
 
 
 @pytest.fixture(scope="module")
@@ -706,15 +706,23 @@ def _loop_log(n: int, seed: int, jitter: float, gap_at: int | None) -> JointLog:
                     {"contact_plan": Stream(tc, {"contact": contact}, LEGS)}, LogMeta())
 
 
-def _windows(ph, leg: str, grid: np.ndarray, window_s: float) -> list[tuple[int, int]]:
-    """[first point at or after lift-off, first at or after min(lift-off + W, touchdown))."""
+def _windows(ph, leg: str, grid: np.ndarray, window_s: float,
+             from_last_stance_tick: bool = False) -> list[tuple[int, int]]:
+    """[first point at or after lift-off, first at or after min(start + W, touchdown)).
+
+    The window starts at the lift-off, or at the grid point before it (Quad-SDK's t_up; none
+    for a lift-off at the first point).
+    """
     legp = ph.legs[leg]
     out = []
     for lo in legp.lift_off_s:
+        g0 = int(np.searchsorted(grid, lo - 1e-10))
+        if from_last_stance_tick and g0 == 0:
+            continue
+        start = grid[g0 - 1] if from_last_stance_tick else lo
         later = legp.touchdown_s[legp.touchdown_s > lo]
-        end = min(lo + window_s, later[0] if len(later) else np.inf)
-        out.append((int(np.searchsorted(grid, lo - 1e-10)), int(np.searchsorted(grid,
-                                                                                end - 1e-10))))
+        end = min(start + window_s, later[0] if len(later) else np.inf)
+        out.append((g0, int(np.searchsorted(grid, end - 1e-10))))
     return out
 
 
@@ -785,19 +793,24 @@ def test_quad_sdk_preset_equals_a_tick_loop_on_a_uniform_grid(gain, monkeypatch)
     p, beta = dyn.momentum_beta(log.q[idx], log.qd[idx])
     p, beta, qdo = p * DIRS, beta * DIRS, log.qd[idx] * DIRS
     f, v = np.tile(QUAD_SDK_FRICTION_F, 4), np.tile(QUAD_SDK_FRICTION_V, 4)
-    u = cfg.torque_factor * DIRS * log.tau[idx] + f * np.sign(qdo) + v * qdo - beta
+    u = cfg.torque_factor * DIRS * log.tau[idx] + f * np.where(qdo > 0, 1, -1) + v * qdo - beta
     for pol in cfg.policies:
         zero = np.zeros((len(ticks), 12), dtype=bool)
         match = np.zeros((len(ticks), 12), dtype=bool)
         for li, leg in enumerate(LEGS):
             cols = slice(3 * li, 3 * li + 3)
-            for g0, g1 in _windows(ph, leg, ticks, 0.030):
+            for g0, g1 in _windows(ph, leg, ticks, 0.030, from_last_stance_tick=True):
                 if pol == "swing":
                     zero[g0:g1, cols] = True
                 if pol == "match" and g0 < len(ticks):
                     match[g0, cols] = True
+        # Quad-SDK computes nothing (r = 0) until a plan has arrived
+        first_plan = int(np.searchsorted(ticks, log.streams["contact_plan"].t[0] - 1e-10))
         p_hat, r_old, ref = np.zeros(12), np.zeros(12), []
         for i in range(len(ticks)):
+            if i < first_plan:
+                ref.append(np.zeros(12))
+                continue
             p_hat = np.where(match[i], p[i], p_hat)
             r_old = np.where(match[i], 0.0, r_old)
             r_new = gain * (p[i] - p_hat)

@@ -96,12 +96,16 @@ def test_cli_json_with_true_parameters(sim_log, tmp_path: Path, run) -> None:
         assert npz.files[0] == "time" and "tau_ext.swing.8" in npz.files
         assert len(npz["time"]) == rec["samples"]
     # quad-sdk: the robot's estimator, matching what it logged (here, a naive reference)
-    proc = run("replay", str(path), "--preset", "quad-sdk", "--reset", "swing", "--json")
+    # (the naive reference runs on the URDF prior: --model says so; the preset's default model
+    # is the robot estimator's own, tested against Quad-SDK in test_quadsdk_replay)
+    proc = run("replay", str(path), "--preset", "quad-sdk", "--reset", "swing", "--model",
+               "spirit", "--json")
     rec = json.loads(proc.stdout)
     assert rec["policies"] == ["swing"] and rec["rate_hz"] == pytest.approx(250.0, rel=1e-3)
     worst = max(v["rms"] for v in rec["vs_logged"]["policies"]["swing"].values())
     assert worst < 1e-9
-    assert rec["observer"]["torque_factor_source"].startswith("log")
+    assert rec["observer"]["torque_factor_source"].startswith("auto")
+    assert all(abs(k - 1.0) < 1e-9 for k in rec["observer"]["torque_factor_fit"]["factor"].values())
 
 
 def test_cli_human_view_options_and_errors(synthetic: Path, tmp_path: Path, run) -> None:
@@ -145,7 +149,8 @@ def test_tables_read_back_exactly(sim_log, tmp_path: Path) -> None:
     res = replay(ingest(sim_log[0]), params="truth")
     table = res.table()
     assert next(iter(table)) == "time" and f"tau_ext.match.{res.estimate.joints[-1]}" in table
-    assert len(table) == 1 + 3 * 12
+    assert len(table) == 1 + 3 * 12 + 4  # time, τ̂ per policy and joint, contact per leg
+    assert set(table) >= {f"contact.{leg}" for leg in ("FL", "BL", "FR", "BR")}
     back = pq.read_table(write_output(res, tmp_path / "a.parquet")).to_pydict()
     with np.load(write_output(res, tmp_path / "a.npz")) as npz:
         from_npz = {k: npz[k] for k in npz.files}

@@ -96,8 +96,10 @@ def replay(
                                "the best the log has)."),
     signs: str = typer.Option(None, "--signs", help="Observer sign vector (e.g. 1,-1,1 per "
                               "leg joint)."),
-    torque_factor: str = typer.Option(None, "--torque-factor", help="τ = factor·signs·effort "
-                                      "(quad-sdk default: the log's, else 0.546,0.546,1.092)."),
+    torque_factor: str = typer.Option(
+        None, "--torque-factor", metavar="auto|K[,K,K]",
+        help="τ = factor·signs·effort. auto (quad-sdk default when the log has the robot's "
+        "estimates) fits it per joint to them; else Quad-SDK's 0.546,0.546,1.092."),
     out: Path = typer.Option(None, "--out", help="Write FILE.parquet, .csv, .npz or .mcap."),
     profile: str = PROFILE,
     lock: list[str] = LOCK,
@@ -124,7 +126,8 @@ def replay(
         window_ms=pick(window_ms, cfg, "replay", "window_ms"),
         phases=pick(phases, cfg, "replay", "phases"),
         signs=parse_values(signs, "--signs"),
-        torque_factor=parse_values(torque_factor, "--torque-factor"), lock=ch.locks,
+        torque_factor=("auto" if torque_factor == "auto"
+                       else parse_values(torque_factor, "--torque-factor")), lock=ch.locks,
     )
     written = write_output(result, out) if out is not None else None
     rec = result.to_dict(written)

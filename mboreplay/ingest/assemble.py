@@ -22,6 +22,7 @@ from mboreplay.ingest.containers import open_source
 from mboreplay.ingest.profiles import Profile, Role, choose
 from mboreplay.ingest.source import Source, TopicCount
 from mboreplay.log import JointLog, LogMeta, Stream
+from mboreplay.plan import PlanMessages
 from mboreplay.quadsdk import COMMAND_FIELDS, LEGS, legs_of
 from mboreplay.timegrid import find_gaps
 
@@ -159,29 +160,35 @@ def _per_joint(values: np.ndarray, width: int, what: str, topic: str) -> np.ndar
     return values.astype(np.float64)
 
 
-def _local_plan(asm: _Assembler, d: TopicData, n_legs: int) -> tuple[np.ndarray, np.ndarray]:
-    """Piecewise-constant planned contact: each plan's states until the next plan arrives."""
+def _local_plan(asm: _Assembler, d: TopicData, n_legs: int) -> dict[str, np.ndarray]:
+    """The plans as logged (mboreplay.plan.PlanMessages fields), ns from the log start.
+
+    A state stamp of 0 (unset) ends a plan's states (padding of a shorter plan); an unset
+    state_timestamp is the message's own stamp.
+    """
     msg_ns, _ = asm.stamps("contact_plan_local")
-    sec, nsec, contact = d.fields["state_sec"], d.fields["state_nsec"], d.fields["contact"]
-    times: list[np.ndarray] = []
-    flags: list[np.ndarray] = []
     order = np.argsort(msg_ns, kind="stable")
-    for pos, m in enumerate(order):
-        k = int(np.count_nonzero(~np.isnan(sec[m].astype(np.float64))))
-        if k == 0:
-            continue
-        s_ns = sec[m, :k].astype(np.int64) * 1_000_000_000 + nsec[m, :k].astype(np.int64)
-        s_ns = np.where(s_ns == 0, msg_ns[m], s_ns)
-        c = contact[m, : k * n_legs].reshape(k, n_legs).astype(bool)
-        nxt = msg_ns[order[pos + 1]] if pos + 1 < len(order) else np.iinfo(np.int64).max
-        keep = s_ns < nxt
-        keep[0] = True
-        s_ns = np.maximum(s_ns, msg_ns[m])
-        times.append(s_ns[keep])
-        flags.append(c[keep])
-    if not times:
-        return np.zeros(0, np.int64), np.zeros((0, n_legs), bool)
-    return np.concatenate(times), np.concatenate(flags)
+    sec = np.nan_to_num(d.fields["state_sec"].astype(np.float64)).astype(np.int64)
+    nsec = np.nan_to_num(d.fields["state_nsec"].astype(np.float64)).astype(np.int64)
+    stamps = (sec * 1_000_000_000 + nsec)[order]
+    n_states = np.maximum(np.argmin(np.column_stack([stamps != 0, np.zeros(len(stamps), bool)]),
+                                    axis=1), 1)
+    plan_ns = (d.fields["plan_sec"].astype(np.int64) * 1_000_000_000
+               + d.fields["plan_nsec"].astype(np.int64))[order]
+    plan_ns = np.where(plan_ns == 0, msg_ns[order], plan_ns)
+    width = stamps.shape[1]
+    offsets = stamps - stamps[:, :1]
+    past = np.arange(width)[None, :] >= n_states[:, None]
+    offsets[past] = np.take_along_axis(offsets, (n_states - 1)[:, None], axis=1).repeat(
+        width, axis=1)[past]
+    contact = d.fields["contact"][order, : width * n_legs].reshape(len(order), width, n_legs)
+    return {
+        "arrival_ns": msg_ns[order] - asm.start_ns,
+        "state_ns": plan_ns - asm.start_ns,
+        "offsets_ns": offsets,
+        "n_states": n_states,
+        "contact": contact.astype(bool),
+    }
 
 
 def build(
@@ -222,18 +229,30 @@ def build(
         if role in data and len(data[role]):
             c = data[role].fields["contact"].astype(bool)
             streams[role] = asm.stream(role, {"contact": c}, leg_names[: c.shape[1]])
-    if (
-        "contact_plan" not in streams
-        and "contact_plan_local" in data
-        and len(data["contact_plan_local"])
-    ):
+    if "contact_plan" in streams and len(data.get("contact_plan_local", ())):
+        # kept for comparison; the planned contact is the local plan's (below)
+        streams["contact_grfs"] = streams.pop("contact_plan")
+    if "contact_plan_local" in data and len(data["contact_plan_local"]):
         d = data["contact_plan_local"]
         n_legs = d.fields["legs"].shape[1] if d.fields["legs"].ndim == 2 else 4
-        p_ns, flags = _local_plan(asm, d, n_legs)
-        if len(p_ns):
-            streams["contact_plan"] = asm.stream(
-                "contact_plan_local", {"contact": flags}, leg_names[:n_legs], ns=p_ns, base="header"
-            )
+        fields = _local_plan(asm, d, n_legs)
+        legs_of_plan = leg_names[:n_legs]
+        plans = PlanMessages(**fields, legs=legs_of_plan)
+        topic = asm.topic_of["contact_plan_local"]
+        streams["local_plan"] = Stream(
+            fields["arrival_ns"] * 1e-9,
+            {k: v for k, v in fields.items() if k != "arrival_ns"},
+            legs_of_plan, topic, "header",
+        )
+        # the robot reads planned contact from the plan (DOMAIN §3a), not control/grfs
+        change_ns, flags = plans.contact_changes()
+        streams["contact_plan"] = Stream(change_ns * 1e-9, {"contact": flags}, legs_of_plan,
+                                         topic, "header")
+    elif "contact_plan" in streams:
+        asm.warnings.append(
+            f"{asm.topic_of['contact_plan']}: planned contact from control/grfs (the log has no"
+            " local_plan, which the robot's estimator and swing controller read)"
+        )
     if "observer_logged" in data and len(data["observer_logged"]):
         d = data["observer_logged"]
         tau_obs = _per_joint(

@@ -188,6 +188,8 @@ def plan_quad_sdk(
                 "contact_plan_local",
                 plan,
                 (
+                    FieldSpec("plan_sec", "state_timestamp.sec"),
+                    FieldSpec("plan_nsec", "state_timestamp.nanosec"),
                     FieldSpec("state_sec", "states.*.header.stamp.sec"),
                     FieldSpec("state_nsec", "states.*.header.stamp.nanosec"),
                     FieldSpec("contact", "states.*.feet.feet.*.contact"),

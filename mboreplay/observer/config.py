@@ -17,6 +17,7 @@ from mboreplay.errors import ConfigError
 
 POLICIES: tuple[str, ...] = ("none", "swing", "match")
 PRESETS: tuple[str, ...] = ("exact", "quad-sdk")
+DYNAMICS: tuple[str, ...] = ("model", "quad-sdk-estimator")
 DEFAULT_GAIN = 25.0  # 1/s (DOMAIN.md §3)
 DEFAULT_WINDOW_S = 0.030
 
@@ -39,6 +40,14 @@ class Friction:
     coulomb: np.ndarray  # Nm
     viscous: np.ndarray  # Nm·s/rad
     source: str = "none"
+    sign_at_zero: float = 0.0  # sign(0): Quad-SDK's code takes −1 (its `q̇ > 0 ? 1 : −1`)
+
+    def coulomb_sign(self, qd: np.ndarray) -> np.ndarray:
+        """sign(q̇) as this friction's source takes it, at q̇ = 0 too."""
+        sign = np.sign(qd)
+        if self.sign_at_zero:
+            sign[qd == 0] = self.sign_at_zero
+        return sign
 
     @classmethod
     def zero(cls, n: int) -> Friction:
@@ -47,7 +56,7 @@ class Friction:
 
     def to_dict(self, joints: Sequence[str]) -> dict[str, Any]:
         """Plain data for JSON."""
-        return {"source": self.source,
+        return {"source": self.source, "sign_at_zero": self.sign_at_zero,
                 "coulomb_nm": dict(zip(joints, self.coulomb.tolist(), strict=True)),
                 "viscous_nms": dict(zip(joints, self.viscous.tolist(), strict=True))}
 
@@ -65,13 +74,23 @@ class ObserverConfig:
     policies: tuple[str, ...] = POLICIES
     window_s: float = DEFAULT_WINDOW_S
     rate_hz: float | None = None  # None: every joint sample, exact discretisation
+    # "lift_off": the swing window counts from planned lift-off; "last_stance_tick": from the
+    # last grid point in planned stance (Quad-SDK's t_up rule, DOMAIN §3a)
+    window_from: str = "lift_off"
+    # whether nothing is computed (output 0) before the first plan arrives (Quad-SDK)
+    wait_for_plan: bool = False
+    # "model": the robot model's dynamics; "quad-sdk-estimator": the robot estimator's own
+    # identified leg model with rotors and its M[1][2] quirk (mboreplay.quadsdk_leg)
+    dynamics: str = "model"
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data for JSON."""
         per = {n: dict(zip(self.joints, getattr(self, n).tolist(), strict=True))
                for n in ("gain", "signs", "torque_factor")}
         return {"preset": self.preset, "policies": list(self.policies),
-                "window_ms": self.window_s * 1e3, "rate_hz": self.rate_hz, **per,
+                "window_ms": self.window_s * 1e3, "window_from": self.window_from,
+                "wait_for_plan": self.wait_for_plan, "dynamics": self.dynamics,
+                "rate_hz": self.rate_hz, **per,
                 "friction": self.friction.to_dict(self.joints)}
 
 
@@ -120,12 +139,15 @@ def make_config(
     window_s: float | None = None,
     rate_hz: float | None = None,
     quad_sdk_signs: bool = False,
+    dynamics: str = "model",
 ) -> ObserverConfig:
     """A preset's configuration, with any option overridden.
 
     `quad-sdk` defaults to Quad-SDK's gain, rate, signs, torque factor and friction; `exact`
     to gain 25, factor 1, no friction, every sample, and the Quad-SDK signs only when
-    `quad_sdk_signs` (a Quad-SDK log), else +1.
+    `quad_sdk_signs` (a Quad-SDK log), else +1. `quad-sdk` also counts the swing window
+    from the last stance tick, computes nothing before the first plan and takes sign(0) = −1,
+    as the robot's code does. `dynamics` is "model" or "quad-sdk-estimator" (quad-sdk only).
     """
     joints = tuple(joints)
     if preset not in PRESETS:
@@ -145,7 +167,7 @@ def make_config(
         if friction is None:
             friction = Friction(per_joint(QUAD_SDK_FRICTION_F, joints, legs, "friction"),
                                 per_joint(QUAD_SDK_FRICTION_V, joints, legs, "friction"),
-                                "quad-sdk")
+                                "quad-sdk", sign_at_zero=-1.0)
         rate: float | None = QUAD_SDK_RATE_HZ if rate_hz is None else rate_hz
     else:
         if signs is None:
@@ -164,6 +186,12 @@ def make_config(
         raise ConfigError(f"window: must be >= 0 ms; got {w * 1e3:g}")
     if rate is not None and rate <= 0:
         raise ConfigError(f"rate: must be positive (Hz); got {rate}")
+    if dynamics not in DYNAMICS or (dynamics != "model" and preset != "quad-sdk"):
+        raise ConfigError(f"dynamics {dynamics!r}: choose model, or quad-sdk-estimator with "
+                          "the quad-sdk preset")
+    faithful = preset == "quad-sdk"
     return ObserverConfig(preset, joints, k, s, per_joint(torque_factor, joints, legs,
                                                           "torque factor"),
-                          friction, pols, w, rate)
+                          friction, pols, w, rate,
+                          window_from="last_stance_tick" if faithful else "lift_off",
+                          wait_for_plan=faithful, dynamics=dynamics)

@@ -32,10 +32,13 @@ class Resets:
 
 def reset_points(policy: str, t: np.ndarray, restarts: np.ndarray, init_kind: int,
                  lift_offs: np.ndarray | None, touchdowns: np.ndarray | None,
-                 window_s: float) -> Resets:
+                 window_s: float, window_from: str = "lift_off") -> Resets:
     """Reset points of a policy for one chain on the grid `t` (restarting at `restarts`).
 
-    The restarts have kind `init_kind`. Later entries win at the same grid point.
+    The restarts have kind `init_kind`. Later entries win at the same grid point. A `swing`
+    window counts from the lift-off, or with `window_from="last_stance_tick"` from the grid
+    point before the first swing point (Quad-SDK's t_up; a lift-off at the grid's first point
+    has none, and is not re-zeroed).
     """
     pos = [restarts]
     kind = [np.full(len(restarts), init_kind)]
@@ -49,13 +52,18 @@ def reset_points(policy: str, t: np.ndarray, restarts: np.ndarray, init_kind: in
             pos.append(g0)
             kind.append(np.full(len(g0), MOMENTUM))
         else:
+            if window_from == "last_stance_tick":
+                known = g0 >= 1
+                g0, lo = g0[known], t[g0[known] - 1]
+            elif window_from != "lift_off":
+                raise ValueError(f"window_from {window_from!r}: lift_off or last_stance_tick")
             end = lo + window_s
             if touchdowns is not None and len(touchdowns):
                 nxt = np.searchsorted(touchdowns, lo, side="right")
                 has = nxt < len(touchdowns)
                 td = np.where(has, touchdowns[np.minimum(nxt, len(touchdowns) - 1)], np.inf)
                 end = np.minimum(end, td)
-            g1 = first_at_or_after(t, end)
+            g1 = first_at_or_after(t, end)  # t − t_up ≥ window: the first point updated again
             g1 = np.maximum(g1, g0)
             nonempty = g1 > g0
             zeroed = list(zip(g0[nonempty].tolist(), g1[nonempty].tolist(), strict=True))
@@ -69,6 +77,17 @@ def reset_points(policy: str, t: np.ndarray, restarts: np.ndarray, init_kind: in
     last = np.ones(len(p), dtype=bool)
     last[:-1] = p[1:] != p[:-1]
     return Resets(p[last], k[last], zeroed)
+
+
+def waiting_until(resets: Resets, start: int) -> Resets:
+    """`resets` with nothing computed before grid point `start`: output 0, then p̂ = 0 there."""
+    if start <= 0:
+        return resets
+    keep = resets.pos > start
+    pos = np.concatenate([[start], resets.pos[keep]])
+    kind = np.concatenate([[ZERO], resets.kind[keep]])
+    zeroed = [(0, start)] + [(a, b) for a, b in resets.zeroed if b > start]
+    return Resets(pos, kind, zeroed)
 
 
 @dataclass

@@ -17,8 +17,8 @@ import numpy as np
 
 from mboreplay.errors import ObserverError
 from mboreplay.observer.grid import observer_grid
-from mboreplay.observer.resets import JointGroup, Resets, reset_points
-from mboreplay.timegrid import aligned_empty, segment_starts
+from mboreplay.observer.resets import JointGroup, Resets, reset_points, waiting_until
+from mboreplay.timegrid import aligned_empty, first_at_or_after, segment_starts
 
 if TYPE_CHECKING:
     from mboreplay.log import JointLog
@@ -39,6 +39,7 @@ class Run(ABC):
     def __init__(self, log: JointLog, robot: RobotModel, config: ObserverConfig,
                  phases: Phases | None, ticks: np.ndarray | None) -> None:
         from mboreplay.dynamics import BatchDynamics
+        from mboreplay.quadsdk_leg import EstimatorDynamics
 
         self.log = log
         self.cfg = config
@@ -48,8 +49,12 @@ class Run(ABC):
             raise ObserverError(f"the configuration names joints {list(joints)}, the log "
                                 f"{list(log.joints)}")
         # the compiled pass reads the log's columns and writes σ·p and −σ·β in the log's order
-        self.dyn = BatchDynamics(robot, [robot.v_index[n] for n in joints], config.signs,
-                                 -config.signs)
+        self.dyn: BatchDynamics | EstimatorDynamics
+        if config.dynamics == "quad-sdk-estimator":
+            self.dyn = EstimatorDynamics(joints, robot.legs, config.signs)
+        else:
+            self.dyn = BatchDynamics(robot, [robot.v_index[n] for n in joints], config.signs,
+                                     -config.signs)
         seg_starts, self.gaps = segment_starts(log.t, log.meta.gaps)
         self.grid = observer_grid(log, config.rate_hz, ticks, seg_starts)
         needs_phases = [p for p in config.policies if p != "none"]
@@ -74,7 +79,15 @@ class Run(ABC):
                 if grp.leg is not None and phases is not None:
                     lo, td = phases.legs[grp.leg].lift_off_s, phases.legs[grp.leg].touchdown_s
                 self.resets[pol].append(reset_points(pol, self.grid.t, self.grid.restarts,
-                                                     self.init_kind, lo, td, config.window_s))
+                                                     self.init_kind, lo, td, config.window_s,
+                                                     config.window_from))
+        if config.wait_for_plan:
+            plan = log.stream("local_plan") or log.stream("contact_plan")
+            # a log with no plan at all: nothing to wait for (and no phases to re-zero by)
+            start = 0 if plan is None or not len(plan) else int(
+                min(first_at_or_after(self.grid.t, plan.t[:1])[0], len(self.grid.t) - 1))
+            self.resets = {pol: [waiting_until(rs, start) for rs in per_group]
+                           for pol, per_group in self.resets.items()}
         self.cuts: dict[str, list[list[int]]] = {}  # set by run()
 
     def inputs(self, a: int, b: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -91,7 +104,7 @@ class Run(ABC):
         if np.any(fr.coulomb) or np.any(fr.viscous):
             qd_o = qd * cfg.signs[:, None]
             if np.any(fr.coulomb):
-                u += fr.coulomb[:, None] * np.sign(qd_o)
+                u += fr.coulomb[:, None] * fr.coulomb_sign(qd_o)
             if np.any(fr.viscous):
                 u += fr.viscous[:, None] * qd_o
         return p, u, self.grid.t[a:b]
