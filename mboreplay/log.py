@@ -28,6 +28,7 @@ STREAM_NAMES: tuple[str, ...] = (
     "local_plan",  # per plan: state_ns, offsets_ns, n_states, contact (mboreplay.plan)
     "contact_measured",  # per leg, bool
     "observer_logged",  # per joint: the robot's own observer output, in its sign convention
+    "toe_forces_logged",  # per leg and axis (FL.x, FL.y, …): the robot's toe forces, N
     "command",  # per joint: kp, kd, pos_setpoint, vel_setpoint, torque_ff
     "body",  # position (3), orientation (4, x y z w), linear (3), angular (3)
     "truth_tau_ext",  # per joint: simulator truth of the external (obstacle) joint torque, Nm

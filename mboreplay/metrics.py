@@ -105,6 +105,27 @@ def compare_logged(
     return out
 
 
+def compare_toe_forces(est: Estimate, forces: dict[str, np.ndarray],
+                       log: JointLog) -> dict[str, Any] | None:
+    """Per policy, leg and axis, RMS and max |Δ| (N) against the logged `toe_forces_logged`."""
+    stream = log.stream("toe_forces_logged")
+    if stream is None or len(stream) == 0 or len(est.t) == 0:
+        return None
+    idx = latest_at_or_before(est.t, stream.t)
+    keep = idx >= 0
+    keep[keep] &= est.valid[idx[keep]]
+    logged = np.asarray(stream.fields["force"], dtype=float)[keep]
+    out: dict[str, Any] = {"samples": int(keep.sum()), "policies": {}}
+    for pol, values in forces.items():
+        diff = values[idx[keep]].reshape(int(keep.sum()), -1) - logged
+        out["policies"][pol] = {
+            name: {"rms": _rms(diff[:, k]),
+                   "max_abs": round(float(np.nanmax(np.abs(diff[:, k]))), 9) if len(diff) else None}
+            for k, name in enumerate(stream.columns)
+        }
+    return out
+
+
 def filtered_truth(est: Estimate, truth: np.ndarray, phases: Phases | None,
                    policy: str, zeroed: np.ndarray | None = None) -> np.ndarray:
     """The truth through the observer's ideal filter r' = K(τ − r), with the policy's resets.

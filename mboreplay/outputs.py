@@ -25,6 +25,7 @@ TABLE_SUFFIXES = (".parquet", ".csv", ".npz")
 OUTPUT_SUFFIXES = (*TABLE_SUFFIXES, ".mcap")
 TOPIC_PREFIX = "/mboreplay/tau_ext/"
 PHASES_TOPIC = "/mboreplay/phases"
+TOE_FORCES_PREFIX = "/mboreplay/toe_forces/"
 
 
 def write_output(result: ReplayResult, path: str | Path) -> Path:
@@ -74,6 +75,9 @@ def write_output(result: ReplayResult, path: str | Path) -> Path:
 def _write_mcap(result: ReplayResult, path: Path) -> Path:
     """Estimates as sensor_msgs/JointState per policy, phases as quad_msgs/GRFArray.
 
+    With the quad-sdk preset's estimator model, the toe forces too, as quad_msgs/GRFArray per
+    policy (vectors in FL, BL, FR, BR order, as body_force/toe_forces).
+
     Each topic's messages differ from one example (serialised by rosbags) only in the header
     stamp and the values, so they are filled in one batch by a record.Template. Stamps and log
     times are start_ns + t, the input's time base; stale points (inside a gap) are left out.
@@ -100,6 +104,11 @@ def _write_mcap(result: ReplayResult, path: Path) -> Path:
             write_batch(f"{TOPIC_PREFIX}{pol}", "sensor_msgs/msg/JointState",
                         b.joint_state(0, est.joints, np.zeros(0), np.zeros(0), np.zeros(nj)),
                         {"effort": values[keep]})
+        for pol, forces in (result.toe_forces or {}).items():
+            n_legs = forces.shape[1]
+            write_batch(f"{TOE_FORCES_PREFIX}{pol}", "quad_msgs/msg/GRFArray",
+                        b.grf_array(0, [False] * n_legs),
+                        {"vectors.*.*": forces[keep].reshape(len(keep), 3 * n_legs)})
         if result.phases is not None and est.stance:
             legs = list(est.stance)
             write_batch(PHASES_TOPIC, "quad_msgs/msg/GRFArray",

@@ -30,6 +30,7 @@ TOPICS: dict[str, str] = {
     "control_grfs": "control/grfs",
     "mode": "control/mode",
     "body_force": "body_force/joint_torques",
+    "toe_forces": "body_force/toe_forces",
     "truth_tau_ext": "ground_truth/obstacle_joint_torques",
     "truth_contact": "ground_truth/obstacle_contact",
     "truth_tau_ground": "ground_truth/ground_joint_torques",

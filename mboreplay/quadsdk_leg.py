@@ -12,12 +12,17 @@ lives in `source_momentum` and nowhere else: only the faithful `quad-sdk` replay
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
 
 from mboreplay.errors import ModelMismatchError
 from mboreplay.rotors import GearedModel, Rotor, with_rotors
+
+if TYPE_CHECKING:
+    from mboreplay.log import JointLog
+    from mboreplay.observer import Estimate
 
 GEARS = (6.0, 6.0, 12.0)  # abad, hip, knee
 GRAVITY = (0.0, 0.0, -9.81)  # m/s², in the leg's base frame
@@ -125,6 +130,20 @@ def toe_jacobian(q: np.ndarray, rl: int) -> np.ndarray:
 LEG_ORDER = ("FL", "BL", "FR", "BR")
 
 
+def toe_forces(q: np.ndarray, r: np.ndarray, rl: int) -> np.ndarray:
+    """The toe force f (N, leg base frame) with J_MOᵀ·f = r, as the source publishes it.
+
+    `q` and `r` are (…, 3) in the observer convention. Where J_MO is singular (the knee
+    straight), f is the least-squares solution.
+    """
+    jt = np.swapaxes(toe_jacobian(q, rl), -1, -2)
+    rhs = np.asarray(r, dtype=float)[..., None]
+    try:
+        return np.linalg.solve(jt, rhs)[..., 0]
+    except np.linalg.LinAlgError:
+        return (np.linalg.pinv(jt) @ rhs)[..., 0]
+
+
 class EstimatorDynamics:
     """The robot estimator's p and β for a log's Spirit joints, over many samples at once.
 
@@ -160,6 +179,20 @@ class EstimatorDynamics:
             p[rows] = source_momentum(p_leg.T, qd_o[rows].T).T
             minus_beta[rows] = -beta_leg
         return p, minus_beta
+
+
+def estimator_toe_forces(est: Estimate, log: JointLog) -> dict[str, np.ndarray]:
+    """Per policy, (M, 4, 3) toe forces of an estimate on Spirit's legs (LEG_ORDER)."""
+    signs = est.config.signs
+    q_obs = log.q[est.sample] * signs
+    out = {}
+    for pol, tau in est.tau_ext.items():
+        forces = np.full((len(est.t), len(LEG_ORDER), 3), np.nan)
+        for li, leg in enumerate(LEG_ORDER):
+            rows = [est.joints.index(j) for j in est.legs[leg]]
+            forces[:, li] = toe_forces(q_obs[:, rows], tau[:, rows], mirror_sign(leg))
+        out[pol] = forces
+    return out
 
 
 def source_momentum(p: np.ndarray, qd: np.ndarray) -> np.ndarray:

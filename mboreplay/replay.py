@@ -16,9 +16,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from mboreplay.errors import ModelMismatchError, ReplayError
-from mboreplay.metrics import compare_logged, compare_truth, early_swing_bias
+from mboreplay.metrics import compare_logged, compare_toe_forces, compare_truth, early_swing_bias
 from mboreplay.observer import Estimate, Friction, make_config, observe
 from mboreplay.phases import Phases, detect_phases
+from mboreplay.quadsdk_leg import LEG_ORDER, estimator_toe_forces
 from mboreplay.torque_factor import fit_torque_factor
 
 if TYPE_CHECKING:
@@ -57,12 +58,16 @@ class ReplayResult:
     torque_factor_source: str
     warnings: list[str]
     torque_factor_fit: dict[str, Any] | None = None
+    # policy → (M, legs, 3) toe forces (N) from the estimator's J_MO (quad-sdk preset only)
+    toe_forces: dict[str, np.ndarray] | None = None
+    vs_logged_toe_forces: dict[str, Any] | None = None
 
     def table(self) -> dict[str, np.ndarray]:
         """The output table's columns, each one value per grid point.
 
-        `time` (s from the log start), `tau_ext.<policy>.<joint>` (Nm), then the planned
-        contact the replay used, `contact.<leg>` (1 stance, 0 swing).
+        `time` (s from the log start), `tau_ext.<policy>.<joint>` (Nm), the planned contact
+        the replay used, `contact.<leg>` (1 stance, 0 swing), and with the quad-sdk preset's
+        estimator model the toe forces `toe_force.<policy>.<leg>.<x|y|z>` (N, leg base frame).
         """
         est = self.estimate
         cols: dict[str, np.ndarray] = {"time": est.t}
@@ -71,6 +76,10 @@ class ReplayResult:
                 cols[f"tau_ext.{pol}.{name}"] = values[:, j]
         for leg, stance in est.stance.items():
             cols[f"contact.{leg}"] = stance.astype(np.int8)
+        for pol, forces in (self.toe_forces or {}).items():
+            for li, leg in enumerate(LEG_ORDER):
+                for ai, axis in enumerate("xyz"):
+                    cols[f"toe_force.{pol}.{leg}.{axis}"] = forces[:, li, ai]
         return cols
 
     def to_dict(self, out: str | Path | None = None) -> dict[str, Any]:
@@ -97,6 +106,7 @@ class ReplayResult:
                          "torque_factor_fit": self.torque_factor_fit},
             "out": None if out is None else str(out),
             "vs_logged": self.vs_logged,
+            "vs_logged_toe_forces": self.vs_logged_toe_forces,
             "vs_truth": self.vs_truth,
             "early_swing_bias": self.early_swing_bias,
             "warnings": list(self.warnings),
@@ -240,6 +250,7 @@ def replay(
                     "replayed (its model, plan timing or rules differ)"
                 )
     est = observe(log, robot, cfg, ph, ticks=ticks)
+    toes = estimator_toe_forces(est, log) if cfg.dynamics == "quad-sdk-estimator" else None
     if est.restarts.size > 1:
         warnings.append(
             f"{len(est.gaps)} gaps in the joint samples: the observer restarted "
@@ -258,5 +269,7 @@ def replay(
         start_ns=int(log.start_ns),
         torque_factor_source=factor_source,
         torque_factor_fit=None if fit is None else fit.to_dict(),
+        toe_forces=toes,
+        vs_logged_toe_forces=None if toes is None else compare_toe_forces(est, toes, log),
         warnings=warnings,
     )

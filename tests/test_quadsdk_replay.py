@@ -103,3 +103,34 @@ def test_exact_has_no_quirk_and_the_estimator_model_is_quad_sdk_only() -> None:
     assert cfg.friction.sign_at_zero == 0.0
     quad = make_config("quad-sdk", joints, legs)
     assert quad.friction.sign_at_zero == -1.0 and quad.window_from == "last_stance_tick"
+
+
+def test_toe_forces_solve_the_toe_jacobian(known: tuple[Path, list[dict[str, str]]],
+                                           tmp_path: Path) -> None:
+    """toe_force columns are f with J_MOᵀ·f = r, J_MO from pinocchio on the estimator's leg."""
+    from mboreplay.outputs import write_output
+    from mboreplay.quadsdk_leg import TOE_FRAME, estimator_leg, mirror_sign
+
+    bag, rows = known
+    log = ingest(bag, use_cache=False)
+    res = replay(log, preset="quad-sdk", policies=["swing"], torque_factor=list(SOURCE_K))
+    assert res.toe_forces is not None and res.toe_forces["swing"].shape == (len(rows), 4, 3)
+    table = res.table()
+    est = res.estimate
+    rng = np.random.default_rng(0)
+    checked = 0
+    for k in rng.choice(len(est.t), 40, replace=False):
+        for leg in LEGS:
+            cols = [est.joints.index(j) for j in est.legs[leg]]
+            q_obs = log.q[est.sample[k], cols] * est.config.signs[cols]
+            jac = estimator_leg(mirror_sign(leg)).point_jacobian(q_obs, TOE_FRAME)
+            r = est.tau_ext["swing"][k, cols]
+            if np.linalg.cond(jac) > 1e6:
+                continue
+            want = np.linalg.solve(jac.T, r)
+            got = [table[f"toe_force.swing.{leg}.{a}"][k] for a in "xyz"]
+            np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
+            checked += 1
+    assert checked > 100
+    with np.load(write_output(res, tmp_path / "r.npz")) as npz:
+        assert "toe_force.swing.BR.z" in npz.files

@@ -253,6 +253,13 @@ def build(
             f"{asm.topic_of['contact_plan']}: planned contact from control/grfs (the log has no"
             " local_plan, which the robot's estimator and swing controller read)"
         )
+    if "toe_forces_logged" in data and len(data["toe_forces_logged"]):
+        d = data["toe_forces_logged"]
+        force = d.fields["force"].astype(np.float64)
+        n_legs = force.shape[1] // 3 if force.ndim == 2 else 0
+        axes = tuple(f"{leg}.{a}" for leg in leg_names[:n_legs] for a in "xyz")
+        if n_legs and force.shape[1] == 3 * n_legs:
+            streams["toe_forces_logged"] = asm.stream("toe_forces_logged", {"force": force}, axes)
     if "observer_logged" in data and len(data["observer_logged"]):
         d = data["observer_logged"]
         tau_obs = _per_joint(

@@ -207,6 +207,9 @@ def plan_quad_sdk(
         legacy = "body_wrenches" in _fields(store, force.msgtype)
         pattern = "body_wrenches.*.torque.*" if legacy else "joint_torques"
         roles.append(_role(store, "observer_logged", force, (FieldSpec("tau", pattern),)))
+    toe = _find(topics, ns, TOPICS["toe_forces"], (GRF_ARRAY,))
+    if toe is not None:
+        roles.append(_role(store, "toe_forces_logged", toe, (FieldSpec("force", "vectors.*.*"),)))
     cmd = _find(topics, ns, TOPICS["joint_command"], (LEG_COMMANDS,))
     if cmd is not None:
         roles.append(
