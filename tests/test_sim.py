@@ -347,3 +347,65 @@ def test_the_command_signature_gives_back_every_retraction(tmp_path) -> None:
             assert all(onsets.values())  # every swing of every leg
         else:
             assert onsets["FL"] and onsets["FR"]  # the front legs reach the first cord by 4 s
+
+
+def test_bench_estimator_reproduces_the_source_on_its_reference_log(thirdparty: Path) -> None:
+    """The bench's OnlineMBO, fed Quad-SDK's reference log message by message, equals what the
+    source's estimator computed on it (issue 10's bound: 1e-6 Nm RMS per joint, 1e-5 at worst).
+
+    The log is read with rosbags directly, and the plans with the bench's own LocalPlan: no
+    code of the replay's preset is involved. k = MO_ktau here, as the source applies it.
+    """
+    import csv
+
+    from rosbags.highlevel import AnyReader
+
+    from mboreplay.quadsdk import JOINT_NAMES
+    from mboreplay.sim.local_plan import LocalPlan
+    from mboreplay.sim.online_mbo import SOURCE_TORQUE_FACTOR, OnlineMBO
+
+    bag = thirdparty / "quad-sdk" / "estimator_input_free.bag"
+    ref = thirdparty / "quad-sdk" / "estimator_reference_free.csv"
+    if not bag.is_file() or not ref.is_file():
+        pytest.skip(f"{bag} or {ref} is absent")
+
+    def ns(stamp) -> int:
+        return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+    events: list[tuple[int, str, object]] = []  # (arrival ns, kind, payload), in bag order
+    with AnyReader([bag]) as reader:
+        for conn, t_ns, raw in reader.messages():
+            if conn.topic.endswith("/state/ground_truth"):
+                msg = reader.deserialize(raw, conn.msgtype)
+                idx = [list(msg.joints.name).index(n) for n in JOINT_NAMES]
+                joints = [np.asarray(getattr(msg.joints, f))[idx]
+                          for f in ("position", "velocity", "effort")]
+                events.append((t_ns, "state", joints))
+            elif conn.topic.endswith("/local_plan"):
+                msg = reader.deserialize(raw, conn.msgtype)
+                plan = LocalPlan(
+                    ns(msg.state_timestamp),
+                    np.array([ns(s.header.stamp) for s in msg.states], dtype=np.int64),
+                    np.array([[f.contact for f in s.feet.feet] for s in msg.states], dtype=bool),
+                )
+                events.append((t_ns, "plan", plan))
+    events.sort(key=lambda e: e[0])
+    with ref.open() as f:
+        rows = list(csv.DictReader(f))
+    ticks = [int(r["stamp_ns"]) for r in rows]
+    expected = np.array([[float(r[f"r.{n}"]) for n in JOINT_NAMES] for r in rows])
+    mbo = OnlineMBO(torque_factor=np.array(SOURCE_TORQUE_FACTOR))
+    state, plan, k = None, None, 0
+    got = np.zeros_like(expected)
+    for n, tick in enumerate(ticks):
+        while k < len(events) and events[k][0] <= tick:  # a message at the tick counts
+            if events[k][1] == "state":
+                state = events[k][2]
+            else:
+                plan = events[k][2]
+            k += 1
+        assert state is not None
+        got[n] = mbo.update(tick, *state, plan)
+    err = got - expected
+    assert np.sqrt(np.mean(err**2, axis=0)).max() < 1e-6  # Nm RMS per joint
+    assert np.abs(err).max() < 1e-5  # Nm at worst

@@ -5,6 +5,12 @@ Stance legs produce a ground force that holds the height and tracks the speed (m
 from lift-off to a Raibert foothold with position control. The retraction and the
 advance-then-descend extension of DOMAIN.md §4 are shared by `always-retract` and
 `underbrush`, which also runs the swing state machine on the online MBO.
+
+Every controller takes stance or swing from the latest `local_plan` (the earlier state of the
+interval, as the robot's code reads it); the swing path's timing (its progress from lift-off
+to touchdown) and `always-retract`'s release keep the gait clock. `underbrush` runs the
+source's rules as `underbrush_inverse_dynamics` does (DOMAIN.md §4): t_LO and t_TD from the
+plan, rule 1 else rule 2, then 3, then 4, and no commands from a plan older than 0.1 s.
 """
 
 from __future__ import annotations
@@ -15,6 +21,7 @@ import numpy as np
 
 from mboreplay.sim.gait import Gait
 from mboreplay.sim.legs import LegGeometry, fk, ik, jacobian
+from mboreplay.sim.local_plan import LocalPlan
 
 GRAVITY = 9.81
 #: The most horizontal force the stance legs push with, as a fraction of the weight. A free
@@ -38,6 +45,8 @@ TAU_END = 2.0
 MIN_SWITCH_S = 0.1
 T_DOWN_S = 0.135
 T_UP_S = 0.04
+#: The source produces no commands from a plan older than this.
+PLAN_TIMEOUT_S = 0.1
 CONTROLLERS = ("default", "high-step", "knee-forward", "always-retract", "underbrush")
 
 
@@ -67,9 +76,12 @@ class _Leg:
     liftoff_pos: np.ndarray = field(default_factory=lambda: np.zeros(3))
     anchor_x: float | None = None  # world x of the planted toe
     retracting: bool = False
-    switched_s: float = -1.0
-    stuck: bool = False
+    switched_s: float = 0.0  # t_switch, t_LO and t_TD start at the controller's start (t = 0)
+    liftoff_s: float = 0.0
+    touchdown_s: float = 0.0
+    stuck: bool = False  # the source's last_mode: set by rule 3, cleared only by rule 1
     extend_from: tuple[np.ndarray, float] | None = None  # (toe m, swing progress) to extend from
+    commanded_retract: bool = False  # the last tick's command had the retraction signature
     retractions: int = 0
 
 
@@ -106,12 +118,14 @@ class ControllerConfig:
 class TrotController:
     """Computes motor commands at 500 Hz from the robot's own (noisy) measurements."""
 
-    def __init__(self, cfg: ControllerConfig, gait: Gait) -> None:
+    def __init__(self, cfg: ControllerConfig, gait: Gait, start_ns: int = 0) -> None:
         self.cfg = cfg
         self.gait = gait
+        self.start_ns = start_ns  # the stamp of t = 0
         self.legs = [_Leg(LegGeometry(i)) for i in range(4)]
         self._speed_integral = 0.0
         self._last_t: float | None = None
+        self._last: tuple[Command, np.ndarray] = (Command(), np.ones(4, dtype=bool))
 
     def stand_pose(self) -> np.ndarray:
         """Joint angles (12) with every toe under its hip on the ground at the body height."""
@@ -131,15 +145,23 @@ class TrotController:
         q: np.ndarray,
         qd: np.ndarray,
         body: np.ndarray,
+        plan: LocalPlan | None,
         tau_hat: np.ndarray | None = None,
     ) -> tuple[Command, np.ndarray]:
-        """Commands and planned contact.
+        """Commands and planned contact at t (s), from the latest received local plan.
 
-        `body` is (x, z, vx, vz) along the torso's own axes; `tau_hat` the online MBO.
+        `body` is (x, z, vx, vz) along the torso's own axes; `tau_hat` the latest published
+        body_force/joint_torques. With no plan, or one older than 0.1 s, no new commands: the
+        last ones stand.
         """
+        now_ns = self.start_ns + round(t * 1e9)
+        if plan is None or now_ns - plan.state_timestamp_ns > round(PLAN_TIMEOUT_S * 1e9):
+            return self._last
         x, z, vx, vz = body
         cmd = Command()
-        stance = self.gait.stance(t)
+        i = plan.index(now_ns)
+        stance = plan.contact[i].copy()
+        self._plan_times(plan, i, stance)
         n_stance = max(int(stance.sum()), 1)
         v_des = self.speed_target(t)
         fz = self.cfg.mass_kg * GRAVITY + 800.0 * (self.cfg.body_height_m - z) - 60.0 * vz
@@ -149,14 +171,18 @@ class TrotController:
         fx = self.cfg.mass_kg * (6.0 * (v_des - vx) + 8.0 * self._speed_integral)
         fx_max = PUSH_FRACTION * self.cfg.mass_kg * GRAVITY
         fx = float(np.clip(fx, -fx_max, fx_max))
-        progress = self.gait.swing_progress(t)
-        for i, leg in enumerate(self.legs):
-            sl = slice(3 * i, 3 * i + 3)
+        # The gait clock's swing progress; a leg the plan still has in swing just after the
+        # clock's touchdown (the plan is up to one planner tick old) is at the end of its path.
+        progress = np.nan_to_num(self.gait.swing_progress(t), nan=1.0)
+        for n, leg in enumerate(self.legs):
+            sl = slice(3 * n, 3 * n + 3)
             qi = q[sl]
-            if stance[i]:
+            if stance[n]:
+                leg.commanded_retract = False
                 if not leg.was_stance or leg.anchor_x is None:
                     leg.anchor_x = x + leg.geom.abad_pos[0] + fk(leg.geom, qi)[0]
-                    leg.retracting = False
+                    if self.cfg.name != "underbrush":  # the source leaves the mode as it is
+                        leg.retracting = False
                     leg.extend_from = None
                 leg.was_stance = True
                 f = np.array(
@@ -172,29 +198,26 @@ class TrotController:
                 cmd.kp[sl], cmd.kd[sl] = STANCE_KP, STANCE_KD
                 cmd.torque_ff[sl] = -jacobian(leg.geom, qi).T @ f
                 continue
-            s = float(progress[i])
-            t_lo = float(self.gait.last_liftoff(t)[i])
-            t_td = float(self.gait.next_touchdown(t)[i])
+            s = float(progress[n])
             if leg.was_stance:
                 leg.was_stance = False
                 leg.liftoff_pos = fk(leg.geom, qi)
                 leg.extend_from = None
-                if self.cfg.name == "always-retract" or (
-                    self.cfg.name == "underbrush" and leg.stuck
-                ):
-                    self._start_retract(leg, t_lo)
-                leg.stuck = False
+                if self.cfg.name == "always-retract":
+                    self._start_retract(leg, float(self.gait.last_liftoff(t)[n]))
             if self.cfg.name == "underbrush" and tau_hat is not None:
-                self._react(leg, t, t_lo, t_td, tau_hat[sl], qi)
-            elif (
-                self.cfg.name == "always-retract"
-                and leg.retracting
-                and (t - leg.switched_s > MIN_SWITCH_S or t_td - t < T_DOWN_S)
-            ):
-                self._stop_retract(leg, t, qi)
+                self._react(leg, t, tau_hat[sl], qi)
+            elif self.cfg.name == "always-retract" and leg.retracting:
+                t_td = float(np.nan_to_num(self.gait.next_touchdown(t)[n], nan=t))
+                if t - leg.switched_s > MIN_SWITCH_S or t_td - t < T_DOWN_S:
+                    self._stop_retract(leg, t, qi)
             if leg.retracting:
+                if not leg.commanded_retract:
+                    leg.retractions += 1
+                leg.commanded_retract = True
                 self._retract_command(cmd, sl, qi)
                 continue
+            leg.commanded_retract = False
             foothold = self._nominal(leg.geom, vx * self.gait.stance_s / 2 + 0.05 * (vx - v_des))
             foothold[2] = TOE_RADIUS_M + TOUCHDOWN_CLEARANCE_M - z
             p, pdot = self._swing_path(leg, s, foothold)
@@ -204,7 +227,24 @@ class TrotController:
             cmd.pos_setpoint[sl] = q_des
             cmd.vel_setpoint[sl] = (q_ahead - q_des) / eps
             cmd.kp[sl], cmd.kd[sl] = SWING_KP, SWING_KD
+        self._last = (cmd, stance)
         return cmd, stance
+
+    def _plan_times(self, plan: LocalPlan, i: int, stance: np.ndarray) -> None:
+        """t_LO and t_TD per leg from the plan's interval i, as the source updates them.
+
+        t_LO: the stamp of states[i+1] when the leg is in stance at i and in swing at i+1.
+        t_TD, for a leg in swing: the stamp of the first later state in contact. Otherwise
+        both hold their last value.
+        """
+        later = plan.contact[i + 1 :]
+        for n, leg in enumerate(self.legs):
+            if len(later) and plan.contact[i, n] and not later[0, n]:
+                leg.liftoff_s = (int(plan.state_ns[i + 1]) - self.start_ns) * 1e-9
+            if not stance[n]:
+                hits = np.flatnonzero(later[:, n])
+                if len(hits):
+                    leg.touchdown_s = (int(plan.state_ns[i + 1 + hits[0]]) - self.start_ns) * 1e-9
 
     def _swing_path(
         self, leg: _Leg, s: float, foothold: np.ndarray
@@ -251,11 +291,11 @@ class TrotController:
         leg.retracting = True
         leg.switched_s = now
         leg.extend_from = None
-        leg.retractions += 1
 
-    def _stop_retract(self, leg: _Leg, now: float, qi: np.ndarray) -> None:
+    def _stop_retract(self, leg: _Leg, now: float, qi: np.ndarray, switch: bool = True) -> None:
         leg.retracting = False
-        leg.switched_s = now
+        if switch:
+            leg.switched_s = now
         s = float(np.nan_to_num(self.gait.swing_progress(now)[leg.geom.index], nan=1.0))
         leg.extend_from = (fk(leg.geom, qi), s)
 
@@ -271,25 +311,30 @@ class TrotController:
         cmd.pos_setpoint[k] = qi[2]
         cmd.torque_ff[k] = -TAU_PUSH
 
-    def _react(
-        self, leg: _Leg, now: float, t_lo: float, t_td: float, tau: np.ndarray, qi: np.ndarray
-    ) -> None:
-        """The swing state machine of DOMAIN.md §4.
+    def _react(self, leg: _Leg, now: float, tau: np.ndarray, qi: np.ndarray) -> None:
+        """The swing rules of DOMAIN.md §4, in the source's order, on one swing tick.
 
         `tau` holds the latest observer torques of the leg (abad, hip, knee; observer
-        convention, where obstacles ahead give positive hip and knee torques).
+        convention, where obstacles ahead give positive hip and knee torques); t_LO and t_TD
+        are the leg's, from the plan.
         """
         since = now - leg.switched_s
         hip, knee = tau[1], tau[2]
+        to_touchdown = leg.touchdown_s - now
         if leg.retracting:
-            if t_td - now < T_DOWN_S:  # 3. forced extension; the leg is remembered as stuck
-                self._stop_retract(leg, now, qi)
-                leg.stuck = True
-            elif since > MIN_SWITCH_S and knee < TAU_END:  # 1. leave retraction
-                self._stop_retract(leg, now, qi)
-            return
-        if since > MIN_SWITCH_S and (knee > TAU_START or (hip > TAU_START and now - t_lo > T_UP_S)):
+            if since > MIN_SWITCH_S and knee < TAU_END and to_touchdown >= T_DOWN_S:
+                self._stop_retract(leg, now, qi)  # 1. leave retraction
+                leg.stuck = False
+        elif since > MIN_SWITCH_S and (
+            knee > TAU_START or (hip > TAU_START and now - leg.liftoff_s > T_UP_S)
+        ):
             self._start_retract(leg, now)  # 2. enter retraction
+        if leg.retracting and to_touchdown < T_DOWN_S:
+            # 3. forced extension (the switch time is left as it is); remembered as stuck
+            self._stop_retract(leg, now, qi, switch=False)
+            leg.stuck = True
+        if leg.stuck and now - leg.liftoff_s < T_UP_S:
+            self._start_retract(leg, leg.liftoff_s)  # 4. carry-over, t_switch = t_LO
 
     def retractions(self) -> list[int]:
         """How many retractions each leg started."""

@@ -1,9 +1,14 @@
-"""The robot's own momentum observer, run tick by tick inside the control loop (DOMAIN.md §3).
+"""The robot's own momentum observer, run tick by tick inside the bench (DOMAIN.md §3, §3a).
 
-This is the bench's stand-in for Quad-SDK's estimator: 250 Hz, forward Euler in the robot's
-update order, its sign convention and friction compensation, re-zeroed for a window after each
-planned lift-off. It sees only what the robot has: noisy sensors and the URDF prior model. It
-shares no code with the offline replay (mboreplay.observer), so their agreement is a test.
+This is the bench's copy of Quad-SDK's `body_force_estimator`, line for line: a 250 Hz loop on
+the latest received joint state and local_plan; planned contact from the plan (the earlier
+state of the interval); the `t_up` re-zeroing rule counted from the last contact tick; the
+source's friction terms (sign(0) = −1, its positive viscous coefficients included), update
+order, K_O and leg model (mboreplay.quadsdk_leg, the source's M[1][2] quirk included); and the
+toe forces solving J_MOᵀ·f = r. Its effort is the bench's true motor torque, so its torque
+factor is 1 (`TORQUE_FACTOR_REASON`). Only the leg model is shared with the offline replay;
+the ticks, contact, `t_up` rule and update are written here again, so that the replay's
+`quad-sdk` preset agreeing with these logged estimates is a test.
 """
 
 from __future__ import annotations
@@ -11,35 +16,39 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import pinocchio as pin
 
-from mboreplay.quadsdk import JOINT_NAMES
-from mboreplay.robot import RobotModel
+from mboreplay.quadsdk_leg import estimator_leg, mirror_sign, source_momentum, toe_jacobian
+from mboreplay.sim.local_plan import LocalPlan
 
-DIRS = np.tile([1.0, -1.0, 1.0], 4)  # observer q = dirs · log q (abad, hip, knee)
-FRICTION_F = np.tile([-0.1977, -0.2242, -0.4360], 4)  # Nm, observer convention
-FRICTION_V = np.tile([0.0354, 0.0451, -0.0265], 4)  # Nm·s/rad, observer convention
+LEGS = ("FL", "BL", "FR", "BR")
+DIRS = np.array([1.0, -1.0, 1.0])  # observer q = dirs · log q (abad, hip, knee)
+FRICTION_F = np.array([-0.1977, -0.2242, -0.4360])  # Nm, observer convention
+FRICTION_V = np.array([0.0354, 0.0451, -0.0265])  # Nm·s/rad, observer convention
+SOURCE_TORQUE_FACTOR = (0.546, 0.546, 1.092)  # Quad-SDK's MO_ktau
+TORQUE_FACTOR_REASON = (
+    "the bench's effort is the true motor torque, so the estimator applies k = 1; the source's "
+    "MO_ktau (0.546, 0.546, 1.092) would halve the estimates and make the simulated robot "
+    "unusable (on hardware the driver already scales effort by kt, so the source applies it "
+    "twice there)"
+)
 
 
 @dataclass
 class OnlineMBO:
-    """Per-tick observer state; `update` is called at `rate_hz` with the latest sensor values."""
+    """Per-tick observer state; `update` is called on each 250 Hz tick of the estimator loop."""
 
     gain: float = 25.0
     rate_hz: float = 250.0
     window_s: float = 0.030
-    torque_factor: np.ndarray = field(default_factory=lambda: np.ones(12))
+    torque_factor: np.ndarray = field(default_factory=lambda: np.ones(3))
     p_hat: np.ndarray = field(default_factory=lambda: np.zeros(12))
     r: np.ndarray = field(default_factory=lambda: np.zeros(12))
+    t_up_ns: np.ndarray = field(default_factory=lambda: np.zeros(4, dtype=np.int64))
+    toe_forces: np.ndarray = field(default_factory=lambda: np.zeros((4, 3)))
 
     def __post_init__(self) -> None:
-        self.robot = RobotModel.load("spirit")
-        model = self.robot.model
-        self._model = model
-        self._data = model.createData()
-        # pinocchio order ↔ Quad-SDK order
-        self._v = np.array([self.robot.v_index[n] for n in JOINT_NAMES])
-        self._q = np.array([self.robot.q_index[n] for n in JOINT_NAMES])
+        self._rl = [mirror_sign(leg) for leg in LEGS]
+        self._legs = [estimator_leg(rl) for rl in self._rl]
 
     def config(self) -> dict[str, object]:
         """What the log records about this estimator, for a faithful replay."""
@@ -47,42 +56,58 @@ class OnlineMBO:
             "gain": self.gain,
             "rate_hz": self.rate_hz,
             "window_ms": self.window_s * 1e3,
-            "torque_factor": self.torque_factor[:3].tolist(),
-            "sign": DIRS[:3].tolist(),
-            "friction_f": FRICTION_F[:3].tolist(),
-            "friction_v": FRICTION_V[:3].tolist(),
-            "model": "spirit (package URDF prior)",
+            "window_from": "last planned-contact tick (t_up); t_up starts at 0",
+            "torque_factor": self.torque_factor.tolist(),
+            "torque_factor_reason": TORQUE_FACTOR_REASON,
+            "sign": DIRS.tolist(),
+            "friction_f": FRICTION_F.tolist(),
+            "friction_v": FRICTION_V.tolist(),
+            "friction_sign_at_zero": -1,
+            "contact": "local_plan: t_now = tick − state_timestamp, the interval's earlier state",
+            "model": "quadsdk estimator leg (mboreplay.quadsdk_leg), with the source's M[1][2]",
         }
 
     def update(
         self,
+        tick_ns: int,
         q: np.ndarray,
         qd: np.ndarray,
         effort: np.ndarray,
-        in_reset_window: np.ndarray,
+        plan: LocalPlan | None,
     ) -> np.ndarray:
-        """One tick with log-convention q, q̇ and effort (12, Quad-SDK order).
+        """One tick on the latest received state (log-convention q, q̇, effort; 12) and plan.
 
-        Returns r in the observer convention: the estimate published on
-        body_force/joint_torques.
+        Returns r in the observer convention, as body_force/joint_torques publishes it; r = 0
+        until a plan has arrived. `toe_forces` then holds f with J_MOᵀ·f = r per leg.
         """
-        model, data = self._model, self._data
-        qv = np.zeros(model.nq)
-        vv = np.zeros(model.nv)
-        qv[self._q] = q
-        vv[self._v] = qd
-        mass = pin.crba(model, data, qv)
-        mass = np.triu(mass) + np.triu(mass, 1).T  # crba fills the upper triangle; has armature
-        cor = pin.computeCoriolisMatrix(model, data, qv, vv)
-        grav = pin.computeGeneralizedGravity(model, data, qv)
-        idx = self._v
-        p = DIRS * (mass[np.ix_(idx, idx)] @ qd)
-        beta = DIRS * (grav[idx] - cor[np.ix_(idx, idx)].T @ qd)
-        qd_o = DIRS * qd
-        tau = self.torque_factor * DIRS * effort + FRICTION_F * np.sign(qd_o) + FRICTION_V * qd_o
-        r_new = self.gain * (p - self.p_hat)
-        p_hat_new = self.p_hat + (tau - beta + self.r) / self.rate_hz
-        leg_reset = np.repeat(in_reset_window, 3)
-        self.r = np.where(leg_reset, 0.0, r_new)
-        self.p_hat = np.where(leg_reset, 0.0, p_hat_new)
+        if plan is None:
+            return self.r.copy()
+        contact = plan.contact_at(tick_ns)
+        window_ns = round(self.window_s * 1e9)
+        for leg, (rl, model) in enumerate(zip(self._rl, self._legs, strict=True)):
+            sl = slice(3 * leg, 3 * leg + 3)
+            if contact[leg]:
+                self.t_up_ns[leg] = tick_ns
+            elif tick_ns - self.t_up_ns[leg] < window_ns:
+                self.p_hat[sl] = 0.0
+                self.r[sl] = 0.0
+                self.toe_forces[leg] = 0.0
+                continue
+            q_o, qd_o = DIRS * q[sl], DIRS * qd[sl]
+            tau = self.torque_factor * DIRS * effort[sl]
+            tau = tau + np.where(qd_o > 0, 1.0, -1.0) * FRICTION_F + FRICTION_V * qd_o
+            p = source_momentum(model.mass_matrix(q_o) @ qd_o, qd_o)
+            beta = model.beta(q_o, qd_o)
+            r_old = self.r[sl].copy()
+            self.r[sl] = self.gain * (p - self.p_hat[sl])
+            self.p_hat[sl] = self.p_hat[sl] + (tau - beta + r_old) / self.rate_hz
+            self.toe_forces[leg] = _toe_force(toe_jacobian(q_o, rl), self.r[sl])
         return self.r.copy()
+
+
+def _toe_force(jac: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """The toe force f with J_MOᵀ·f = r (least squares where J_MO is singular)."""
+    try:
+        return np.linalg.solve(jac.T, r)
+    except np.linalg.LinAlgError:
+        return np.linalg.lstsq(jac.T, r, rcond=None)[0]

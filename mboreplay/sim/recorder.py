@@ -6,6 +6,8 @@ overwritten (mboreplay.record.Template).
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 
 from mboreplay.quadsdk import JOINT_NAMES, TOPICS, Builders
@@ -16,6 +18,8 @@ LEG_COMMANDS = "quad_msgs/msg/LegCommandArray"
 GRF_ARRAY = "quad_msgs/msg/GRFArray"
 BODY_FORCE = "quad_msgs/msg/BodyForceEstimate"
 JOINT_STATE = "sensor_msgs/msg/JointState"
+ROBOT_PLAN = "quad_msgs/msg/RobotPlan"
+TOE_FORCES = "body_force/toe_forces"
 
 
 class Recorder:
@@ -31,7 +35,7 @@ class Recorder:
                 ("ground_truth", ROBOT_STATE),
                 ("joint_command", LEG_COMMANDS),
                 ("control_grfs", GRF_ARRAY),
-                ("local_plan", "quad_msgs/msg/RobotPlan"),
+                ("local_plan", ROBOT_PLAN),
                 ("body_force", BODY_FORCE),
                 ("mode", "std_msgs/msg/UInt8"),
                 ("truth_tau_ext", JOINT_STATE),
@@ -40,6 +44,8 @@ class Recorder:
                 ("truth_params", "std_msgs/msg/String"),
             )
         }
+        self.topics["toe_forces"] = writer.topic(f"{ns}/{TOE_FORCES}", GRF_ARRAY)
+        self._plan_template: tuple[int, Template, list[tuple[str, bool]]] | None = None
         z12, f4 = np.zeros(12), (False,) * 4
         examples = {
             ROBOT_STATE: self.b.robot_state(0, JOINT_NAMES, z12, z12, z12, contact=f4),
@@ -125,6 +131,10 @@ class Recorder:
         key = "joint_torques" if "joint_torques" in fields else "body_wrenches.*.torque.*"
         self._put("body_force", BODY_FORCE, stamp, {key: tau})
 
+    def toe_forces(self, stamp: int, forces: np.ndarray) -> None:
+        """body_force/toe_forces: the estimator's toe force per leg (4 × 3, N), as vectors."""
+        self._put("toe_forces", GRF_ARRAY, stamp, {"vectors.*.*": forces})
+
     def truth(
         self,
         stamp: int,
@@ -145,10 +155,44 @@ class Recorder:
         )
 
     def plan(self, stamp: int, state_stamps: np.ndarray, states: np.ndarray) -> None:
-        """local_plan (reduced rate and horizon, stated in ground_truth/params)."""
-        self.w.write(
-            self.topics["local_plan"], stamp, self.b.robot_plan(stamp, state_stamps, states)
-        )
+        """local_plan: the states' stamps (ns) and planned contact (K × 4), templated.
+
+        Every header in state k (and grfs[k]) carries state k's stamp; the plan's own header,
+        global_plan_timestamp and state_timestamp carry `stamp`, as Builders.robot_plan does.
+        """
+        _, template, stamps = self._plan_template_for(len(state_stamps))
+        values: dict[str, np.ndarray] = {
+            "states.*.feet.feet.*.contact": states,
+            "grfs.*.contact_states": states,
+        }
+        per_state_ns = np.asarray(state_stamps, dtype=np.int64)
+        for pattern, per_state in stamps:
+            ns = per_state_ns if per_state else np.array([stamp], dtype=np.int64)
+            if pattern.count("*") == 2:  # per foot of each state
+                ns = np.repeat(ns, states.shape[1])
+            last = pattern.endswith(".nanosec")
+            values[pattern] = ns % 1_000_000_000 if last else ns // 1_000_000_000
+        self.w.write_raw(self.topics["local_plan"], stamp, template.fill(values))
+
+    def plan_message_bytes(self, n_states: int) -> int:
+        """The serialized size of one local_plan message of `n_states` states (bytes)."""
+        return len(self._plan_template_for(n_states)[1].raw)
+
+    def _plan_template_for(self, n_states: int) -> tuple[int, Template, list[tuple[str, bool]]]:
+        """The RobotPlan template for plans of `n_states` states, and its stamp patterns."""
+        if self._plan_template is None or self._plan_template[0] != n_states:
+            zeros = np.zeros(n_states, dtype=np.int64)
+            example = self.b.robot_plan(0, zeros, np.zeros((n_states, 4), dtype=bool))
+            raw = self.w.serialize(example, ROBOT_PLAN)
+            template = Template(self.w.store, ROBOT_PLAN, raw, not self.w.ros1)
+            patterns = {
+                re.sub(r"\.\d+(?=\.)", ".*", path)
+                for path in template.leaves
+                if path.endswith((".sec", ".nanosec"))
+            }
+            stamps = [(p, p.startswith(("states.", "grfs."))) for p in sorted(patterns)]
+            self._plan_template = (n_states, template, stamps)
+        return self._plan_template
 
     def mode(self, stamp: int, value: int) -> None:
         """control/mode."""

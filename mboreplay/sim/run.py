@@ -1,7 +1,8 @@
 """One bench run: the control loop at 500 Hz over physics at 2 kHz, logged as Quad-SDK topics.
 
 The log holds what the robot records (state/ground_truth, control/joint_command, control/grfs,
-local_plan, body_force/joint_torques, control/mode) and the truth beside it
+local_plan at 333 Hz, body_force/joint_torques and body_force/toe_forces at 250 Hz,
+control/mode) and the truth beside it
 (ground_truth/obstacle_joint_torques, ground_truth/obstacle_contact,
 ground_truth/ground_joint_torques, ground_truth/params). The effort and the contact truth are
 both averages over the 2 ms tick that ends at their stamp (the physics runs at 2 kHz inside it);
@@ -24,6 +25,13 @@ from mboreplay.record import Format, LogWriter
 from mboreplay.sim.controller import CONTROLLERS, ControllerConfig, TrotController
 from mboreplay.sim.excitation import ExcitationController
 from mboreplay.sim.gait import Gait
+from mboreplay.sim.local_plan import (
+    PLAN_DT_S,
+    PLAN_PERIOD_NS,
+    LocalPlan,
+    horizon_states,
+    publishes,
+)
 from mboreplay.sim.obstacles import SCENARIOS
 from mboreplay.sim.online_mbo import OnlineMBO
 from mboreplay.sim.plant import PHYSICS_DT_S, build_plant
@@ -33,9 +41,6 @@ from mboreplay.sim.truth import draw_truth
 
 CONTROL_HZ = 500
 MBO_EVERY = 2  # ticks: 250 Hz
-PLAN_EVERY = 10  # ticks: 50 Hz local plan (Quad-SDK: 333 Hz), horizon 4 × 0.03 s
-PLAN_HORIZON = 4
-PLAN_DT_S = 0.03
 TORQUE_LIMIT = np.tile([21.0, 21.0, 32.0], 4)
 SPEED_LIMIT = np.tile([37.7, 37.7, 25.1], 4)
 START_NS = 1_700_000_000_000_000_000
@@ -96,7 +101,7 @@ def simulate(
     plant = build_plant(truth, obstacles, stand=stand, reversed_torso=cfg.reversed)
     m, d = plant.model, plant.data
     heading = -1.0 if cfg.reversed else 1.0  # world x per unit of the torso's slide
-    ctrl = TrotController(cfg, gait)
+    ctrl = TrotController(cfg, gait, START_NS)
     exciter = ExcitationController(opts.seed) if stand else None
     mbo = OnlineMBO()
     sensors = Sensors(opts.noise, opts.seed)
@@ -116,32 +121,39 @@ def simulate(
     # p(t_k) − p(t_{k−1}) = Δt·(effort + truth − β̄) holds with the same averages.
     last_truth = (np.zeros(12), np.zeros(4, dtype=bool), np.zeros((4, 3)), np.zeros(12))
     tau_hat = np.zeros(12)
-    was_stance = np.ones(4, dtype=bool)
-    lift_ns = np.full(4, np.iinfo(np.int64).min // 2, dtype=np.int64)
+    plan: LocalPlan | None = None
+    n_states = horizon_states(gait)
     x0 = heading * float(d.qpos[plant.torso_qpos[0]]) if len(plant.torso_qpos) else 0.0
     xs, vs, powers, touching = (np.zeros(n_ticks) for _ in range(4))
-    params_text = json.dumps(
-        {
-            **truth.to_dict(),
-            "obstacles": [ob.to_dict() for ob in obstacles],
-            "scenario": opts.scenario,
-            "controller": opts.controller,
-            "seed": opts.seed,
-            "sensors": opts.noise.to_dict(),
-            "observer": mbo.config(),
-            "local_plan": {
-                "rate_hz": CONTROL_HZ / PLAN_EVERY,
-                "horizon": PLAN_HORIZON,
-                "timestep_s": PLAN_DT_S,
-            },
-            "physics_hz": 1.0 / PHYSICS_DT_S,
-            "tool": f"mboreplay {__version__}",
-        }
-    )
     if compression is None and fmt == "bag":
         compression = "lz4"
     with LogWriter(out, fmt, compression=compression) as w:
         rec = Recorder(w, NAMESPACE)
+        plan_bytes = rec.plan_message_bytes(n_states)  # uncompressed, one local_plan message
+        params_text = json.dumps(
+            {
+                **truth.to_dict(),
+                "obstacles": [ob.to_dict() for ob in obstacles],
+                "scenario": opts.scenario,
+                "controller": opts.controller,
+                "seed": opts.seed,
+                "sensors": opts.noise.to_dict(),
+                "observer": mbo.config(),
+                "local_plan": {
+                    "rate_hz": 1e9 / PLAN_PERIOD_NS,
+                    "clock": "published on each 500 Hz control tick at or after a tick of a 3 ms "
+                    "clock (2 of every 3 control ticks)",
+                    "horizon": n_states,
+                    "timestep_s": PLAN_DT_S,
+                    "horizon_reason": "a whole swing of 0.03 s intervals plus 3 states, so the "
+                    "next planned touchdown is always in the plan",
+                    "message_bytes": plan_bytes,
+                    "log_bytes_per_s": round(plan_bytes * 1e9 / PLAN_PERIOD_NS),
+                },
+                "physics_hz": 1.0 / PHYSICS_DT_S,
+                "tool": f"mboreplay {__version__}",
+            }
+        )
         rec.params(START_NS, params_text)
         for tick in range(n_ticks):
             t = tick / CONTROL_HZ
@@ -155,19 +167,20 @@ def simulate(
             else:
                 bx, bz, bvx, bvz = 0.0, 0.0, 0.0, 0.0
             body_m = sensors.body(bx, bz, bvx, bvz)
-            stance = gait.stance(t) if exciter is None else np.zeros(4, dtype=bool)
-            # Lift-off as the estimator sees it: the first tick whose planned contact is swing
-            # (the same rule as the replay's), not the gait's continuous lift-off time.
-            lift_ns = np.where(was_stance & ~stance, stamp, lift_ns)
-            was_stance = stance
+            # The plan stamped at this tick counts as received by this tick's estimator and
+            # controller; on the stand every planned state is swing.
+            if publishes(tick, CONTROL_HZ):
+                plan = LocalPlan.from_gait(None if exciter else gait, stamp, START_NS, n_states)
+                rec.plan(stamp, plan.state_ns, plan.contact)
             if tick % MBO_EVERY == 0:
-                window = ~stance & (stamp - lift_ns < round(mbo.window_s * 1e9))
-                tau_hat = mbo.update(q_m, qd_m, effort, window)
+                tau_hat = mbo.update(stamp, q_m, qd_m, effort, plan)
                 rec.observer(stamp, tau_hat)
+                rec.toe_forces(stamp, mbo.toe_forces)
             if exciter is None:
-                cmd, planned = ctrl.command(t, q_m, qd_m, body_m, tau_hat)
+                cmd, planned = ctrl.command(t, q_m, qd_m, body_m, plan, tau_hat)
             else:
-                cmd, planned = exciter.command(t), stance
+                cmd = exciter.command(t)
+                planned = plan.contact_at(stamp) if plan else np.zeros(4, dtype=bool)
             rec.truth(stamp, *last_truth)
             tau_sum = np.zeros(12)
             tau_ext, force, tau_ground = np.zeros(12), np.zeros((4, 3)), np.zeros(12)
@@ -193,10 +206,6 @@ def simulate(
             rec.robot_state(stamp, q_m, qd_m, effort, body_m, planned, heading)
             rec.command(stamp, cmd.kp, cmd.kd, cmd.pos_setpoint, cmd.vel_setpoint, cmd.torque_ff)
             rec.planned_contact(stamp, planned)
-            if tick % PLAN_EVERY == 0 and exciter is None:
-                horizon = t + np.arange(PLAN_HORIZON) * PLAN_DT_S
-                states = np.array([gait.stance(float(h)) for h in horizon])
-                rec.plan(stamp, START_NS + np.round(horizon * 1e9).astype(np.int64), states)
             if tick % CONTROL_HZ == 0:
                 rec.mode(stamp, MODE_READY)
     return summarize(
