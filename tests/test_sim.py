@@ -409,3 +409,36 @@ def test_bench_estimator_reproduces_the_source_on_its_reference_log(thirdparty: 
     err = got - expected
     assert np.sqrt(np.mean(err**2, axis=0)).max() < 1e-6  # Nm RMS per joint
     assert np.abs(err).max() < 1e-5  # Nm at worst
+
+
+@pytest.mark.parametrize("fmt", ["bag", "mcap-ros2"])
+def test_plan_template_equals_real_serialization(tmp_path: Path, fmt: str) -> None:
+    """The templated local_plan is byte-identical to Builders.robot_plan's serialization."""
+    from mboreplay.quadsdk import Builders
+    from mboreplay.record import LogWriter
+    from mboreplay.sim.gait import Gait
+    from mboreplay.sim.local_plan import LocalPlan
+    from mboreplay.sim.recorder import ROBOT_PLAN, Recorder
+
+    start = 1_700_000_000_000_000_000
+    with LogWriter(tmp_path / ("x.bag" if fmt == "bag" else "x.mcap"), fmt) as w:
+        rec, b = Recorder(w, "/robot_1"), Builders(w.store)
+        for stamp in (start, start + 1_234_000_000, start + 2_999_000_000):
+            plan = LocalPlan.from_gait(Gait(), stamp, start, 12)
+            sent: list[bytes] = []
+            rec.w.write_raw = lambda _conn, _t, raw, sent=sent: sent.append(raw)  # type: ignore[method-assign]
+            rec.plan(stamp, plan.state_ns, plan.contact)
+            want = w.serialize(b.robot_plan(stamp, plan.state_ns, plan.contact), ROBOT_PLAN)
+            assert sent == [want]
+            assert plan.contact.all() == (stamp == start)  # all stand before the gait starts
+
+
+def test_plan_reading_takes_the_earlier_state_and_publishes_at_333_hz() -> None:
+    """LocalPlan.index: t_now on a state's offset takes that state, just before it the one
+    before; the planner publishes on 2 of every 3 control ticks (a 3 ms clock at 500 Hz)."""
+    from mboreplay.sim.local_plan import LocalPlan, publishes
+
+    plan = LocalPlan(100, np.array([100, 130, 160]), np.array([[True], [False], [True]]))
+    assert [plan.index(t) for t in (99, 100, 129, 130, 159, 160, 10_000)] == [0, 0, 0, 1, 1, 2, 2]
+    ticks = [k for k in range(30) if publishes(k, 500)]
+    assert len(ticks) == 20 and ticks[:6] == [0, 2, 3, 5, 6, 8]

@@ -7,11 +7,11 @@ rosbag2_bagfile_information:
   files:
   - duration:
       nanoseconds: 9998000000
-    message_count: 33011
+    message_count: 38344
     path: mixed.mcap.mcap
     starting_time:
       nanoseconds_since_epoch: 1700000000000000000
-  message_count: 33011
+  message_count: 38344
   relative_file_paths:
   - mixed.mcap.mcap
   ros_distro: rosbags
@@ -43,7 +43,7 @@ rosbag2_bagfile_information:
       type: quad_msgs/msg/GRFArray
       type_description_hash: 
         RIHS01_34c376d2b6ddfc9ee40f76aed35a29ff7a881034871cdc8d476f6129456a647a
-  - message_count: 500
+  - message_count: 3333
     topic_metadata:
       name: /robot_1/local_plan
       offered_qos_profiles: []
@@ -99,4 +99,12 @@ rosbag2_bagfile_information:
       type: std_msgs/msg/String
       type_description_hash: 
         RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18
+  - message_count: 2500
+    topic_metadata:
+      name: /robot_1/body_force/toe_forces
+      offered_qos_profiles: []
+      serialization_format: cdr
+      type: quad_msgs/msg/GRFArray
+      type_description_hash: 
+        RIHS01_34c376d2b6ddfc9ee40f76aed35a29ff7a881034871cdc8d476f6129456a647a
   version: 9

@@ -1,8 +1,12 @@
 """The bench's `local_plan`: what it publishes, and how the robot's code reads it back.
 
 The bench plays Quad-SDK's local planner: a plan at 333 Hz (on the 500 Hz control ticks where a
-3 ms clock ticks), its states 0.03 s apart from `state_timestamp`, each carrying the gait's
-planned contact per leg. The robot's estimator and swing controller read it as the source does
+3 ms clock ticks). As the source's `publishLocalPlan` does, state 0 is at `state_timestamp` (the
+latest robot state's stamp) and the later states on the planner's fixed 0.03 s grid (the first
+interval is the time left to the next grid point, `first_element_duration_`), each carrying the
+planned contact of its grid interval. The gait's lift-offs and touchdowns fall on that grid, so
+the plan's are the same in every message. The robot's estimator and swing controller read it as
+the source does
 (DOMAIN.md §3a, §4): t_now = tick − state_timestamp, the earlier state of the interval, no
 interpolation. This reading is the bench's own; the offline replay has its own (mboreplay.plan),
 so that the two agreeing is a test of both.
@@ -18,13 +22,17 @@ import numpy as np
 from mboreplay.sim.gait import Gait
 
 PLAN_DT_S = 0.03
+PLAN_DT_NS = 30_000_000
 PLAN_PERIOD_NS = 3_000_000  # Quad-SDK's 333 Hz local planner, on an exact 3 ms clock
 #: States past a whole swing, so that the next planned touchdown is always inside the plan.
 HORIZON_MARGIN = 3
 
 
 def horizon_states(gait: Gait) -> int:
-    """States per plan: a whole swing of 0.03 s intervals plus `HORIZON_MARGIN` (12 at 0.54 s)."""
+    """States per plan: a whole swing of 0.03 s intervals plus `HORIZON_MARGIN` (12 at 0.54 s).
+
+    A leg that has just lifted off touches down at state ceil(swing / 0.03) of the plan.
+    """
     return math.ceil(gait.swing_s / PLAN_DT_S - 1e-9) + HORIZON_MARGIN
 
 
@@ -47,16 +55,20 @@ class LocalPlan:
     def from_gait(
         cls, gait: Gait | None, stamp_ns: int, start_ns: int, n_states: int
     ) -> LocalPlan:
-        """The gait's plan published at `stamp_ns`, its first state there (`start_ns`: t = 0).
+        """The plan published at `stamp_ns` (`start_ns`: t = 0), its first state there.
 
-        With no gait (the robot on its stand, feet in the air) every state is swing.
+        The grid starts at the gait's start (the planner's initial timestamp); each state has
+        the contact of its grid interval (the gait at the interval's middle). With no gait (the
+        robot on its stand, feet in the air) every state is swing.
         """
-        t0 = (stamp_ns - start_ns) * 1e-9
-        times = t0 + np.arange(n_states) * PLAN_DT_S
-        state_ns = start_ns + np.round(times * 1e9).astype(np.int64)
+        grid0 = start_ns + round((gait.start_s if gait else 0.0) * 1e9)
+        n = (stamp_ns - grid0) // PLAN_DT_NS  # the grid interval holding the stamp
+        ahead = grid0 + (n + 1 + np.arange(n_states - 1, dtype=np.int64)) * PLAN_DT_NS
+        state_ns = np.concatenate([[stamp_ns], ahead]).astype(np.int64)
         if gait is None:
             return cls(stamp_ns, state_ns, np.zeros((n_states, 4), dtype=bool))
-        return cls(stamp_ns, state_ns, np.array([gait.stance(float(t)) for t in times]))
+        middles = grid0 - start_ns + (n + np.arange(n_states)) * PLAN_DT_NS + PLAN_DT_NS // 2
+        return cls(stamp_ns, state_ns, np.array([gait.stance(float(t) * 1e-9) for t in middles]))
 
     def index(self, tick_ns: int) -> int:
         """The earlier state i of the interval holding t_now = tick − state_timestamp.

@@ -145,6 +145,9 @@ def simulate(
                     "clock (2 of every 3 control ticks)",
                     "horizon": n_states,
                     "timestep_s": PLAN_DT_S,
+                    "states": "state 0 at state_timestamp (the tick's robot state), the later "
+                    "ones on a fixed 0.03 s grid from the gait's start, as Quad-SDK's "
+                    "publishLocalPlan (first_element_duration_)",
                     "horizon_reason": "a whole swing of 0.03 s intervals plus 3 states, so the "
                     "next planned touchdown is always in the plan",
                     "message_bytes": plan_bytes,
