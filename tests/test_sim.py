@@ -442,3 +442,36 @@ def test_plan_reading_takes_the_earlier_state_and_publishes_at_333_hz() -> None:
     assert [plan.index(t) for t in (99, 100, 129, 130, 159, 160, 10_000)] == [0, 0, 0, 1, 1, 2, 2]
     ticks = [k for k in range(30) if publishes(k, 500)]
     assert len(ticks) == 20 and ticks[:6] == [0, 2, 3, 5, 6, 8]
+
+
+def test_underbrush_rules_run_in_the_sources_order_on_the_plans_times() -> None:
+    """DOMAIN.md §4 on FL, with the plan's t_LO = 0.77 s and t_TD = 1.04 s, then 1.31 / 1.58.
+
+    A knee estimate of 3 Nm over [0.80, 0.92) s enters retraction at 0.80 (rule 2); rule 1
+    cannot leave it (knee above 2 Nm) before t_TD − now < t_down forces extension after
+    0.905 (rule 3, remembered as stuck). With no estimate at all, the next swing retracts from
+    its lift-off (rule 4, t_switch = t_LO) until rule 1 clears it just after t_LO + 0.1 s.
+    """
+    from mboreplay.sim.controller import ControllerConfig, TrotController
+    from mboreplay.sim.gait import Gait
+    from mboreplay.sim.local_plan import LocalPlan, horizon_states, publishes
+
+    gait, start = Gait(), 1_700_000_000_000_000_000
+    ctrl = TrotController(ControllerConfig.named("underbrush"), gait, start)
+    q, body = ctrl.stand_pose(), np.array([0.0, 0.27, 0.0, 0.0])
+    retracting, plan = [], None
+    for tick in range(250, 730):  # 0.5 s to 1.46 s
+        t, stamp = tick / 500, start + tick * 2_000_000
+        if publishes(tick, 500) or plan is None:
+            plan = LocalPlan.from_gait(gait, stamp, start, horizon_states(gait))
+        tau_hat = np.zeros(12)
+        tau_hat[2] = 3.0 if 0.80 <= t < 0.92 else 0.0
+        cmd, _ = ctrl.command(t, q, np.zeros(12), body, plan, tau_hat)
+        if cmd.kp[1] == 0 and cmd.vel_setpoint[1] == -15.0 and cmd.torque_ff[2] == -2.0:
+            retracting.append(round(t, 3))
+    first = [t for t in retracting if t < 1.2]
+    second = [t for t in retracting if t > 1.2]
+    assert first[0] == 0.8 and first[-1] == 0.904 and len(first) == 53
+    assert second[0] == 1.31 and 1.41 <= second[-1] <= 1.412
+    assert len(second) == round((second[-1] - 1.31) * 500) + 1  # one unbroken retraction
+    assert ctrl.retractions()[0] == 2
