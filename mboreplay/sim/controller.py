@@ -6,11 +6,11 @@ from lift-off to a Raibert foothold with position control. The retraction and th
 advance-then-descend extension of DOMAIN.md §4 are shared by `always-retract` and
 `underbrush`, which also runs the swing state machine on the online MBO.
 
-Every controller takes stance or swing from the latest `local_plan` (the earlier state of the
-interval, as the robot's code reads it); the swing path's timing (its progress from lift-off
-to touchdown) and `always-retract`'s release keep the gait clock. `underbrush` runs the
-source's rules as `underbrush_inverse_dynamics` does (DOMAIN.md §4): t_LO and t_TD from the
-plan, rule 1 else rule 2, then 3, then 4, and no commands from a plan older than 0.1 s.
+Every controller takes stance or swing, lift-off t_LO and touchdown t_TD from the latest
+`local_plan`, read as the robot's code reads it (the earlier state of the interval; DOMAIN.md
+§4); the swing path runs from t_LO over the gait's swing duration. `underbrush` runs the
+source's rules as `underbrush_inverse_dynamics` does: rule 1 else rule 2, then 3, then 4, and
+no commands from a plan older than 0.1 s.
 """
 
 from __future__ import annotations
@@ -171,9 +171,6 @@ class TrotController:
         fx = self.cfg.mass_kg * (6.0 * (v_des - vx) + 8.0 * self._speed_integral)
         fx_max = PUSH_FRACTION * self.cfg.mass_kg * GRAVITY
         fx = float(np.clip(fx, -fx_max, fx_max))
-        # The gait clock's swing progress; a leg the plan still has in swing just after the
-        # clock's touchdown (the plan is up to one planner tick old) is at the end of its path.
-        progress = np.nan_to_num(self.gait.swing_progress(t), nan=1.0)
         for n, leg in enumerate(self.legs):
             sl = slice(3 * n, 3 * n + 3)
             qi = q[sl]
@@ -198,19 +195,21 @@ class TrotController:
                 cmd.kp[sl], cmd.kd[sl] = STANCE_KP, STANCE_KD
                 cmd.torque_ff[sl] = -jacobian(leg.geom, qi).T @ f
                 continue
-            s = float(progress[n])
+            s = self._progress(leg, t)
             if leg.was_stance:
                 leg.was_stance = False
                 leg.liftoff_pos = fk(leg.geom, qi)
                 leg.extend_from = None
                 if self.cfg.name == "always-retract":
-                    self._start_retract(leg, float(self.gait.last_liftoff(t)[n]))
+                    self._start_retract(leg, leg.liftoff_s)
             if self.cfg.name == "underbrush" and tau_hat is not None:
                 self._react(leg, t, tau_hat[sl], qi)
-            elif self.cfg.name == "always-retract" and leg.retracting:
-                t_td = float(np.nan_to_num(self.gait.next_touchdown(t)[n], nan=t))
-                if t - leg.switched_s > MIN_SWITCH_S or t_td - t < T_DOWN_S:
-                    self._stop_retract(leg, t, qi)
+            elif (
+                self.cfg.name == "always-retract"
+                and leg.retracting
+                and (t - leg.switched_s > MIN_SWITCH_S or leg.touchdown_s - t < T_DOWN_S)
+            ):
+                self._stop_retract(leg, t, qi)
             if leg.retracting:
                 if not leg.commanded_retract:
                     leg.retractions += 1
@@ -229,6 +228,10 @@ class TrotController:
             cmd.kp[sl], cmd.kd[sl] = SWING_KP, SWING_KD
         self._last = (cmd, stance)
         return cmd, stance
+
+    def _progress(self, leg: _Leg, t: float) -> float:
+        """Swing progress at t: 0 at the plan's lift-off, 1 a swing duration later."""
+        return float(np.clip((t - leg.liftoff_s) / self.gait.swing_s, 0.0, 1.0))
 
     def _plan_times(self, plan: LocalPlan, i: int, stance: np.ndarray) -> None:
         """t_LO and t_TD per leg from the plan's interval i, as the source updates them.
@@ -296,8 +299,7 @@ class TrotController:
         leg.retracting = False
         if switch:
             leg.switched_s = now
-        s = float(np.nan_to_num(self.gait.swing_progress(now)[leg.geom.index], nan=1.0))
-        leg.extend_from = (fk(leg.geom, qi), s)
+        leg.extend_from = (fk(leg.geom, qi), self._progress(leg, now))
 
     def _retract_command(self, cmd: Command, sl: slice, qi: np.ndarray) -> None:
         """DOMAIN.md §4 retraction signature: hip velocity, knee forward push, abad held."""
