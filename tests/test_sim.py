@@ -195,9 +195,11 @@ def _filtered_truth(log, gait_period_s: float = 0.54) -> tuple[np.ndarray, np.nd
 
 @pytest.mark.slow
 def test_online_mbo_tracks_the_truth_on_a_cord(tmp_path: Path) -> None:
-    """The robot's own estimator, fed noisy sensors and the URDF prior, follows the obstacle
-    torque in swing. Free-swing error on this bench is 0.1–0.3 Nm RMS (sensor noise, ±20 %
-    parameter error, torso motion); 0.5 Nm bounds it while the cord gives > 1 Nm RMS."""
+    """The robot's own estimator, fed noisy sensors and Quad-SDK's identified leg model (not
+    the bench's true parameters), follows the obstacle torque in swing. Free-swing error on
+    this bench is 0.1–0.3 Nm RMS (sensor noise, model error, torso motion); 0.5 Nm bounds it
+    while the cord gives > 1 Nm RMS. The filter's window here counts 30 ms from the gait's
+    lift-off, within a tick of the estimator's t_up rule; only mid-swing is compared."""
     path = tmp_path / "cord.bag"
     simulate(RunOptions("bungee", "default", duration_s=5.0, seed=1, truth_seed=1), path)
     log = ingest(path, use_cache=False)
