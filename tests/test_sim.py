@@ -195,9 +195,11 @@ def _filtered_truth(log, gait_period_s: float = 0.54) -> tuple[np.ndarray, np.nd
 
 @pytest.mark.slow
 def test_online_mbo_tracks_the_truth_on_a_cord(tmp_path: Path) -> None:
-    """The robot's own estimator, fed noisy sensors and the URDF prior, follows the obstacle
-    torque in swing. Free-swing error on this bench is 0.1–0.3 Nm RMS (sensor noise, ±20 %
-    parameter error, torso motion); 0.5 Nm bounds it while the cord gives > 1 Nm RMS."""
+    """The robot's own estimator, fed noisy sensors and Quad-SDK's identified leg model (not
+    the bench's true parameters), follows the obstacle torque in swing. Free-swing error on
+    this bench is 0.1–0.3 Nm RMS (sensor noise, model error, torso motion); 0.5 Nm bounds it
+    while the cord gives > 1 Nm RMS. The filter's window here counts 30 ms from the gait's
+    lift-off, within a tick of the estimator's t_up rule; only mid-swing is compared."""
     path = tmp_path / "cord.bag"
     simulate(RunOptions("bungee", "default", duration_s=5.0, seed=1, truth_seed=1), path)
     log = ingest(path, use_cache=False)
@@ -347,3 +349,131 @@ def test_the_command_signature_gives_back_every_retraction(tmp_path) -> None:
             assert all(onsets.values())  # every swing of every leg
         else:
             assert onsets["FL"] and onsets["FR"]  # the front legs reach the first cord by 4 s
+
+
+def test_bench_estimator_reproduces_the_source_on_its_reference_log(thirdparty: Path) -> None:
+    """The bench's OnlineMBO, fed Quad-SDK's reference log message by message, equals what the
+    source's estimator computed on it (issue 10's bound: 1e-6 Nm RMS per joint, 1e-5 at worst).
+
+    The log is read with rosbags directly, and the plans with the bench's own LocalPlan: no
+    code of the replay's preset is involved. k = MO_ktau here, as the source applies it.
+    """
+    import csv
+
+    from rosbags.highlevel import AnyReader
+
+    from mboreplay.quadsdk import JOINT_NAMES
+    from mboreplay.sim.local_plan import LocalPlan
+    from mboreplay.sim.online_mbo import SOURCE_TORQUE_FACTOR, OnlineMBO
+
+    bag = thirdparty / "quad-sdk" / "estimator_input_free.bag"
+    ref = thirdparty / "quad-sdk" / "estimator_reference_free.csv"
+    if not bag.is_file() or not ref.is_file():
+        pytest.skip(f"{bag} or {ref} is absent")
+
+    def ns(stamp) -> int:
+        return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+    events: list[tuple[int, str, object]] = []  # (arrival ns, kind, payload), in bag order
+    with AnyReader([bag]) as reader:
+        for conn, t_ns, raw in reader.messages():
+            if conn.topic.endswith("/state/ground_truth"):
+                msg = reader.deserialize(raw, conn.msgtype)
+                idx = [list(msg.joints.name).index(n) for n in JOINT_NAMES]
+                joints = [np.asarray(getattr(msg.joints, f))[idx]
+                          for f in ("position", "velocity", "effort")]
+                events.append((t_ns, "state", joints))
+            elif conn.topic.endswith("/local_plan"):
+                msg = reader.deserialize(raw, conn.msgtype)
+                plan = LocalPlan(
+                    ns(msg.state_timestamp),
+                    np.array([ns(s.header.stamp) for s in msg.states], dtype=np.int64),
+                    np.array([[f.contact for f in s.feet.feet] for s in msg.states], dtype=bool),
+                )
+                events.append((t_ns, "plan", plan))
+    events.sort(key=lambda e: e[0])
+    with ref.open() as f:
+        rows = list(csv.DictReader(f))
+    ticks = [int(r["stamp_ns"]) for r in rows]
+    expected = np.array([[float(r[f"r.{n}"]) for n in JOINT_NAMES] for r in rows])
+    mbo = OnlineMBO(torque_factor=np.array(SOURCE_TORQUE_FACTOR))
+    state, plan, k = None, None, 0
+    got = np.zeros_like(expected)
+    for n, tick in enumerate(ticks):
+        while k < len(events) and events[k][0] <= tick:  # a message at the tick counts
+            if events[k][1] == "state":
+                state = events[k][2]
+            else:
+                plan = events[k][2]
+            k += 1
+        assert state is not None
+        got[n] = mbo.update(tick, *state, plan)
+    err = got - expected
+    assert np.sqrt(np.mean(err**2, axis=0)).max() < 1e-6  # Nm RMS per joint
+    assert np.abs(err).max() < 1e-5  # Nm at worst
+
+
+@pytest.mark.parametrize("fmt", ["bag", "mcap-ros2"])
+def test_plan_template_equals_real_serialization(tmp_path: Path, fmt: str) -> None:
+    """The templated local_plan is byte-identical to Builders.robot_plan's serialization."""
+    from mboreplay.quadsdk import Builders
+    from mboreplay.record import LogWriter
+    from mboreplay.sim.gait import Gait
+    from mboreplay.sim.local_plan import LocalPlan
+    from mboreplay.sim.recorder import ROBOT_PLAN, Recorder
+
+    start = 1_700_000_000_000_000_000
+    with LogWriter(tmp_path / ("x.bag" if fmt == "bag" else "x.mcap"), fmt) as w:
+        rec, b = Recorder(w, "/robot_1"), Builders(w.store)
+        for stamp in (start, start + 1_234_000_000, start + 2_999_000_000):
+            plan = LocalPlan.from_gait(Gait(), stamp, start, 12)
+            sent: list[bytes] = []
+            rec.w.write_raw = lambda _conn, _t, raw, sent=sent: sent.append(raw)  # type: ignore[method-assign]
+            rec.plan(stamp, plan.state_ns, plan.contact)
+            want = w.serialize(b.robot_plan(stamp, plan.state_ns, plan.contact), ROBOT_PLAN)
+            assert sent == [want]
+            assert plan.contact.all() == (stamp == start)  # all stand before the gait starts
+
+
+def test_plan_reading_takes_the_earlier_state_and_publishes_at_333_hz() -> None:
+    """LocalPlan.index: t_now on a state's offset takes that state, just before it the one
+    before; the planner publishes on 2 of every 3 control ticks (a 3 ms clock at 500 Hz)."""
+    from mboreplay.sim.local_plan import LocalPlan, publishes
+
+    plan = LocalPlan(100, np.array([100, 130, 160]), np.array([[True], [False], [True]]))
+    assert [plan.index(t) for t in (99, 100, 129, 130, 159, 160, 10_000)] == [0, 0, 0, 1, 1, 2, 2]
+    ticks = [k for k in range(30) if publishes(k, 500)]
+    assert len(ticks) == 20 and ticks[:6] == [0, 2, 3, 5, 6, 8]
+
+
+def test_underbrush_rules_run_in_the_sources_order_on_the_plans_times() -> None:
+    """DOMAIN.md §4 on FL, with the plan's t_LO = 0.77 s and t_TD = 1.04 s, then 1.31 / 1.58.
+
+    A knee estimate of 3 Nm over [0.80, 0.92) s enters retraction at 0.80 (rule 2); rule 1
+    cannot leave it (knee above 2 Nm) before t_TD − now < t_down forces extension after
+    0.905 (rule 3, remembered as stuck). With no estimate at all, the next swing retracts from
+    its lift-off (rule 4, t_switch = t_LO) until rule 1 clears it just after t_LO + 0.1 s.
+    """
+    from mboreplay.sim.controller import ControllerConfig, TrotController
+    from mboreplay.sim.gait import Gait
+    from mboreplay.sim.local_plan import LocalPlan, horizon_states, publishes
+
+    gait, start = Gait(), 1_700_000_000_000_000_000
+    ctrl = TrotController(ControllerConfig.named("underbrush"), gait, start)
+    q, body = ctrl.stand_pose(), np.array([0.0, 0.27, 0.0, 0.0])
+    retracting, plan = [], None
+    for tick in range(250, 730):  # 0.5 s to 1.46 s
+        t, stamp = tick / 500, start + tick * 2_000_000
+        if publishes(tick, 500) or plan is None:
+            plan = LocalPlan.from_gait(gait, stamp, start, horizon_states(gait))
+        tau_hat = np.zeros(12)
+        tau_hat[2] = 3.0 if 0.80 <= t < 0.92 else 0.0
+        cmd, _ = ctrl.command(t, q, np.zeros(12), body, plan, tau_hat)
+        if cmd.kp[1] == 0 and cmd.vel_setpoint[1] == -15.0 and cmd.torque_ff[2] == -2.0:
+            retracting.append(round(t, 3))
+    first = [t for t in retracting if t < 1.2]
+    second = [t for t in retracting if t > 1.2]
+    assert first[0] == 0.8 and first[-1] == 0.904 and len(first) == 53
+    assert second[0] == 1.31 and 1.41 <= second[-1] <= 1.412
+    assert len(second) == round((second[-1] - 1.31) * 500) + 1  # one unbroken retraction
+    assert ctrl.retractions()[0] == 2
