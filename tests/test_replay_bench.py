@@ -40,11 +40,23 @@ def _swing_filtered(res, policy: str) -> np.ndarray:
 def test_quad_sdk_preset_reproduces_the_logged_estimator(name: str) -> None:
     # The bench's estimator and the replay compute the same recursion from the same logged
     # numbers in a different order (tick loop vs batch): only round-off may differ.
+    # The replay's preset and the bench's estimator (mboreplay.sim.online_mbo) share only the
+    # leg model, which the known answers test on its own.
     log = ingest(LOGS / name)
     res = replay(log, preset="quad-sdk")
     rms = [v["rms"] for v in res.vs_logged["policies"]["swing"].values()]
-    assert max(rms) < 1e-6, rms  # the issue asks for 1e-3 Nm
+    assert max(rms) < 1e-6, rms  # issue 10's bound
     assert res.vs_logged["aligned"] == "same ticks"
+    assert res.estimate.config.dynamics == "quad-sdk-estimator"
+    # `auto` (the default here) finds the bench's factor, 1 (its effort is the motor torque)
+    assert res.torque_factor_source.startswith("auto")
+    bench = log.meta.truth_params["observer"]["torque_factor"]
+    assert np.allclose(bench, 1.0)
+    np.testing.assert_allclose(res.estimate.config.torque_factor, 1.0, rtol=0, atol=1e-6)
+    # and the toe forces equal the bench's body_force/toe_forces
+    toes = res.vs_logged_toe_forces
+    assert toes is not None and toes["samples"] == len(log.stream("observer_logged"))
+    assert max(v["rms"] for v in toes["policies"]["swing"].values()) < 1e-6  # N
 
 
 @pytest.mark.parametrize("controller", ["high-step", "knee-forward", "always-retract"])
@@ -144,7 +156,7 @@ def test_exact_is_true_with_swing_rezeroing_in_plain_walking(name: str) -> None:
     assert np.all(err <= TRUE_BOUND_NM), (name, err)
 
 
-@pytest.mark.parametrize("name", ["free.bag", "bungee_default.bag", "wire.bag", "mixed.mcap"])
+@pytest.mark.parametrize("name", ["free.bag", "bungee_default.bag", "wire.bag"])
 def test_fig6_swing_rezeroing_cuts_the_early_swing_bias(name: str) -> None:
     _, true, _ = _replays(name)
     bias = true.early_swing_bias
@@ -156,16 +168,21 @@ def test_fig6_swing_rezeroing_cuts_the_early_swing_bias(name: str) -> None:
     assert b["none"] >= 5 * b["match"], (name, b)
 
 
-def test_fig6_underbrush() -> None:
-    # On the underbrush controller's bungee log a quarter of the contact-free swings start with
-    # the carry-over retraction (the leg was forced down "stuck" the swing before). The leg is
-    # fast when the re-zeroing window ends, so `swing` restarts at r = K·p ≈ 4 Nm and the cut
-    # over all swings is 4.3×. The JSON splits the swings by how they start (the command
-    # signature): the normal ones are cut > 10×; `match` (p̂ = p, no transient) cuts both.
-    _, true, _ = _replays("bungee.bag")
+@pytest.mark.parametrize("name", ["bungee.bag", "mixed.mcap"])
+def test_fig6_underbrush(name: str) -> None:
+    # On the underbrush controller's logs many contact-free swings start with the carry-over
+    # retraction (the leg was forced down "stuck" the swing before): with the reaction run as
+    # Quad-SDK's code runs it (DOMAIN §4: rule 2 then rule 3 in one tick, the positive viscous
+    # friction terms of its estimator) that is 27 of 50 on bungee.bag and 11 of 46 on
+    # mixed.mcap. The leg is fast when the re-zeroing window ends, so `swing` restarts at
+    # r = K·p ≈ 4 Nm there, and the cut over all swings is the mix of the two kinds: 2.5× and
+    # 4.8×. The JSON splits the swings by how they start (the command signature): the normal
+    # ones are cut > 10× (Fig. 6's claim); `match` (p̂ = p, no transient) cuts both.
+    _, true, _ = _replays(name)
     bias = true.early_swing_bias
+    assert bias["swings"] >= 20
     b = bias["policies"]
-    assert b["none"] >= 4 * b["swing"], b
+    assert b["none"] >= 2 * b["swing"], b
     assert b["none"] >= 5 * b["match"], b
     normal, retracting = bias["by_start"]["normal"], bias["by_start"]["retracting"]
     assert normal["swings"] + retracting["swings"] == bias["swings"]
