@@ -10,8 +10,12 @@ exact ties (ticks and plan states on the same millisecond grid) fall as they do 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from mboreplay.log import Stream
 
 
 @dataclass(frozen=True)
@@ -38,6 +42,15 @@ class PlanMessages:
             raise ValueError("plan contact has one column per leg")
         if p and np.any(np.diff(self.arrival_ns) < 0):
             raise ValueError("plans must be in arrival order")
+
+    @classmethod
+    def from_stream(cls, stream: Stream) -> PlanMessages:
+        """The plans of a JointLog's `local_plan` stream (its times are the arrivals)."""
+        f = stream.fields
+        return cls(to_ns(stream.t), np.asarray(f["state_ns"], dtype=np.int64),
+                   np.asarray(f["offsets_ns"], dtype=np.int64),
+                   np.asarray(f["n_states"], dtype=np.int64),
+                   np.asarray(f["contact"], dtype=bool), tuple(stream.columns))
 
     def __len__(self) -> int:
         return len(self.arrival_ns)
