@@ -24,8 +24,8 @@ import numpy as np
 
 from mboreplay.plan import PlanMessages
 
-#: Rules, as recorded per tick in a Reaction's trace.
-NO_RULE, LEAVE, ENTER, FORCED, CARRY_OVER = 0, 1, 2, 3, 4
+#: Rules, as bits of a Reaction's per-tick trace (rules 2 and 3 can both fire on one tick).
+NO_RULE, LEAVE, ENTER, FORCED, CARRY_OVER = 0, 1, 2, 4, 8
 PLAN_STALE_NS = 100_000_000  # no commands from a plan older than 0.1 s
 
 
@@ -52,7 +52,7 @@ class LegReaction:
 
     retracting: np.ndarray  # (T,) bool: the command at this tick is a retraction
     swing: np.ndarray  # (T,) bool: the plan has the leg in swing
-    rule: np.ndarray  # (T,) the rule that changed the mode at this tick (NO_RULE otherwise)
+    rule: np.ndarray  # (T,) bits of the rules that fired at this tick (NO_RULE: none)
     t_lo_ns: np.ndarray  # (T,) the t_LO the tick used
     t_td_ns: np.ndarray  # (T,) the t_TD the tick used
     stuck: np.ndarray  # (T,) the "stuck" memory after the tick
@@ -156,9 +156,9 @@ def react(ticks_ns: np.ndarray, plans: PlanMessages, tau_t_ns: np.ndarray,
                             or (hip[k] > prm.tau_contact_start and now - t_lo > t_up)):
                         retracting, t_switch, rule = True, now, ENTER
                     if retracting and t_td - now < t_down:
-                        retracting, stuck, rule = False, True, FORCED
+                        retracting, stuck, rule = False, True, rule | FORCED
                     if stuck and now - t_lo < t_up:
-                        retracting, t_switch, rule = True, t_lo, CARRY_OVER
+                        retracting, t_switch, rule = True, t_lo, rule | CARRY_OVER
                     res.rule[k] = rule
             res.retracting[k] = retracting and swing[k] and fresh[k]
             res.stuck[k] = stuck
