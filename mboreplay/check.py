@@ -68,6 +68,25 @@ def logged_estimates(log: JointLog, legs: Mapping[str, Sequence[str]]) -> Estima
     return Estimates(to_ns(obs.t), {leg: tau[:, c] for leg, c in cols.items()}, "logged")
 
 
+def replayed_estimates(log: JointLog, legs: Mapping[str, Sequence[str]], *,
+                       preset: str = "quad-sdk", viscous: bool = True,
+                       **options: Any) -> Estimates:
+    """τ̂ of the robot's own policy (`swing`) replayed on the log (mboreplay.replay).
+
+    `viscous=False` drops the viscous friction term of the quad-sdk preset (a what-if);
+    `options` go to replay (model, params, gain, torque_factor, ...).
+    """
+    from mboreplay.replay import replay
+
+    res = replay(log, preset=preset, policies=["swing"], friction_viscous=viscous, **options)
+    est = res.estimate
+    tau = est.tau_ext["swing"]
+    cols = {leg: [est.joints.index(j) for j in joints[1:3]] for leg, joints in legs.items()}
+    label = f"replayed ({preset}{'' if viscous else ', no viscous friction term'})"
+    keep = est.valid
+    return Estimates(to_ns(est.t[keep]), {leg: tau[keep][:, c] for leg, c in cols.items()}, label)
+
+
 def _runs(flags: np.ndarray) -> list[tuple[int, int]]:
     f = np.concatenate([[False], flags, [False]])
     return list(zip(np.flatnonzero(~f[:-1] & f[1:]).tolist(),
@@ -149,7 +168,12 @@ def check(log: JointLog, legs: Mapping[str, Sequence[str]], estimates: Estimates
         "logged_retractions": {leg: [[round(x, 9), round(y, 9)]
                                      for x, y in flag_intervals(ticks, logged[leg])]
                                for leg in logged},
-        "explained": explain(log, rx, logged, ticks) if log.stream("truth_contact") else None,
+        # the logged retractions, classified with the offline trace (exact where they agree),
+        # and the offline ones (what a what-if such as --no-viscous would have done)
+        "explained": (explain(log, rx, logged, ticks, estimates)
+                      if log.stream("truth_contact") else None),
+        "explained_offline": (explain(log, rx, {k: v.retracting for k, v in rx.legs.items()},
+                                      ticks, estimates) if log.stream("truth_contact") else None),
     }
 
 
@@ -184,7 +208,7 @@ def _why(rx: Reaction, leg: str, est: Estimates, ticks: np.ndarray, a: int, b: i
 
 
 def explain(log: JointLog, rx: Reaction, logged: Mapping[str, np.ndarray],
-            ticks: np.ndarray) -> dict[str, Any]:
+            ticks: np.ndarray, est: Estimates) -> dict[str, Any]:
     """Each logged retraction, explained by a truth obstacle contact or not.
 
     A retraction that a leg enters in a swing (rule 2) is explained by a truth contact on that
@@ -238,12 +262,14 @@ def explain(log: JointLog, rx: Reaction, logged: Mapping[str, np.ndarray],
                 out["unexplained_retractions"].append({
                     "leg": leg, "swing": si, "t_s": round(float(ticks[a + r0]) * 1e-9, 9),
                     "rule": rule_names(int(rules[r0])),
-                    "trigger": None if k is None else drivers(log, leg, rx, ticks, int(k)),
+                    "trigger": (None if k is None
+                                else drivers(log, leg, rx, ticks, int(k), est)),
                 })
     return out
 
 
-def drivers(log: JointLog, leg: str, rx: Reaction, ticks: np.ndarray, k: int) -> dict[str, Any]:
+def drivers(log: JointLog, leg: str, rx: Reaction, ticks: np.ndarray, k: int,
+            est: Estimates) -> dict[str, Any]:
     """What held τ̂ up at the trigger tick `k`, from the log.
 
     The robot's friction compensation's share of τ̂ there (its Coulomb and viscous parts,
@@ -260,9 +286,12 @@ def drivers(log: JointLog, leg: str, rx: Reaction, ticks: np.ndarray, k: int) ->
     swing_start = k
     while swing_start > 0 and mine.swing[swing_start - 1]:
         swing_start -= 1
+    latest = int(np.searchsorted(est.t_ns, now, side="right")) - 1
+    hip, knee = est.hip_knee[leg][latest] if latest >= 0 else (np.nan, np.nan)
     parts: dict[str, Any] = {
         "t_s": round(now * 1e-9, 9), "rule": rule_names(int(mine.rule[k])),
         "since_liftoff_s": round((now - int(ticks[swing_start])) * 1e-9, 6),
+        "tau_hat_nm": {"hip": round(float(hip), 6), "knee": round(float(knee), 6)},
     }
     if joints is not None:
         for name, j in (("hip", 1), ("knee", 2)):

@@ -45,6 +45,15 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "phases": None,  # plan, measured or inferred; None: the best the log has
         "params": None,  # parameter YAML or "truth"; None: the model's own
     },
+    "reaction": {  # the underbrush swing controller's parameters (DOMAIN.md §4)
+        "retract_vel": 15.0,  # rad/s
+        "tau_push": 2.0,  # Nm
+        "tau_contact_start": 2.0,  # Nm
+        "tau_contact_end": 2.0,  # Nm
+        "min_switch": 0.1,  # s
+        "t_down": 0.135,  # s
+        "t_up": 0.04,  # s
+    },
 }
 FILENAME = "mboreplay.toml"
 
@@ -173,6 +182,15 @@ CHECKS: dict[str, dict[str, Check]] = {
         "window_ms": check_number(0.0),
         "phases": check_choice(_phase_sources),
         "params": _string,
+    },
+    "reaction": {
+        "retract_vel": check_number(0.0),
+        "tau_push": check_number(0.0),
+        "tau_contact_start": check_number(0.0),
+        "tau_contact_end": check_number(0.0),
+        "min_switch": check_number(0.0),
+        "t_down": check_number(0.0),
+        "t_up": check_number(0.0),
     },
 }
 

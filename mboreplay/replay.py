@@ -17,7 +17,14 @@ import numpy as np
 
 from mboreplay.errors import ModelMismatchError, ReplayError
 from mboreplay.metrics import compare_logged, compare_toe_forces, compare_truth, early_swing_bias
-from mboreplay.observer import Estimate, Friction, make_config, observe
+from mboreplay.observer import (
+    QUAD_SDK_FRICTION_F,
+    Estimate,
+    Friction,
+    make_config,
+    observe,
+    per_joint,
+)
 from mboreplay.phases import Phases, detect_phases
 from mboreplay.quadsdk_leg import LEG_ORDER, estimator_toe_forces
 from mboreplay.torque_factor import fit_torque_factor
@@ -173,6 +180,7 @@ def replay(
     torque_factor: Any = None,
     lock: Mapping[str, float] | None = None,
     ticks: str = "auto",
+    friction_viscous: bool = True,
 ) -> ReplayResult:
     """Replay the observer on a log for a set of reset policies, and score it.
 
@@ -180,7 +188,9 @@ def replay(
     (abad, hip, knee), one per joint (the log's order) or a joint → value mapping. `phases` is
     plan, measured or inferred (default: the best the log has). `params` is a YAML file,
     "truth" or a Params; its inertias and armature change the model, and with the exact preset
-    its friction is compensated.
+    its friction is compensated. `friction_viscous=False` drops the viscous term of the
+    quad-sdk preset's friction compensation (a what-if: the robot's is anti-physical on abad and
+    hip, DOMAIN §3a).
     """
     warnings: list[str] = []
     robot = _model(model, log, lock)
@@ -197,6 +207,13 @@ def replay(
                 "--params changes the model only; preset quad-sdk keeps the "
                 "robot's friction compensation"
             )
+    if not friction_viscous:
+        if preset != "quad-sdk" or friction is not None:
+            raise ReplayError("dropping the viscous friction term is a what-if of the quad-sdk "
+                              "preset's friction compensation (without --params)")
+        friction = Friction(per_joint(QUAD_SDK_FRICTION_F, log.joints, robot.legs, "friction"),
+                            np.zeros(len(log.joints)), "quad-sdk without its viscous term",
+                            sign_at_zero=-1.0)
     legs = {k: list(v) for k, v in robot.legs.items()}
     logged_stream = log.stream("observer_logged")
     has_logged = logged_stream is not None and len(logged_stream) > 0

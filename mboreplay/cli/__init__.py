@@ -13,6 +13,7 @@ import typer
 
 from mboreplay import __version__
 from mboreplay.cli import common
+from mboreplay.cli.check import check
 from mboreplay.cli.config import config_show
 from mboreplay.cli.identify import identify
 from mboreplay.cli.info import info
@@ -54,6 +55,7 @@ app.command("info")(info)
 app.command("identify")(identify)
 app.command("simulate")(simulate)
 app.command("replay")(replay)
+app.command("check")(check)
 config_app = typer.Typer(help="Configuration.", no_args_is_help=True)
 config_app.command("show")(config_show)
 app.add_typer(config_app, name="config")

@@ -17,7 +17,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from mboreplay.errors import MboreplayError
 
 if TYPE_CHECKING:
-    from collections.abc import Iterator
+    from collections.abc import Callable, Iterator
 
     from mboreplay.ingest.assemble import Progress as ProgressFn
     from mboreplay.log import JointLog
@@ -191,3 +191,16 @@ def parse_locks(values: list[str]) -> dict[str, float]:
         if not sep or not name.strip():
             raise ConfigError(f"--lock {item!r}: expected NAME=VALUE with VALUE in rad or m")
     return locks
+
+
+@contextmanager
+def progress_bar(what: str, total: int) -> Iterator[Callable[[], None]]:
+    """A bar on stderr over `total` items (logs) when stderr is a terminal; `step()` per item."""
+    if total < 2 or not err_console.is_terminal:
+        yield lambda: None
+        return
+    bar = Progress(TextColumn(what), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                   console=err_console, transient=True)
+    with bar:
+        task = bar.add_task(what, total=total)
+        yield lambda: bar.advance(task)

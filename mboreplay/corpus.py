@@ -1,0 +1,46 @@
+"""A corpus of logs: the log files and rosbag2 directories named by paths, in a stable order.
+
+Commands that take LOG_OR_DIR... expand each directory that is not itself a rosbag2 bag (no
+metadata.yaml) into the logs it holds, recursively: `.bag`, `.mcap` and `.csv` files and
+rosbag2 directories, sorted by path.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from pathlib import Path
+
+from mboreplay.errors import LogFormatError
+
+LOG_SUFFIXES = (".bag", ".mcap", ".csv")
+
+
+def expand(paths: Iterable[str | Path]) -> list[Path]:
+    """The logs under `paths` (files as given; directories expanded); an error if none."""
+    out: list[Path] = []
+    for raw in paths:
+        path = Path(raw)
+        if not path.exists():
+            raise LogFormatError(f"{path}: no such file or directory")
+        if path.is_file() or (path / "metadata.yaml").is_file():
+            out.append(path)
+            continue
+        found = sorted(_logs_in(path))
+        if not found:
+            raise LogFormatError(f"{path}: a directory with no logs ({', '.join(LOG_SUFFIXES)} "
+                                 "files or rosbag2 directories)")
+        out += found
+    return list(dict.fromkeys(out))
+
+
+def _logs_in(directory: Path) -> Iterable[Path]:
+    for entry in sorted(directory.iterdir()):
+        if entry.name.startswith("."):
+            continue
+        if entry.is_dir():
+            if (entry / "metadata.yaml").is_file():
+                yield entry
+            else:
+                yield from _logs_in(entry)
+        elif entry.suffix.lower() in LOG_SUFFIXES:
+            yield entry
