@@ -15,6 +15,7 @@ from mboreplay import __version__
 from mboreplay.cli import common
 from mboreplay.cli.check import check
 from mboreplay.cli.config import config_show
+from mboreplay.cli.events import events
 from mboreplay.cli.identify import identify
 from mboreplay.cli.info import info
 from mboreplay.cli.replay import replay
@@ -56,6 +57,7 @@ app.command("identify")(identify)
 app.command("simulate")(simulate)
 app.command("replay")(replay)
 app.command("check")(check)
+app.command("events")(events)
 config_app = typer.Typer(help="Configuration.", no_args_is_help=True)
 config_app.command("show")(config_show)
 app.add_typer(config_app, name="config")

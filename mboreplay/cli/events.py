@@ -1,0 +1,167 @@
+"""`mboreplay events`: entanglement events per leg and swing, and the threshold sweep."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import typer
+from rich.table import Table
+
+from mboreplay.cli.common import (
+    ALLOW_PARTIAL,
+    AS_JSON,
+    DISTRO,
+    LOCK,
+    MSG_DIR,
+    NO_CACHE,
+    PROFILE,
+    STATE,
+    err_console,
+    print_json,
+    progress_bar,
+    read_choices,
+)
+from mboreplay.errors import ConfigError
+
+EVENT_COLUMNS = ("leg", "swing", "t_liftoff", "t_touchdown", "obstructed", "t_onset", "t_trigger",
+                 "joint", "peak_nm", "duration_s", "cleared", "class", "confidence",
+                 "truth_contact", "t_truth_contact", "truth_peak_nm", "latency_s")
+
+
+def parse_sweep(text: str) -> list[float]:
+    """"0.5:4:0.25" → 0.5, 0.75, …, 4.0 (both ends included)."""
+    try:
+        lo, hi, step = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise ConfigError(f"--sweep {text!r}: expected START:STOP:STEP in Nm") from None
+    if step <= 0 or hi < lo:
+        raise ConfigError(f"--sweep {text!r}: STEP must be > 0 and STOP ≥ START")
+    return [round(lo + k * step, 9) for k in range(int((hi - lo) / step + 1e-9) + 1)]
+
+
+def _cell(x: Any) -> str:
+    if x is None:
+        return "-"
+    if isinstance(x, float):
+        return f"{x:.3f}"
+    return str(x)
+
+
+def _events_table(rec: dict[str, Any]) -> None:
+    err_console.print(f"[bold]{rec['path']}[/]  {rec['source']}  threshold "
+                      f"{rec['threshold_nm']} Nm  {rec['obstructed']} of {rec['swings']} swings "
+                      f"obstructed  classes {rec['classes']}")
+    t = Table("leg", "swing", "lift-off s", "trigger s", "joint", "peak Nm", "above s",
+              "cleared", "class", "truth", "latency s")
+    for e in rec["events"]:
+        if e["obstructed"] or e.get("truth_contact"):
+            t.add_row(*(_cell(e[k]) for k in ("leg", "swing", "t_liftoff", "t_trigger", "joint",
+                                               "peak_nm", "duration_s", "cleared", "class",
+                                               "truth_contact", "latency_s")))
+    err_console.print(t)
+    if "truth" in rec:
+        tr = rec["truth"]
+        err_console.print(f"truth: {tr['detected']} of {tr['entanglements']} entanglements "
+                          f"detected, {tr['false_triggers']} false triggers in "
+                          f"{tr['contact_free_swings']} contact-free swings, "
+                          f"{tr['weak_contacts']} weak contacts under the threshold")
+
+
+def _sweep_table(rows: list[dict[str, Any]]) -> None:
+    t = Table("threshold Nm", "policy", "detected", "missed", "false /100 free swings",
+              "latency median s", "latency p95 s", title="threshold sweep (logs with truth)",
+              title_justify="left")
+    for r in rows:
+        t.add_row(_cell(r["threshold_nm"]), r["policy"], str(r["detected"]), str(r["missed"]),
+                  _cell(r["false_per_100"]), _cell(r["latency_s"]["median"]),
+                  _cell(r["latency_s"]["p95"]))
+    err_console.print(t)
+
+
+def events(
+    logs: list[Path] = typer.Argument(..., metavar="LOG_OR_DIR...",
+                                      help="Logs, or directories of logs."),
+    threshold: float = typer.Option(None, "--threshold", metavar="NM",
+                                    help="Trigger threshold on the positive hip/knee τ̂ "
+                                    "(default: [reaction] tau_contact_start, 2 Nm)."),
+    joints: str = typer.Option("hip,knee", "--joints", metavar="hip,knee",
+                               help="The leg joints to watch (abad, hip, knee)."),
+    estimates: str = typer.Option("replayed", "--estimates", metavar="replayed|logged",
+                                  help="A replayed policy's τ̂ (see --preset, --reset) or the "
+                                  "robot's logged one."),
+    preset: str = typer.Option(None, "--preset", metavar="exact|quad-sdk"),
+    reset: str = typer.Option(None, "--reset", metavar="POLICY[,POLICY]",
+                              help="Reset policies (default swing; the sweep: none,swing)."),
+    params: str = typer.Option(None, "--params", metavar="FILE|truth"),
+    sweep: str = typer.Option(None, "--sweep", metavar="START:STOP:STEP",
+                              help="Detections and false triggers per threshold and policy."),
+    out: Path = typer.Option(None, "--out", metavar="FILE.csv|FILE.json",
+                             help="Write the events (CSV) or everything (JSON)."),
+    model: str = typer.Option(None, "--model", help="Robot model name or URDF."),
+    profile: str = PROFILE,
+    lock: list[str] = LOCK,
+    msg_dir: list[Path] = MSG_DIR,
+    distro: str = DISTRO,
+    allow_partial: bool = ALLOW_PARTIAL,
+    no_cache: bool = NO_CACHE,
+    as_json: bool = AS_JSON,
+) -> None:
+    """Label entanglement events on every leg's swings (and sweep the threshold)."""
+    import csv
+    import io
+    import json
+
+    from mboreplay.atomic import write_atomically
+    from mboreplay.config import pick
+    from mboreplay.corpus import expand
+    from mboreplay.events import JOINT_KINDS, prepare
+    from mboreplay.events import sweep as run_sweep
+
+    kinds = tuple(k.strip() for k in joints.split(",") if k.strip())
+    if not kinds or any(k not in JOINT_KINDS for k in kinds):
+        raise ConfigError(f"--joints {joints!r}: choose from {', '.join(JOINT_KINDS)}")
+    cfg = STATE.config
+    thr = float(pick(threshold, cfg, "reaction", "tau_contact_start"))
+    thresholds = parse_sweep(sweep) if sweep else None
+    policies = ([p.strip() for p in reset.split(",") if p.strip()] if reset
+                else (["none", "swing"] if thresholds else ["swing"]))
+    if out is not None and out.suffix.lower() not in (".csv", ".json"):
+        raise ConfigError(f"{out}: --out takes a .csv or .json file")
+    ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock)
+    paths = expand(logs)
+    prepared, records = [], []
+    with progress_bar("labelling", len(paths)) as step:
+        for path in paths:
+            log = ch.read(path)
+            p = prepare(log, estimates=estimates, policies=policies, model=ch.model,
+                        lock=ch.locks, params=pick(params, cfg, "replay", "params"),
+                        preset=pick(preset, cfg, "replay", "preset"))
+            prepared.append(p)
+            for pol in p.tau:
+                records.append({"path": str(path), "policy": pol,
+                                **p.events(pol, thr, kinds).to_dict()})
+            step()
+    rows = run_sweep(prepared, thresholds, kinds) if thresholds else None
+    result: dict[str, Any] = {"logs": records} if rows is None else {"logs": records,
+                                                                     "sweep": rows}
+    if out is not None:
+        if out.suffix.lower() == ".json":
+            text = json.dumps(result, indent=2) + "\n"
+        else:
+            buf = io.StringIO()
+            writer = csv.writer(buf)
+            writer.writerow(["path", "policy", *EVENT_COLUMNS])
+            for rec in records:
+                for e in rec["events"]:
+                    writer.writerow([rec["path"], rec["policy"], *("" if e[k] is None else e[k]
+                                                                   for k in EVENT_COLUMNS)])
+            text = buf.getvalue()
+        write_atomically(out, lambda tmp: tmp.write_text(text, encoding="utf-8"))
+    if as_json:
+        print_json(result)
+        return
+    for rec in records:
+        _events_table(rec)
+    if rows:
+        _sweep_table(rows)
