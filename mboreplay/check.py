@@ -223,6 +223,7 @@ def explain(log: JointLog, rx: Reaction, logged: Mapping[str, np.ndarray],
         raise ReplayError("explain needs the truth_contact stream")
     contact = np.asarray(truth.fields["contact"], dtype=bool)
     t_truth = to_ns(truth.t)
+    joint_ns = to_ns(log.t)  # once: the triggers look up their joint samples in it
     out: dict[str, Any] = {"explained": 0, "unexplained": 0, "unexplained_retractions": []}
     for leg, flags in logged.items():
         if leg not in rx.legs or leg not in truth.columns:
@@ -263,13 +264,13 @@ def explain(log: JointLog, rx: Reaction, logged: Mapping[str, np.ndarray],
                     "leg": leg, "swing": si, "t_s": round(float(ticks[a + r0]) * 1e-9, 9),
                     "rule": rule_names(int(rules[r0])),
                     "trigger": (None if k is None
-                                else drivers(log, leg, rx, ticks, int(k), est)),
+                                else drivers(log, joint_ns, leg, rx, ticks, int(k), est)),
                 })
     return out
 
 
-def drivers(log: JointLog, leg: str, rx: Reaction, ticks: np.ndarray, k: int,
-            est: Estimates) -> dict[str, Any]:
+def drivers(log: JointLog, joint_ns: np.ndarray, leg: str, rx: Reaction, ticks: np.ndarray,
+            k: int, est: Estimates) -> dict[str, Any]:
     """What held τ̂ up at the trigger tick `k`, from the log.
 
     The robot's friction compensation's share of τ̂ there (its Coulomb and viscous parts,
@@ -281,7 +282,7 @@ def drivers(log: JointLog, leg: str, rx: Reaction, ticks: np.ndarray, k: int,
 
     joints = legs_of(log.joints).get(leg)
     now = int(ticks[k])
-    sample = max(int(np.searchsorted(to_ns(log.t), now, side="right")) - 1, 0)
+    sample = max(int(np.searchsorted(joint_ns, now, side="right")) - 1, 0)
     mine = rx.legs[leg]
     swing_start = k
     while swing_start > 0 and mine.swing[swing_start - 1]:

@@ -136,32 +136,46 @@ def react(ticks_ns: np.ndarray, plans: PlanMessages, tau_t_ns: np.ndarray,
         res = LegReaction(retracting=np.zeros(n, dtype=bool), swing=swing.copy(),
                           rule=np.zeros(n, dtype=np.int8), t_lo_ns=np.zeros(n, dtype=np.int64),
                           t_td_ns=np.zeros(n, dtype=np.int64), stuck=np.zeros(n, dtype=bool))
+        # the machine runs tick by tick; Python scalars (lists) keep the loop cheap
         retracting, stuck = False, False
         t_switch = t_lo = t_td = start
-        for k in range(len(ticks_ns)):
-            if fresh[k]:
-                now = int(ticks_ns[k])
-                if new_lo[k] >= 0:
-                    t_lo = int(new_lo[k])
-                if new_td[k] >= 0:
-                    t_td = int(new_td[k])
-                if swing[k]:
+        start_v, end_v = prm.tau_contact_start, prm.tau_contact_end
+        ticks_l, lo_l, td_l = ticks_ns.tolist(), new_lo.tolist(), new_td.tolist()
+        hip_l, knee_l = hip.tolist(), knee.tolist()
+        swing_l, fresh_l = swing.tolist(), fresh.tolist()
+        rules = [NO_RULE] * n
+        retract_l = [False] * n
+        stuck_l = [False] * n
+        t_lo_l = [start] * n
+        t_td_l = [start] * n
+        for k in range(n):
+            if fresh_l[k]:
+                now = ticks_l[k]
+                if lo_l[k] >= 0:
+                    t_lo = lo_l[k]
+                if td_l[k] >= 0:
+                    t_td = td_l[k]
+                if swing_l[k]:
                     rule = NO_RULE
                     if retracting:
-                        if (now - t_switch > min_switch and knee[k] < prm.tau_contact_end
+                        if (now - t_switch > min_switch and knee_l[k] < end_v
                                 and t_td - now >= t_down):
                             retracting, t_switch, stuck, rule = False, now, False, LEAVE
                     elif now - t_switch > min_switch and (
-                            knee[k] > prm.tau_contact_start
-                            or (hip[k] > prm.tau_contact_start and now - t_lo > t_up)):
+                            knee_l[k] > start_v or (hip_l[k] > start_v and now - t_lo > t_up)):
                         retracting, t_switch, rule = True, now, ENTER
                     if retracting and t_td - now < t_down:
                         retracting, stuck, rule = False, True, rule | FORCED
                     if stuck and now - t_lo < t_up:
                         retracting, t_switch, rule = True, t_lo, rule | CARRY_OVER
-                    res.rule[k] = rule
-            res.retracting[k] = retracting and swing[k] and fresh[k]
-            res.stuck[k] = stuck
-            res.t_lo_ns[k], res.t_td_ns[k] = t_lo, t_td
+                    rules[k] = rule
+                    retract_l[k] = retracting
+            stuck_l[k] = stuck
+            t_lo_l[k], t_td_l[k] = t_lo, t_td
+        res.rule[:] = rules
+        res.retracting[:] = retract_l
+        res.stuck[:] = stuck_l
+        res.t_lo_ns[:] = t_lo_l
+        res.t_td_ns[:] = t_td_l
         out.legs[leg] = res
     return out
