@@ -17,7 +17,7 @@ import yaml
 from mboreplay import __version__
 
 #: Bump when ingestion changes what it produces from the same bytes.
-INGEST_VERSION = 2  # 2: the floor truth stream (truth_tau_ground)
+INGEST_VERSION = 3  # 2: truth_tau_ground; 3: local_plan, contact_plan from it, contact_grfs, toe forces
 
 
 def cache_dir() -> Path:

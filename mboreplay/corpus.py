@@ -7,10 +7,13 @@ rosbag2 directories, sorted by path.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
+from typing import TypeVar
 
-from mboreplay.errors import LogFormatError
+from mboreplay.errors import LogFormatError, MboreplayError
+
+T = TypeVar("T")
 
 LOG_SUFFIXES = (".bag", ".mcap", ".csv")
 
@@ -31,6 +34,26 @@ def expand(paths: Iterable[str | Path]) -> list[Path]:
                                  "files or rosbag2 directories)")
         out += found
     return list(dict.fromkeys(out))
+
+
+def run_each(paths: Iterable[str | Path], named: Iterable[str | Path],
+             work: Callable[[Path], T]) -> tuple[list[T], list[dict[str, str]]]:
+    """`work` on every log of `paths`, with the logs it had to skip.
+
+    A log found in a directory that fails with a project error is skipped and listed (path and
+    reason); a log named on its own fails the run.
+    """
+    given = {Path(p) for p in named}
+    done: list[T] = []
+    skipped: list[dict[str, str]] = []
+    for path in expand(paths):
+        try:
+            done.append(work(path))
+        except MboreplayError as err:
+            if path in given:
+                raise
+            skipped.append({"path": str(path), "reason": str(err)})
+    return done, skipped
 
 
 def _logs_in(directory: Path) -> Iterable[Path]:

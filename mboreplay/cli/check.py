@@ -104,7 +104,7 @@ def check(
     from mboreplay.check import check as run_check
     from mboreplay.check import logged_estimates, replayed_estimates
     from mboreplay.config import pick
-    from mboreplay.corpus import expand
+    from mboreplay.corpus import expand, run_each
     from mboreplay.reaction import ReactionParams
     from mboreplay.robot import model_for_log
 
@@ -117,10 +117,9 @@ def check(
     cfg = STATE.config
     params = ReactionParams(**{k: float(pick(v, cfg, "reaction", k)) for k, v in flags.items()})
     ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock)
-    paths = expand(logs)
-    records = []
-    with progress_bar("checking", len(paths)) as step:
-        for path in paths:
+    with progress_bar("checking", len(expand(logs))) as step:
+
+        def one(path: Path) -> dict[str, Any]:
             log = ch.read(path)
             robot = model_for_log(ch.model, log, lock=ch.locks)
             legs = {leg: tuple(j) for leg, j in robot.legs.items()}
@@ -128,16 +127,22 @@ def check(
                    replayed_estimates(log, legs, preset=preset, viscous=viscous,
                                       model=None if ch.model is None else robot))
             rec = {"path": str(path), **run_check(log, legs, est, params, tolerance_ms)}
-            records.append(rec)
             step()
+            return rec
+
+        records, skipped = run_each(logs, logs, one)
+    single = len(records) == 1 and not skipped
+    result = records[0] if single else {"logs": records, "skipped": skipped}
     if out is not None:
-        text = json.dumps(records[0] if len(records) == 1 else {"logs": records}, indent=2)
+        text = json.dumps(result, indent=2)
         write_atomically(out, lambda tmp: tmp.write_text(text + "\n", encoding="utf-8"))
     if as_json:
-        print_json(records[0] if len(records) == 1 else {"logs": records})
+        print_json(result)
     else:
         for rec in records:
             _table(rec)
+    for s in skipped:
+        err_console.print(f"[yellow]skipped:[/] {s['reason']}")
     failed = [r for r in records if r["agreement"] is not None and r["agreement"] < min_agreement]
     if max_unexplained is not None:
         failed += [r for r in records

@@ -114,8 +114,8 @@ def events(
 
     from mboreplay.atomic import write_atomically
     from mboreplay.config import pick
-    from mboreplay.corpus import expand
-    from mboreplay.events import JOINT_KINDS, prepare
+    from mboreplay.corpus import expand, run_each
+    from mboreplay.events import JOINT_KINDS, Prepared, prepare
     from mboreplay.events import sweep as run_sweep
 
     kinds = tuple(k.strip() for k in joints.split(",") if k.strip())
@@ -129,22 +129,24 @@ def events(
     if out is not None and out.suffix.lower() not in (".csv", ".json"):
         raise ConfigError(f"{out}: --out takes a .csv or .json file")
     ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock)
-    paths = expand(logs)
-    prepared, records = [], []
-    with progress_bar("labelling", len(paths)) as step:
-        for path in paths:
-            log = ch.read(path)
-            p = prepare(log, estimates=estimates, policies=policies, model=ch.model,
+    records: list[dict[str, Any]] = []
+    with progress_bar("labelling", len(expand(logs))) as step:
+
+        def one(path: Path) -> Prepared:
+            p = prepare(ch.read(path), estimates=estimates, policies=policies, model=ch.model,
                         lock=ch.locks, params=pick(params, cfg, "replay", "params"),
                         preset=pick(preset, cfg, "replay", "preset"))
-            prepared.append(p)
             for pol in p.tau:
                 records.append({"path": str(path), "policy": pol,
                                 **p.events(pol, thr, kinds).to_dict()})
             step()
+            return p
+
+        prepared, skipped = run_each(logs, logs, one)
     rows = run_sweep(prepared, thresholds, kinds) if thresholds else None
-    result: dict[str, Any] = {"logs": records} if rows is None else {"logs": records,
-                                                                     "sweep": rows}
+    result: dict[str, Any] = {"logs": records, "skipped": skipped}
+    if rows is not None:
+        result["sweep"] = rows
     if out is not None:
         if out.suffix.lower() == ".json":
             text = json.dumps(result, indent=2) + "\n"
@@ -165,3 +167,5 @@ def events(
         _events_table(rec)
     if rows:
         _sweep_table(rows)
+    for s in skipped:
+        err_console.print(f"[yellow]skipped:[/] {s['reason']}")
