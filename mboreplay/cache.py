@@ -17,7 +17,8 @@ import yaml
 from mboreplay import __version__
 
 #: Bump when ingestion changes what it produces from the same bytes.
-INGEST_VERSION = 3  # 2: truth_tau_ground; 3: local_plan, contact_plan from it, contact_grfs, toe forces
+# 2: truth_tau_ground; 3: local_plan, contact_plan from it, contact_grfs, toe forces
+INGEST_VERSION = 3
 
 
 def cache_dir() -> Path:

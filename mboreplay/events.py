@@ -276,7 +276,8 @@ class Prepared:
     legs: dict[str, tuple[str, ...]]
     phases: Phases
     tau: dict[str, np.ndarray]  # policy (or "logged") → M × J, observer convention
-    truth_tau: np.ndarray | None
+    # policy → the obstacle truth through the observer's filter with that policy's resets
+    truth_tau: dict[str, np.ndarray] | None
     window_s: float
     source: str
 
@@ -286,7 +287,8 @@ class Prepared:
         return find_events(self.t, self.tau[policy], self.joints, self.legs, self.phases,
                            threshold_nm=threshold_nm, kinds=kinds, window_s=self.window_s,
                            source=f"{self.source}:{policy}",
-                           truth=self.log if has_truth else None, truth_tau=self.truth_tau)
+                           truth=self.log if has_truth else None,
+                           truth_tau=None if self.truth_tau is None else self.truth_tau[policy])
 
 
 def prepare(log: JointLog, *, estimates: str = "replayed", policies: Sequence[str] = ("swing",),
@@ -301,10 +303,12 @@ def prepare(log: JointLog, *, estimates: str = "replayed", policies: Sequence[st
     if phases is None:
         raise ReplayError(f"{log.meta.path or 'the log'}: events need gait phases (legs)")
     truth_stream = log.stream("truth_tau_ext")
-    truth_tau = None
+    truth_tau: dict[str, np.ndarray] | None = None
     if truth_stream is not None and len(truth_stream):
         held, _ = held_truth(est, truth_stream, "truth_tau_ext")
-        truth_tau = filtered_truth(est, held, phases, "none")  # the obstacle torque, filtered
+        # the obstacle torque as each policy would ideally see it (its resets included): a
+        # contact still pressing at lift-off is not charged to the swing after the reset
+        truth_tau = {pol: filtered_truth(est, held, phases, pol) for pol in policies}
     if estimates == "logged":
         logged = log.stream("observer_logged")
         if logged is None or len(logged) == 0:
@@ -313,9 +317,10 @@ def prepare(log: JointLog, *, estimates: str = "replayed", policies: Sequence[st
         t = np.asarray(logged.t, dtype=float)
         cols = [logged.columns.index(j) for j in est.joints]
         tau = {"logged": np.asarray(logged.fields["tau"], dtype=float)[:, cols]}
-        if truth_tau is not None:
+        if truth_tau is not None:  # the robot re-zeroes at swing start: its policy's truth
             idx = np.clip(np.searchsorted(est.t, t + TOL_S, side="right") - 1, 0, len(est.t) - 1)
-            truth_tau = truth_tau[idx]
+            robot = truth_tau.get("swing", next(iter(truth_tau.values())))
+            truth_tau = {"logged": robot[idx]}
         source = "logged"
     elif estimates == "replayed":
         t, tau = est.t, {pol: est.tau_ext[pol] for pol in policies}

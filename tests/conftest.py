@@ -48,3 +48,21 @@ def synthetic_logs(
                 write_synthetic_log(path, fmt, duration_s=1.0, legacy_body_force=legacy),
             )
     return logs
+
+
+@pytest.fixture(scope="session")
+def underbrush_runs(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
+    """3 seeds of each underbrush scenario (4 s), plus the shipped underbrush logs."""
+    pytest.importorskip("mujoco")
+    from mboreplay.sim.run import RunOptions, simulate
+
+    base = tmp_path_factory.mktemp("underbrush")
+    logs = ROOT / "logs"
+    paths = [logs / "bungee.bag", logs / "mixed.mcap"]
+    for scenario in ("bungee", "mixed", "rope", "rigid", "soft"):
+        for seed in range(3):
+            path = base / f"{scenario}-{seed}.bag"
+            simulate(RunOptions(scenario, "underbrush", duration_s=4.0, seed=seed,
+                                truth_seed=seed + 1), path, "bag")
+            paths.append(path)
+    return paths

@@ -13,7 +13,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from mboreplay.check import check, logged_estimates, replayed_estimates
 from mboreplay.ingest import ingest
@@ -31,23 +30,6 @@ def _cli(*args: str) -> subprocess.CompletedProcess[str]:
                           text=True, check=False)
 
 
-@pytest.fixture(scope="module")
-def underbrush_runs(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
-    """3 seeds of each underbrush scenario (4 s), plus the shipped underbrush logs."""
-    pytest.importorskip("mujoco")
-    from mboreplay.sim.run import RunOptions, simulate
-
-    base = tmp_path_factory.mktemp("underbrush")
-    paths = [LOGS / "bungee.bag", LOGS / "mixed.mcap"]
-    for scenario in ("bungee", "mixed", "rope", "rigid", "soft"):
-        for seed in range(3):
-            path = base / f"{scenario}-{seed}.bag"
-            simulate(RunOptions(scenario, "underbrush", duration_s=4.0, seed=seed,
-                                truth_seed=seed + 1), path, "bag")
-            paths.append(path)
-    return paths
-
-
 def test_logged_estimates_agree_on_every_swing(underbrush_runs: list[Path]) -> None:
     retractions = 0
     for path in underbrush_runs:
@@ -61,7 +43,7 @@ def test_logged_estimates_agree_on_every_swing(underbrush_runs: list[Path]) -> N
 
 
 def test_replayed_estimates_agree(underbrush_runs: list[Path]) -> None:
-    for path in underbrush_runs[:6]:
+    for path in underbrush_runs:
         log = ingest(path)
         rec = check(log, LEGS, replayed_estimates(log, LEGS))
         assert rec["agreement"] >= 0.995, (path.name, rec["mismatches"][:2])

@@ -102,3 +102,15 @@ def test_cli_writes_events_and_the_sweep(tmp_path: Path) -> None:
     assert [r["threshold_nm"] for r in rec["sweep"]][::2] == [1.0, 2.0, 3.0]
     bad = _cli("events", str(LOGS / "free.bag"), "--sweep", "3:1:1")
     assert bad.returncode == 2 and "STOP" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_every_entanglement_is_detected_on_the_underbrush_runs(underbrush_runs) -> None:
+    """bungee, mixed, rope, rigid, soft (3 seeds each, and the shipped logs), re-zeroed."""
+    entanglements = 0
+    for path in underbrush_runs:
+        ev = prepare(ingest(path), policies=("swing",), params="truth").events(
+            "swing", THRESHOLD_NM, ("hip", "knee")).to_dict()
+        summary = ev["truth"]
+        assert summary["missed"] == 0, (path.name, summary["missed_swings"])
+        entanglements += summary["entanglements"]
+    assert entanglements > 50

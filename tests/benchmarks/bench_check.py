@@ -53,7 +53,7 @@ def tile(log: JointLog, times: int) -> JointLog:
                     streams, replace(log.meta, gaps=[]))
 
 
-def best(repeats: int, fn) -> tuple[float, object]:  # noqa: ANN001
+def best(repeats: int, fn) -> tuple[float, object]:
     out, times = None, []
     for _ in range(repeats):
         t0 = time.perf_counter()
