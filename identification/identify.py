@@ -423,9 +423,11 @@ def identify(
     """Identify `robot`'s parameters from `logs`; test on `validate` or the holdout.
 
     Raises IdentificationError (bad options, no usable rows) or SolverError (a program
-    failed or its solution did not verify). OpenBLAS runs single-threaded meanwhile (see
-    `identification.blas`).
+    failed or its solution did not verify), or ProfileError when a log has no efforts.
+    OpenBLAS runs single-threaded meanwhile (see `identification.blas`).
     """
+    for log in [*logs, *validate]:
+        log.require_effort("identify")
     with single_threaded_blas():
         return _identify(logs, robot, options, validate)
 

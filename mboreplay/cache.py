@@ -17,7 +17,7 @@ import yaml
 from mboreplay import __version__
 
 #: Bump when ingestion changes what it produces from the same bytes.
-INGEST_VERSION = 2  # 2: the floor truth stream (truth_tau_ground)
+INGEST_VERSION = 3  # 2: the floor truth stream (truth_tau_ground); 3: missing_effort
 
 
 def cache_dir() -> Path:

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from mboreplay.atomic import write_atomically
-from mboreplay.errors import LogFormatError
+from mboreplay.errors import LogFormatError, ProfileError
 
 #: Streams a profile may fill, and what their columns are.
 STREAM_NAMES: tuple[str, ...] = (
@@ -64,6 +64,9 @@ class LogMeta:
     partial: dict[str, Any] | None = None
     warnings: list[str] = field(default_factory=list)
     truth_params: Any = None
+    #: What the log lacks and was not filled in with data ("effort of joint_1 (column
+    #: 'joint_1.effort')"); `JointLog.require_effort` refuses such a log.
+    missing_effort: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data for JSON (the order of the fields)."""
@@ -151,6 +154,15 @@ class JointLog:
     def rate_hz(self) -> float:
         """Mean joint sample rate."""
         return mean_rate_hz(self.t)
+
+    def require_effort(self, command: str) -> None:
+        """Refuse a log whose efforts are not in the file (zeros would be analysed as data)."""
+        if self.meta.missing_effort:
+            shown = ", ".join(self.meta.missing_effort[:3]) + (
+                " …" if len(self.meta.missing_effort) > 3 else "")
+            raise ProfileError(
+                f"{self.meta.path or 'log'}: {command} needs joint efforts; profile"
+                f" {self.meta.profile} found none for {shown}")
 
     def joint_index(self, name: str) -> int:
         """Column of a joint, by name."""

@@ -182,6 +182,7 @@ def replay(
     "truth" or a Params; its inertias and armature change the model, and with the exact preset
     its friction is compensated.
     """
+    log.require_effort("replay")
     warnings: list[str] = []
     robot = _model(model, log, lock)
     warnings.extend(robot.warnings)

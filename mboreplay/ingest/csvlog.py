@@ -44,6 +44,21 @@ from mboreplay.quadsdk import LEGS
 from mboreplay.timegrid import find_gaps
 
 QUANTITIES = ("position", "velocity", "effort")
+#: How a missing velocity column is made from position (said in the warning).
+VELOCITY_FILTER = "central differences, then a centred 5-sample moving average"
+
+
+def _fill_velocity(t_s: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Velocity (units of q per s) from position: `VELOCITY_FILTER`."""
+    if len(t_s) < 2:
+        return np.zeros_like(q)
+    qd = np.gradient(q, t_s, axis=0)
+    if len(t_s) < 5:
+        return qd
+    kernel = np.ones(5) / 5.0
+    padded = np.pad(qd, ((2, 2), (0, 0)), mode="edge")
+    return np.stack([np.convolve(padded[:, j], kernel, mode="valid")
+                     for j in range(q.shape[1])], axis=1)
 
 
 def _read_table(path: Path, delimiter: str | None, header: bool) -> tuple[list[str], np.ndarray]:
@@ -116,13 +131,15 @@ def read_csv(path: Path, profile: Profile) -> JointLog:
     t_s = _column(names, data, time_key, path) * float(opts.get("time_scale", 1.0))
     joints = tuple(mapping)
     cols = {}
-    warnings: list[str] = []
+    absent: dict[str, dict[str, str]] = {q: {} for q in QUANTITIES}
     for quantity in QUANTITIES:
         block = np.zeros((len(data), len(joints)))
         for j, joint in enumerate(joints):
             spec = mapping[joint]
             if quantity not in spec:
-                warnings.append(f"{joint}: no {quantity} column; filled with 0")
+                where = (f"csv.joints.{joint}.{quantity} in the profile" if opts.get("joints")
+                         else f"column '{joint}.{quantity}'")
+                absent[quantity][joint] = f"{quantity} of {joint} ({where})"
                 continue
             scale = float(spec.get(f"{quantity}_scale", 1.0))
             block[:, j] = _column(names, data, spec[quantity], path) * scale
@@ -132,7 +149,7 @@ def read_csv(path: Path, profile: Profile) -> JointLog:
         key = opts.get("contact", {}).get(leg, f"{leg}.contact")
         if key in names:
             contact[leg] = _column(names, data, key, path) > 0.5
-    return _assemble(path, profile, t_s, joints, cols, contact, warnings, "csv")
+    return _assemble(path, profile, t_s, joints, cols, contact, absent, "csv")
 
 
 def _read_files(path: Path, profile: Profile, opts: dict[str, Any]) -> JointLog:
@@ -154,11 +171,12 @@ def _read_files(path: Path, profile: Profile, opts: dict[str, Any]) -> JointLog:
 
     t_s = values(files["time"]) * float(opts.get("time_scale", 1.0))
     cols = {}
-    warnings: list[str] = []
+    absent: dict[str, dict[str, str]] = {q: {} for q in QUANTITIES}
     for quantity in QUANTITIES:
         if quantity not in files:
             cols[quantity] = np.zeros((len(t_s), len(joints)))
-            warnings.append(f"no {quantity} file; filled with 0")
+            absent[quantity] = {j: f"{quantity} of {j} (csv.files.{quantity} in the profile)"
+                                for j in joints}
             continue
         v = values(files[quantity])
         if v.size != len(t_s) * len(joints):
@@ -167,7 +185,7 @@ def _read_files(path: Path, profile: Profile, opts: dict[str, Any]) -> JointLog:
                 f" {len(joints)} joints"
             )
         cols[quantity] = v.reshape(len(t_s), len(joints)) * float(opts.get(f"{quantity}_scale", 1))
-    return _assemble(path, profile, t_s, joints, cols, {}, warnings, "text-files")
+    return _assemble(path, profile, t_s, joints, cols, {}, absent, "text-files")
 
 
 def _assemble(
@@ -177,9 +195,14 @@ def _assemble(
     joints: tuple[str, ...],
     cols: dict[str, np.ndarray],
     contact: dict[str, np.ndarray],
-    warnings: list[str],
+    absent: dict[str, dict[str, str]],
     fmt: str,
 ) -> JointLog:
+    """Order, dedupe and check the rows; fill what the file lacks (see `_fill_velocity`)."""
+    warnings: list[str] = []
+    if absent["position"]:
+        shown = ", ".join(list(absent["position"].values())[:3])
+        raise ProfileError(f"{path}: profile {profile.name} finds no {shown}")
     ns = np.round(t_s * 1e9).astype(np.int64)
     order, warn = timing.order_and_dedupe(ns, path.name)
     warnings += warn
@@ -191,6 +214,14 @@ def _assemble(
     t = t_s[order] - t_s[order[0]]
     gaps, warn = find_gaps(t, path.name)
     warnings += warn
+    qd = cols["velocity"][order]
+    missing_qd = [j for j, joint in enumerate(joints) if joint in absent["velocity"]]
+    if missing_qd:
+        qd[:, missing_qd] = _fill_velocity(t, cols["position"][order][:, missing_qd])
+        warnings.append(
+            f"{path.name}: no velocity for {len(missing_qd)} joint(s)"
+            f" ({', '.join(list(absent['velocity'].values())[:3])}); differentiated from position"
+            f" ({VELOCITY_FILTER})")
     streams = {}
     if contact:
         legs = tuple(contact)
@@ -208,13 +239,14 @@ def _assemble(
         gaps=gaps,
         sources={"joints": path.name},
         warnings=warnings,
+        missing_effort=list(absent["effort"].values()),
     )
     return JointLog(
         t,
         round(float(t_s[order[0]]) * 1e9),
         joints,
         cols["position"][order],
-        cols["velocity"][order],
+        qd,
         cols["effort"][order],
         streams,
         meta,
