@@ -20,7 +20,7 @@ SAMPLES: dict[str, tuple[str, str, float, str]] = {
     "free.bag": ("free", "default", 6.0, "bag"),
     "bungee.bag": ("bungee", "underbrush", 10.0, "bag"),
     "bungee_default.bag": ("bungee", "default", 8.0, "bag"),
-    "mixed.mcap": ("mixed", "underbrush", 10.0, "rosbag2-mcap"),
+    "mixed_rosbag2": ("mixed", "underbrush", 10.0, "rosbag2-mcap"),
     "wire.bag": ("wire", "underbrush", 6.0, "bag"),
     "excitation.bag": ("excitation", "default", 12.0, "bag"),
 }

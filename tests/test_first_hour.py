@@ -35,3 +35,25 @@ def test_missing_velocity_is_differentiated_with_a_warning(tmp_path: Path) -> No
     assert result.returncode == 0, result.stderr
     assert "differentiated from position" in result.stdout
     assert "moving average" in result.stdout
+
+
+def test_simulate_mcap_writes_one_standalone_file(tmp_path: Path) -> None:
+    out = tmp_path / "x.mcap"
+    result = run_cli(["simulate", "free", "--duration", "0.3", "--format", "mcap", "--out", out],
+                     tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert out.is_file()
+    info = run_cli(["info", out, "--json"], tmp_path)
+    assert info.returncode == 0, info.stderr
+    assert '"format": "mcap-ros2"' in info.stdout
+    # a rosbag2 directory only when asked for, and never named *.mcap
+    refused = run_cli(["simulate", "free", "--duration", "0.3", "--format", "rosbag2",
+                       "--out", tmp_path / "y.mcap"], tmp_path)
+    assert refused.returncode == 2
+    assert not (tmp_path / "y.mcap").exists()
+    one_line_error(refused, tmp_path / "y.mcap", "directory")
+    bag2 = tmp_path / "run_rosbag2"
+    made = run_cli(["simulate", "free", "--duration", "0.3", "--format", "rosbag2",
+                    "--out", bag2], tmp_path)
+    assert made.returncode == 0, made.stderr
+    assert (bag2 / "metadata.yaml").is_file()

@@ -21,7 +21,7 @@ from mboreplay.replay import replay
 from mboreplay.robot import RobotModel
 
 LOGS = Path(__file__).resolve().parents[1] / "logs"
-WALKING = ("free.bag", "bungee.bag", "bungee_default.bag", "wire.bag", "mixed.mcap")
+WALKING = ("free.bag", "bungee.bag", "bungee_default.bag", "wire.bag", "mixed_rosbag2")
 TRUE_BOUND_NM = 0.3  # the issue's bound (test_exact_is_true works out a tighter budget)
 
 
@@ -168,13 +168,13 @@ def test_fig6_swing_rezeroing_cuts_the_early_swing_bias(name: str) -> None:
     assert b["none"] >= 5 * b["match"], (name, b)
 
 
-@pytest.mark.parametrize("name", ["bungee.bag", "mixed.mcap"])
+@pytest.mark.parametrize("name", ["bungee.bag", "mixed_rosbag2"])
 def test_fig6_underbrush(name: str) -> None:
     # On the underbrush controller's logs many contact-free swings start with the carry-over
     # retraction (the leg was forced down "stuck" the swing before): with the reaction run as
     # Quad-SDK's code runs it (DOMAIN §4: rule 2 then rule 3 in one tick, the positive viscous
     # friction terms of its estimator) that is 27 of 50 on bungee.bag and 11 of 46 on
-    # mixed.mcap. The leg is fast when the re-zeroing window ends, so `swing` restarts at
+    # mixed_rosbag2. The leg is fast when the re-zeroing window ends, so `swing` restarts at
     # r = K·p ≈ 4 Nm there, and the cut over all swings is the mix of the two kinds: 2.5× and
     # 4.8×. The JSON splits the swings by how they start (the command signature): the normal
     # ones are cut > 10× (Fig. 6's claim); `match` (p̂ = p, no transient) cuts both.

@@ -23,8 +23,12 @@ def simulate(
     truth_seed: int = typer.Option(1, "--truth-seed", help="Seed of the true parameters."),
     speed: float = typer.Option(0.5, "--speed", help="Commanded speed, m/s."),
     period: float = typer.Option(0.54, "--period", help="Gait period, s."),
-    fmt: str = typer.Option("bag", "--format", help="bag (ROS 1) or mcap (rosbag2 MCAP)."),
-    out: Path = typer.Option(..., "--out", help="Output log path."),
+    fmt: str = typer.Option(
+        None, "--format", metavar="bag|mcap|rosbag2",
+        help="bag (ROS 1 bag file), mcap (one standalone MCAP file, ROS 2 messages) or rosbag2"
+        " (a rosbag2 directory with MCAP storage). Default: from --out's suffix (.bag, .mcap;"
+        " else bag)."),
+    out: Path = typer.Option(..., "--out", metavar="LOG", help="Output log path."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON on stdout."),
 ) -> None:
     """Simulate Spirit walking into obstacles; log it with ground truth."""
@@ -32,9 +36,16 @@ def simulate(
     from mboreplay.sim.run import RunOptions
     from mboreplay.sim.run import simulate as run
 
-    formats = {"bag": "bag", "mcap": "rosbag2-mcap"}
+    formats = {"bag": "bag", "mcap": "mcap-ros2", "rosbag2": "rosbag2-mcap"}
+    if fmt is None:
+        fmt = {".bag": "bag", ".mcap": "mcap"}.get(out.suffix, "bag")
     if fmt not in formats:
-        raise ConfigError(f"--format {fmt!r}: expected bag or mcap")
+        raise ConfigError(f"--format {fmt!r}: expected bag, mcap or rosbag2")
+    if fmt == "rosbag2" and out.suffix in (".mcap", ".bag"):
+        raise ConfigError(f"--out {out}: a rosbag2 log is a directory; name it without"
+                          f" {out.suffix} (or use --format {out.suffix[1:]} for one file)")
+    if fmt != "rosbag2" and out.suffix not in ("", f".{fmt}"):
+        raise ConfigError(f"--out {out}: --format {fmt} writes a .{fmt} file")
     opts = RunOptions(scenario, controller, duration, seed, truth_seed, speed, period)
     summary = run(opts, out, formats[fmt])  # type: ignore[arg-type]
     summary["out"] = str(out)

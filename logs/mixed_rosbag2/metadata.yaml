@@ -8,12 +8,12 @@ rosbag2_bagfile_information:
   - duration:
       nanoseconds: 9998000000
     message_count: 38344
-    path: mixed.mcap.mcap
+    path: mixed_rosbag2.mcap
     starting_time:
       nanoseconds_since_epoch: 1700000000000000000
   message_count: 38344
   relative_file_paths:
-  - mixed.mcap.mcap
+  - mixed_rosbag2.mcap
   ros_distro: rosbags
   starting_time:
     nanoseconds_since_epoch: 1700000000000000000
