@@ -109,8 +109,30 @@ class ReplayResult:
             "vs_logged_toe_forces": self.vs_logged_toe_forces,
             "vs_truth": self.vs_truth,
             "early_swing_bias": self.early_swing_bias,
+            "estimated": self.estimated(),
             "warnings": list(self.warnings),
         }
+
+    def estimated(self) -> dict[str, dict[str, dict[str, float | None]]]:
+        """Per policy and joint, what was estimated: RMS and peak |τ̂| (Nm), and when (s).
+
+        Points inside gaps (NaN) are skipped; a joint with none left gets None.
+        """
+        est = self.estimate
+        out: dict[str, dict[str, dict[str, float | None]]] = {}
+        for pol, values in est.tau_ext.items():
+            out[pol] = {}
+            for j, name in enumerate(est.joints):
+                col = values[:, j]
+                ok = np.isfinite(col)
+                if not ok.any():
+                    out[pol][name] = {"rms": None, "peak_abs": None, "peak_t_s": None}
+                    continue
+                k = int(np.flatnonzero(ok)[np.argmax(np.abs(col[ok]))])
+                out[pol][name] = {"rms": round(float(np.sqrt(np.mean(col[ok] ** 2))), 9),
+                                  "peak_abs": round(float(abs(col[k])), 9),
+                                  "peak_t_s": round(float(est.t[k]), 6)}
+        return out
 
 
 # ------------------------------------------------------------------------------ inputs

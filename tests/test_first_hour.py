@@ -57,3 +57,41 @@ def test_simulate_mcap_writes_one_standalone_file(tmp_path: Path) -> None:
                     "--out", bag2], tmp_path)
     assert made.returncode == 0, made.stderr
     assert (bag2 / "metadata.yaml").is_file()
+
+
+LOGS = Path(__file__).resolve().parents[1] / "logs"
+
+
+def test_replay_table_names_joints_explains_swing_and_has_no_none(tmp_path: Path) -> None:
+    result = run_cli(["replay", LOGS / "bungee.bag", "--params", "truth"], tmp_path)
+    assert result.returncode == 0, result.stderr
+    err = result.stderr
+    assert "None" not in err
+    for label in ("FL abad (8)", "FL hip (0)", "FL knee (1)", "BR knee (7)"):
+        assert label in err
+    # a one-line legend per metric
+    for metric in ("vs logged RMS / max:", "vs truth swing / stance RMS:", "early-swing bias:"):
+        assert sum(line.startswith(metric) for line in err.splitlines()) == 1, metric
+    # the split that explains swing's larger swing RMS: the carry-over retraction's K_O·p
+    why = next(line for line in err.splitlines() if line.startswith("why swing's swing RMS"))
+    assert "carry-over retraction" in why and "K_O·p" in why
+    assert "swings that start retracting" in err
+    # piped: nothing cut at 80 columns
+    assert "…" not in err.split("why")[0]
+
+
+def test_replay_with_nothing_to_compare_shows_what_was_estimated(
+    tmp_path: Path, thirdparty: Path
+) -> None:
+    result = run_cli(["replay", thirdparty / "franka_panda", "--profile", "franka-text",
+                      "--model", "panda"], tmp_path)
+    assert result.returncode == 0, result.stderr
+    err = result.stderr
+    assert "None" not in err
+    assert "peak |τ̂|" in err and "peak at (s)" in err
+    rows = [line for line in err.splitlines() if line.startswith("│ panda_joint")]
+    assert len(rows) == 7
+    for row in rows:
+        cells = [c.strip() for c in row.strip("│").split("│")]
+        assert all(c != "-" for c in cells), row
+        assert float(cells[2]) >= float(cells[1]) > 0  # peak ≥ RMS

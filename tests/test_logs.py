@@ -13,7 +13,8 @@ from mboreplay.ingest import ingest
 from tests.test_sim import ALL_STREAMS
 
 LOGS = Path(__file__).resolve().parents[1] / "logs"
-BENCH = ("free.bag", "bungee.bag", "bungee_default.bag", "mixed_rosbag2", "wire.bag", "excitation.bag")
+BENCH = ("free.bag", "bungee.bag", "bungee_default.bag", "mixed_rosbag2", "wire.bag",
+         "excitation.bag")
 
 
 def _size(path: Path) -> int:

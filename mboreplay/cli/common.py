@@ -48,7 +48,9 @@ class _State:
 
 
 STATE = _State()
-err_console = Console(stderr=True)
+#: On a terminal, its width; piped or redirected, no width limit (nothing cut at 80 columns).
+err_console = (Console(stderr=True) if sys.stderr.isatty()
+               else Console(stderr=True, width=10_000, soft_wrap=True))
 
 
 def run(app: typer.Typer) -> int:

@@ -38,43 +38,135 @@ def parse_values(text: str | None, what: str) -> float | list[float] | None:
     return values[0] if len(values) == 1 else values
 
 
+#: Joint types of a leg, in the order a leg lists its joints (Spirit: abad, hip, knee).
+LEG_JOINT_TYPES = ("abad", "hip", "knee")
+#: One line per policy, for the legend.
+POLICY_LEGEND = {
+    "none": "never reset (only started at the first sample and after gaps)",
+    "swing": "p̂ = r = 0 for the window after each planned lift-off (the paper's re-zeroing)",
+    "match": "p̂ = p at each lift-off (r = 0 at once)",
+}
+
+
 def _fmt(x: Any) -> str:
     return "-" if x is None else f"{x:.4f}"
 
 
-def _table(rec: dict[str, Any]) -> None:
-    err_console.print(
-        f"[bold]{rec['path']}[/]  model {rec['model']}  preset {rec['preset']}  "
-        f"{rec['samples']} points at {rec['rate_hz']:.1f} Hz  phases {rec['phase_source']}  "
-        f"restarts {rec['restarts']}  out {rec['out']}"
+def joint_labels(joints: list[str], legs: dict[str, list[str]]) -> dict[str, str]:
+    """Joint name → `FL hip (0)`: leg and joint type from the robot's legs; else the name."""
+    labels = {j: j for j in joints}
+    for leg, names in legs.items():
+        types = LEG_JOINT_TYPES if len(names) == len(LEG_JOINT_TYPES) else ()
+        for k, name in enumerate(names):
+            kind = types[k] if types else f"joint {k + 1}"
+            labels[name] = f"{leg} {kind} ({name})"
+    return labels
+
+
+def _header(rec: dict[str, Any]) -> str:
+    phases = (f"phases from {rec['phase_source']}" if rec["phase_source"]
+              else "no gait phases (no reset at lift-off)")
+    restarts = rec["restarts"]
+    parts = [f"[bold]{rec['path']}[/]", f"model {rec['model']}",
+             f"params {rec['params']}" if rec["params"] else "the model's own parameters",
+             f"preset {rec['preset']}", f"{rec['samples']} points at {rec['rate_hz']:.1f} Hz",
+             phases,
+             f"{restarts} observer start{'s' if restarts != 1 else ''} (first sample, gaps)"]
+    if rec["out"]:
+        parts.append(f"written to {rec['out']}")
+    return ", ".join(parts)
+
+
+def _swing_explanation(rec: dict[str, Any], labels: dict[str, str]) -> str | None:
+    """Why `swing` can score a larger swing RMS than `none`: the K_O·p transient, per start."""
+    truth, bias = rec["vs_truth"], rec["early_swing_bias"]
+    pols = truth["policies"] if truth else {}
+    if "swing" not in pols or "none" not in pols or not bias:
+        return None
+    worse = [j for j in rec["joints"]
+             if (pols["swing"][j].get("swing_rms_filtered") or 0.0)
+             > 1.5 * (pols["none"][j].get("swing_rms_filtered") or 0.0)]
+    split = bias.get("by_start") or {}
+    carry, normal = split.get("retracting"), split.get("normal")
+    if not worse or not carry or not carry["swings"] or not normal:
+        return None
+    shown = ", ".join(labels[j] for j in worse[:4]) + (" …" if len(worse) > 4 else "")
+    return (
+        f"why swing's swing RMS is larger than none's on {shown}: {carry['swings']} of "
+        f"{bias['swings']} swings start in a carry-over retraction (the leg already moving "
+        f"at lift-off); after the re-zeroing window p̂ = 0 while p is large, so the observer "
+        f"output starts from r = K_O·p and decays over 1/K_O. Its early-swing bias on those "
+        f"swings is {_fmt(carry['policies'].get('swing'))} Nm against "
+        f"{_fmt(normal['policies'].get('swing'))} Nm on the {normal['swings']} that start "
+        "normally."
     )
-    logged, truth = rec["vs_logged"], rec["vs_truth"]
+
+
+def _table(rec: dict[str, Any]) -> None:
+    err_console.print(_header(rec))
+    labels = joint_labels(rec["joints"], rec["legs"])
+    logged, truth, bias = rec["vs_logged"], rec["vs_truth"], rec["early_swing_bias"]
+    compared = bool(logged or truth)
     for pol in rec["policies"]:
-        # against the truth through the observer's own filter: the error beyond its designed
-        # lag (the raw comparison, dominated by that lag, is in the JSON)
-        table = Table("joint", "vs logged RMS", "vs logged max", "vs truth swing RMS*",
-                      "vs truth stance RMS*", title=f"policy {pol}", title_justify="left")
+        if compared:
+            # against the truth through the observer's own filter: the error beyond its
+            # designed lag (the raw comparison, dominated by that lag, is in the JSON)
+            cols = ["joint", "vs logged RMS", "vs logged max", "vs truth swing RMS",
+                    "vs truth stance RMS"] + (["early-swing bias"] if bias else [])
+        else:
+            cols = ["joint", "τ̂ RMS", "peak |τ̂|", "peak at (s)"]
+        table = Table(*cols, title=f"policy {pol}: {POLICY_LEGEND.get(pol, '')}",
+                      title_justify="left")
         for j in rec["joints"]:
+            if not compared:
+                e = rec["estimated"][pol][j]
+                table.add_row(labels[j], _fmt(e["rms"]), _fmt(e["peak_abs"]),
+                              "-" if e["peak_t_s"] is None else f"{e['peak_t_s']:.3f}")
+                continue
             lg = logged["policies"][pol][j] if logged else {}
             tr = truth["policies"][pol][j] if truth else {}
-            table.add_row(j, _fmt(lg.get("rms")), _fmt(lg.get("max_abs")),
-                          _fmt(tr.get("swing_rms_filtered")), _fmt(tr.get("stance_rms_filtered")))
+            row = [labels[j], _fmt(lg.get("rms")), _fmt(lg.get("max_abs")),
+                   _fmt(tr.get("swing_rms_filtered")), _fmt(tr.get("stance_rms_filtered"))]
+            if bias:
+                row.append(_fmt(bias["per_joint"].get(pol, {}).get(j)))
+            table.add_row(*row)
         err_console.print(table)
-    if truth:
-        err_console.print(f"* Nm, against {truth['reference']} passed through the observer's "
-                          "filter with the policy's resets (raw comparisons: --json)")
-    bias = rec["early_swing_bias"]
+    _legend(rec, compared)
+    for w in rec["warnings"]:
+        err_console.print(f"[yellow]warning:[/] {w}")
+
+
+def _legend(rec: dict[str, Any], compared: bool) -> None:
+    """One line per metric the tables show (all in Nm), then the split behind a surprise."""
+    logged, truth, bias = rec["vs_logged"], rec["vs_truth"], rec["early_swing_bias"]
+    lines = []
+    if not compared:
+        lines.append("τ̂ RMS, peak |τ̂| and when: the external torque the observer estimated "
+                     "(Nm, s from the log start); the log has no logged estimate and no truth "
+                     "to compare with")
+    if compared:
+        lines.append("vs logged RMS / max: the replay minus the robot's own logged estimate "
+                     "(body_force/joint_torques), RMS and largest |difference|" if logged else
+                     "vs logged: '-', the log has no observer estimate of the robot's own")
+        lines.append(f"vs truth swing / stance RMS: the error in swing / stance against "
+                     f"{truth['reference']}, passed through the observer's filter with the "
+                     "policy's resets (raw comparisons: --json)" if truth else
+                     "vs truth: '-', the log records no ground truth (a bench log does)")
     if bias:
+        lines.append(f"early-swing bias: mean |τ̂| {bias['window_ms'][0]:g}–"
+                     f"{bias['window_ms'][1]:g} ms after lift-off, where the true torque is "
+                     f"zero (ideal 0), over {bias['swings']} {bias['basis']}")
         parts = "  ".join(f"{p} {_fmt(v)}" for p, v in bias["policies"].items())
-        err_console.print(f"early-swing bias (mean |τ̂|, Nm, {bias['window_ms'][0]:g}–"
-                          f"{bias['window_ms'][1]:g} ms after lift-off, {bias['swings']} "
-                          f"swings, {bias['basis']}): {parts}")
+        lines.append(f"  all joints: {parts}")
         for kind, part in (bias.get("by_start") or {}).items():
             if part["swings"]:
                 each = "  ".join(f"{p} {_fmt(v)}" for p, v in part["policies"].items())
-                err_console.print(f"  swings that start {kind} ({part['swings']}): {each}")
-    for w in rec["warnings"]:
-        err_console.print(f"[yellow]warning:[/] {w}")
+                lines.append(f"  swings that start {kind} ({part['swings']}): {each}")
+    for line in lines:
+        err_console.print(line, markup=False)
+    why = _swing_explanation(rec, joint_labels(rec["joints"], rec["legs"]))
+    if why:
+        err_console.print(f"[bold]{why}[/]")
 
 
 def replay(
