@@ -95,3 +95,33 @@ def test_replay_with_nothing_to_compare_shows_what_was_estimated(
         cells = [c.strip() for c in row.strip("│").split("│")]
         assert all(c != "-" for c in cells), row
         assert float(cells[2]) >= float(cells[1]) > 0  # peak ≥ RMS
+
+
+def test_real_layouts_are_detected_or_the_error_names_what_works(
+    tmp_path: Path, thirdparty: Path
+) -> None:
+    for path, profile in ((thirdparty / "franka_panda", "franka-text"),
+                          (thirdparty / "kinova_gen3" / "RunTrajectory1.csv", "kinova-gen3")):
+        result = run_cli(["info", path, "--json"], tmp_path)
+        assert result.returncode == 0, result.stderr
+        assert f'"profile": "{profile}"' in result.stdout
+    headerless = thirdparty / "ext_observer" / "input.csv"
+    result = run_cli(["info", headerless], tmp_path)
+    one_line_error(result, headerless, "header = false", "README")
+    folder = tmp_path / "texts"
+    folder.mkdir()
+    (folder / "q.txt").write_text("1\n2\n")
+    result = run_cli(["info", folder], tmp_path)
+    one_line_error(result, folder, "franka-text", 'layout = "files"')
+
+
+def test_headerless_csv_reads_with_column_indices(tmp_path: Path) -> None:
+    """The README's `header = false` profile, as documented."""
+    log = tmp_path / "x.csv"
+    np.savetxt(log, np.column_stack([np.arange(50) * 0.01] + [np.ones(50)] * 3), delimiter=",")
+    profile = tmp_path / "p.toml"
+    profile.write_text('[profile]\nbase = "csv"\n[csv]\nheader = false\ndelimiter = ","\n'
+                       "time = 0\n[csv.joints.joint_1]\nposition = 1\nvelocity = 2\neffort = 3\n")
+    result = run_cli(["info", log, "--profile", profile, "--json"], tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert '"joint_1"' in result.stdout

@@ -16,7 +16,7 @@ from mboreplay.errors import LogFormatError
 from mboreplay.ingest.assemble import Progress, read_container
 from mboreplay.ingest.containers import detect
 from mboreplay.ingest.csvlog import read_csv
-from mboreplay.ingest.profiles import Profile, load_profile
+from mboreplay.ingest.profiles import Profile, guess_shipped_profile, load_profile, shipped_profiles
 from mboreplay.log import JointLog
 
 if TYPE_CHECKING:
@@ -43,6 +43,15 @@ def ingest(
     path = Path(path)
     if isinstance(profile, (str, Path)):
         profile = load_profile(profile)
+    if profile is None:
+        profile = guess_shipped_profile(path)
+        if profile is None and path.is_dir() and not (path / "metadata.yaml").is_file():
+            names = ", ".join(shipped_profiles())
+            shown = ", ".join(sorted(p.name for p in path.iterdir())[:8])
+            raise LogFormatError(
+                f"{path}: a directory that is not a rosbag2 bag (no metadata.yaml) and fits no"
+                f" shipped profile ({names}); for one file per quantity use --profile FILE.toml"
+                f" with layout = \"files\" (README, CSV and text profiles); it holds {shown}")
     files_layout = profile is not None and profile.options.get("csv", {}).get("layout") == "files"
     if profile is not None and files_layout and not path.is_dir():
         raise LogFormatError(f"{path}: profile {profile.name} reads a directory of text files")

@@ -38,7 +38,7 @@ import numpy as np
 
 from mboreplay.errors import LogFormatError, ProfileError
 from mboreplay.ingest import timing
-from mboreplay.ingest.profiles import Profile
+from mboreplay.ingest.profiles import Profile, shipped_profiles
 from mboreplay.log import JointLog, LogMeta, Stream
 from mboreplay.quadsdk import LEGS
 from mboreplay.timegrid import find_gaps
@@ -98,6 +98,19 @@ def _column(names: list[str], data: np.ndarray, key: Any, path: Path) -> np.ndar
     return data[:, names.index(key)]
 
 
+def _hint(names: list[str]) -> str:
+    """What would read a table the csv profile cannot: `header = false`, or a TOML profile."""
+    try:
+        [float(n) for n in names]
+    except ValueError:
+        return ("Map the columns with --profile FILE.toml ([csv] time = ..., [csv.joints.NAME]"
+                " position/velocity/effort = column; README, CSV and text profiles), or use a"
+                f" shipped profile ({', '.join(shipped_profiles())})")
+    return ("Its first row is numbers, not a header: use --profile FILE.toml with [csv]"
+            " header = false and columns by index (time = 0, position = 1, ...; README, CSV"
+            " and text profiles)")
+
+
 def _default_mapping(names: list[str]) -> dict[str, dict[str, str]]:
     joints: dict[str, dict[str, str]] = {}
     for name in names:
@@ -126,7 +139,7 @@ def read_csv(path: Path, profile: Profile) -> JointLog:
         shown = ", ".join(names[:12]) + (" …" if len(names) > 12 else "")
         raise ProfileError(
             f"{path}: no joint data; profile {profile.name} expects a {time_key!r} column and"
-            f" <joint>.position/.velocity/.effort columns. The file has: {shown}"
+            f" <joint>.position/.velocity/.effort columns. The file has: {shown}. {_hint(names)}"
         )
     t_s = _column(names, data, time_key, path) * float(opts.get("time_scale", 1.0))
     joints = tuple(mapping)

@@ -89,6 +89,50 @@ def load_profile(spec: str | Path) -> Profile:
     return Profile(head.get("name", path.stem), base, options, path)
 
 
+def _header_names(path: Path) -> set[str]:
+    """The first line of a text table, split on its delimiter (empty when unreadable)."""
+    try:
+        with path.open(encoding="utf-8-sig") as f:
+            line = f.readline(65536)
+    except (OSError, UnicodeDecodeError):
+        return set()
+    delimiter = max(",;\t", key=line.count)
+    return {c.strip() for c in line.split(delimiter)}
+
+
+def _profile_fits(profile: Profile, path: Path, header: set[str]) -> bool:
+    """Whether `path` has every file or column that a csv-based profile names."""
+    opts = profile.options.get("csv", {})
+    if opts.get("layout") == "files":
+        files = opts.get("files", {})
+        return path.is_dir() and bool(files) and all(
+            (path / str(f)).is_file() for f in files.values())
+    joints = opts.get("joints") or {}
+    if not path.is_file() or not opts.get("header", True) or not joints:
+        return False
+    wanted = {str(opts.get("time", "time"))} | {
+        str(v) for spec in joints.values() for k, v in spec.items() if k in
+        ("position", "velocity", "effort")}
+    return wanted <= header
+
+
+def guess_shipped_profile(path: Path) -> Profile | None:
+    """The one shipped profile whose files (a directory) or columns (a CSV header) `path` has.
+
+    None when none fits, or more than one does (the layout is ambiguous): the reader's own
+    detection then applies, and its error names `shipped_profiles()`.
+    """
+    if path.is_dir() and (path / "metadata.yaml").is_file():
+        return None
+    header = _header_names(path) if path.is_file() and path.suffix.lower() in (
+        ".csv", ".txt", ".tsv") else set()
+    if path.is_file() and not header:
+        return None
+    fits = [p for p in (load_profile(f) for f in shipped_profiles().values())
+            if p.base == "csv" and _profile_fits(p, path, header)]
+    return fits[0] if len(fits) == 1 else None
+
+
 @dataclass
 class Role:
     """One topic to decode and what it becomes."""
