@@ -10,6 +10,9 @@ from __future__ import annotations
 import copy
 import importlib.metadata
 import importlib.resources
+import os
+import sys
+import tempfile
 import xml.etree.ElementTree as ET
 from collections import Counter
 from collections.abc import Mapping, Sequence
@@ -418,13 +421,25 @@ def _resolve(spec: str | Path) -> tuple[str, Path]:
 
 def _build(path: Path, floating_base: bool) -> pin.Model:
     """Build the full pinocchio model from the URDF, without geometry."""
-    try:
-        if floating_base:
-            return pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
-        return pin.buildModelFromUrdf(str(path))
-    except (ValueError, RuntimeError) as exc:
-        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-        raise ModelError(f"cannot load URDF {path}: {first}") from exc
+    # urdfdom prints its XML errors on the process's stderr before raising: keep them for the
+    # one-line message instead of letting them precede it
+    with tempfile.TemporaryFile(mode="w+b") as caught:
+        sys.stderr.flush()
+        saved = os.dup(2)
+        os.dup2(caught.fileno(), 2)
+        try:
+            if floating_base:
+                return pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
+            return pin.buildModelFromUrdf(str(path))
+        except (ValueError, RuntimeError) as exc:
+            first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+            caught.seek(0)
+            said = " ".join(caught.read().decode(errors="replace").split())
+            detail = f" ({said[:200]})" if said else ""
+            raise ModelError(f"cannot load URDF {path}: {first}{detail}") from exc
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
 
 
 def _parse_xml(path: Path) -> ET.Element:

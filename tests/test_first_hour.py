@@ -125,3 +125,31 @@ def test_headerless_csv_reads_with_column_indices(tmp_path: Path) -> None:
     result = run_cli(["info", log, "--profile", profile, "--json"], tmp_path)
     assert result.returncode == 0, result.stderr
     assert '"joint_1"' in result.stdout
+
+
+def test_only_the_message_before_a_header_only_csv_or_broken_urdf(tmp_path: Path) -> None:
+    header_only = tmp_path / "h.csv"
+    header_only.write_text("time,a.position,a.velocity,a.effort\n")
+    one_line_error(run_cli(["info", header_only], tmp_path), header_only, "no rows")
+    urdf = tmp_path / "bad.urdf"
+    urdf.write_text('<robot name="x"><link name="a"></robot>')
+    result = run_cli(["replay", LOGS / "free.bag", "--model", urdf], tmp_path)
+    one_line_error(result, urdf, "XML_ERROR_MISMATCHED_ELEMENT")
+
+
+def test_truth_params_leave_no_temp_file_and_parallel_runs_agree(tmp_path: Path) -> None:
+    import os
+    import subprocess
+    import sys
+
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    env = {**os.environ, "TMPDIR": str(tmp), "MBOREPLAY_CACHE_DIR": str(tmp_path / "cache")}
+    args = [sys.executable, "-m", "mboreplay", "replay", str(LOGS / "free.bag"),
+            "--params", "truth", "--reset", "none", "--json"]
+    runs = [subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
+                             cwd=tmp_path, text=True) for _ in range(2)]
+    outs = [r.communicate(timeout=300) for r in runs]
+    assert [r.returncode for r in runs] == [0, 0], outs
+    assert outs[0][0] == outs[1][0]
+    assert list(tmp.iterdir()) == []

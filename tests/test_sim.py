@@ -164,7 +164,10 @@ def test_simulate_cli_json_and_bad_names(tmp_path: Path) -> None:
         "retractions_per_leg",
         "wall_s",
     } <= set(summary)
-    assert ingest(out, use_cache=False).meta.format == "rosbag2-mcap"
+    # issue 14 item 2: `--format mcap --out x.mcap` is one standalone MCAP file (it was a
+    # rosbag2 directory named x.mcap); a rosbag2 directory is `--format rosbag2`
+    assert out.is_file()
+    assert ingest(out, use_cache=False).meta.format == "mcap-ros2"
     bad = subprocess.run(
         [sys.executable, "-m", "mboreplay", "simulate", "swamp", "--out", str(tmp_path / "y.bag")],
         capture_output=True,

@@ -33,6 +33,7 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 from typing import Any
+from warnings import catch_warnings, simplefilter
 
 import numpy as np
 
@@ -74,7 +75,9 @@ def _read_table(path: Path, delimiter: str | None, header: bool) -> tuple[list[s
             names: list[str] = []
             if header:
                 names = [c.strip() for c in next(csv.reader(f, delimiter=delimiter))]
-            data = np.loadtxt(f, delimiter=delimiter, ndmin=2, dtype=np.float64)
+            with catch_warnings():  # "input contained no data": our error says it
+                simplefilter("ignore", UserWarning)
+                data = np.loadtxt(f, delimiter=delimiter, ndmin=2, dtype=np.float64)
     except (UnicodeDecodeError, StopIteration) as err:
         raise LogFormatError(f"{path}: not a text table ({type(err).__name__})") from None
     except ValueError as err:
@@ -178,9 +181,14 @@ def _read_files(path: Path, profile: Profile, opts: dict[str, Any]) -> JointLog:
         if not f.is_file():
             raise LogFormatError(f"{f}: file named by profile {profile.name} is missing")
         try:
-            return np.loadtxt(f, dtype=np.float64, ndmin=1)
+            with catch_warnings():
+                simplefilter("ignore", UserWarning)
+                v = np.loadtxt(f, dtype=np.float64, ndmin=1)
         except ValueError as err:
             raise LogFormatError(f"{f}: not one number per line ({err})") from None
+        if v.size == 0:
+            raise LogFormatError(f"{f}: no values")
+        return v
 
     t_s = values(files["time"]) * float(opts.get("time_scale", 1.0))
     cols = {}

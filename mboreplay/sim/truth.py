@@ -7,9 +7,11 @@ perturbed URDF is what MuJoCo simulates and what the truth parameters are comput
 
 from __future__ import annotations
 
+import tempfile
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from importlib import resources
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -52,7 +54,12 @@ class Truth:
         """The true parameters in the identification format (pinocchio's merged bodies)."""
         from mboreplay.robot import RobotModel
 
-        robot = RobotModel.load(_write_temp(self.urdf))
+        # a private directory (mode 0700, a unique name), removed at once: nothing is left in
+        # the shared temp directory and parallel runs cannot touch each other's file
+        with tempfile.TemporaryDirectory(prefix="mboreplay-truth-") as tmp:
+            path = Path(tmp) / "truth.urdf"
+            path.write_text(self.urdf, encoding="utf-8")
+            robot = RobotModel.load(path)
         bodies = robot.dynamic_parameters()
         joints = {
             j: JointParams(self.friction_c[j], self.friction_d[j], self.armature[j])
@@ -82,20 +89,6 @@ def _child(inertial: ET.Element, tag: str, link: str) -> ET.Element:
     if found is None:
         raise ModelError(f"the Spirit URDF's link {link!r} has an <inertial> without <{tag}>")
     return found
-
-
-def _write_temp(text: str) -> str:
-    import hashlib
-    import tempfile
-    from pathlib import Path
-
-    digest = hashlib.sha256(text.encode()).hexdigest()[:16]
-    path = Path(tempfile.gettempdir()) / f"mboreplay-truth-{digest}.urdf"
-    if not path.exists():
-        tmp = path.with_suffix(".tmp")
-        tmp.write_text(text, encoding="utf-8")
-        tmp.replace(path)
-    return str(path)
 
 
 def draw_truth(seed: int | None, spread: float = 0.2) -> Truth:
