@@ -153,3 +153,36 @@ def test_truth_params_leave_no_temp_file_and_parallel_runs_agree(tmp_path: Path)
     assert [r.returncode for r in runs] == [0, 0], outs
     assert outs[0][0] == outs[1][0]
     assert list(tmp.iterdir()) == []
+
+
+def test_outputs_follow_the_umask_and_a_missing_out_directory_is_refused(
+    tmp_path: Path, thirdparty: Path
+) -> None:
+    import os
+    import stat
+
+    # the CLI's subprocess inherits this process's umask; 022 is the usual one
+    old = os.umask(0o022)
+    try:
+        for suffix in (".csv", ".parquet", ".npz"):
+            out = tmp_path / f"tau{suffix}"
+            result = run_cli(["replay", LOGS / "free.bag", "--reset", "none", "--out", out],
+                             tmp_path)
+            assert result.returncode == 0, result.stderr
+            assert stat.S_IMODE(out.stat().st_mode) == 0o644, suffix
+        yaml, urdf = tmp_path / "p.yaml", tmp_path / "p.urdf"
+        result = run_cli(["identify", thirdparty / "franka_panda", "--profile", "franka-text",
+                          "--model", "panda", "--out", yaml,
+                          "--urdf-out", urdf], tmp_path)
+        assert result.returncode == 0, result.stderr
+        for out in (yaml, urdf):
+            assert stat.S_IMODE(out.stat().st_mode) == 0o644, out
+    finally:
+        os.umask(old)
+    missing = tmp_path / "nowhere" / "tau.csv"
+    for args in (["replay", LOGS / "free.bag", "--out", missing],
+                 ["simulate", "free", "--duration", "0.3", "--out", missing.with_suffix(".bag")],
+                 ["identify", LOGS / "excitation.bag", "--out", missing.with_suffix(".yaml")]):
+        result = run_cli(args, tmp_path)
+        one_line_error(result, tmp_path / "nowhere", "does not exist")
+    assert not (tmp_path / "nowhere").exists()

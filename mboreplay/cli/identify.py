@@ -177,8 +177,11 @@ def identify(
     as_json: bool = AS_JSON,
 ) -> None:
     """Identify inertial, friction and armature parameters (physically consistent)."""
+    from mboreplay.atomic import check_output_dir
     from mboreplay.config import pick
 
+    check_output_dir(out)
+    check_output_dir(urdf_out, "--urdf-out")
     ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock)
     cfg = STATE.config
     flags = {

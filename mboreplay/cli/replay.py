@@ -202,10 +202,12 @@ def replay(
     as_json: bool = AS_JSON,
 ) -> None:
     """Replay the momentum observer on a log, with and without swing re-zeroing."""
+    from mboreplay.atomic import check_output_dir
     from mboreplay.config import pick
     from mboreplay.outputs import write_output
     from mboreplay.replay import replay as run_replay
 
+    check_output_dir(out)
     ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock)
     cfg = STATE.config
     policies = (pick(None, cfg, "replay", "reset") if reset is None

@@ -32,6 +32,7 @@ def simulate(
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON on stdout."),
 ) -> None:
     """Simulate Spirit walking into obstacles; log it with ground truth."""
+    from mboreplay.atomic import check_output_dir
     from mboreplay.errors import ConfigError
     from mboreplay.sim.run import RunOptions
     from mboreplay.sim.run import simulate as run
@@ -46,6 +47,7 @@ def simulate(
                           f" {out.suffix} (or use --format {out.suffix[1:]} for one file)")
     if fmt != "rosbag2" and out.suffix not in ("", f".{fmt}"):
         raise ConfigError(f"--out {out}: --format {fmt} writes a .{fmt} file")
+    check_output_dir(out)
     opts = RunOptions(scenario, controller, duration, seed, truth_seed, speed, period)
     summary = run(opts, out, formats[fmt])  # type: ignore[arg-type]
     summary["out"] = str(out)
