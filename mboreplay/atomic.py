@@ -48,7 +48,7 @@ def write_atomically(path: str | Path, write: Callable[[Path], object]) -> Path:
     try:
         write(tmp)
         if tmp.is_file():
-            os.chmod(tmp, umask_mode())
+            tmp.chmod(umask_mode())
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
