@@ -172,7 +172,8 @@ def test_config_show_prints_a_file_that_reads_back(tmp_path: Path) -> None:
     text = ('[model]\nname = "spirit"\nlock = { a = 0.5 }\n[replay]\nreset = ["none", "swing"]\n'
             'gain = [20.0, 25.0, 30.0]\n[identify]\narmature = false\nholdout = 0.3\n')
     (tmp_path / "mboreplay.toml").write_text(text)
-    shown = _cli("config", "show", cwd=tmp_path).stderr
+    # issue 14 item 8: the TOML is on stdout (it was on stderr, so `> f.toml` was empty)
+    shown = _cli("config", "show", cwd=tmp_path).stdout
     again = tomllib.loads(shown)  # unset keys are comments, so this parses as TOML
     want = json.loads(_cli("config", "show", "--json", cwd=tmp_path).stdout)
     for section, values in again.items():

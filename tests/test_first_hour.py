@@ -186,3 +186,22 @@ def test_outputs_follow_the_umask_and_a_missing_out_directory_is_refused(
         result = run_cli(args, tmp_path)
         one_line_error(result, tmp_path / "nowhere", "does not exist")
     assert not (tmp_path / "nowhere").exists()
+
+
+def test_config_show_prints_toml_on_stdout_with_each_origin(tmp_path: Path) -> None:
+    import json
+    import tomllib
+
+    (tmp_path / "mboreplay.toml").write_text('[replay]\nwindow_ms = 20.0\n')
+    result = run_cli(["config", "show", "--profile", "csv"], tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert result.stderr == ""
+    shown = tomllib.loads(result.stdout)
+    assert shown["replay"]["window_ms"] == 20.0 and shown["ingest"]["profile"] == "csv"
+    lines = result.stdout.splitlines()
+    assert "window_ms = 20.0  # file " in next(x for x in lines if x.startswith("window_ms"))
+    assert next(x for x in lines if x.startswith("profile")).endswith("# flag --profile")
+    assert next(x for x in lines if x.startswith("preset")).endswith("# default")
+    as_json = json.loads(run_cli(["config", "show", "--json", "--profile", "csv"],
+                                 tmp_path).stdout)
+    assert as_json["ingest"]["profile"] == "csv" and as_json["replay"]["window_ms"] == 20.0
