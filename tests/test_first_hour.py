@@ -205,3 +205,20 @@ def test_config_show_prints_toml_on_stdout_with_each_origin(tmp_path: Path) -> N
     as_json = json.loads(run_cli(["config", "show", "--json", "--profile", "csv"],
                                  tmp_path).stdout)
     assert as_json["ingest"]["profile"] == "csv" and as_json["replay"]["window_ms"] == 20.0
+
+
+def test_help_shows_metavars_and_piped_tables_are_not_cut(tmp_path: Path) -> None:
+    import re
+
+    for command in ([], ["info"], ["identify"], ["replay"], ["simulate"], ["config", "show"]):
+        result = run_cli([*command, "--help"], tmp_path)
+        assert result.returncode == 0, result.stderr
+        # no Python type names (<str>, <list[Path]>) and no {logs}
+        assert not re.search(r"<[a-zA-Z\[\]]+>|\{", result.stdout), (command, result.stdout)
+    assert "Usage: python -m mboreplay info [OPTIONS] LOG..." in run_cli(
+        ["info", "--help"], tmp_path).stdout
+    assert "--profile NAME|FILE.toml" in run_cli(["replay", "--help"], tmp_path).stdout
+    piped = run_cli(["info", LOGS / "free.bag"], tmp_path)
+    assert piped.returncode == 0, piped.stderr
+    out = piped.stdout + piped.stderr
+    assert "/robot_1/control/joint_command " in out and "…" not in out

@@ -16,11 +16,13 @@ from mboreplay.cli import common
 from mboreplay.cli.config import config_show
 from mboreplay.cli.identify import identify
 from mboreplay.cli.info import info
+from mboreplay.cli.metavars import Group
 from mboreplay.cli.replay import replay
 from mboreplay.cli.simulate import simulate
 
 app = typer.Typer(
     name="mboreplay",
+    cls=Group,
     help="Offline log analysis and momentum-observer replay for legged robots.",
     no_args_is_help=True,
     add_completion=False,
