@@ -28,6 +28,7 @@ from mboreplay.cli.common import (
     print_json,
     read_choices,
 )
+from mboreplay.cli.progress import status
 
 
 def _fmt(v: float | None, spec: str = ".4g") -> str:
@@ -202,7 +203,8 @@ def identify(
     train = [ch.read(path) for path in logs]
     tests = [ch.read(path) for path in validate]
     robot = model_for_log(ch.model, train[0], lock=ch.locks)
-    result = run_identification(train, robot, options, validate=tests)
+    with status(f"identifying from {len(train)} log(s) ({options.method})"):
+        result = run_identification(train, robot, options, validate=tests)
     rec = result.to_dict()
     params = result.params()
     if out is not None:

@@ -21,6 +21,7 @@ from mboreplay.cli.common import (
     print_json,
     read_choices,
 )
+from mboreplay.cli.progress import status
 from mboreplay.errors import ConfigError
 
 
@@ -214,15 +215,16 @@ def replay(
                 else [p.strip() for p in reset.split(",") if p.strip()])
     gains = pick(parse_values(gain, "--gain"), cfg, "replay", "gain")
     data = ch.read(log)
-    result = run_replay(
-        data, ch.model, params=pick(params, cfg, "replay", "params"),
-        preset=pick(preset, cfg, "replay", "preset"), policies=policies, gain=gains,
-        window_ms=pick(window_ms, cfg, "replay", "window_ms"),
-        phases=pick(phases, cfg, "replay", "phases"),
-        signs=parse_values(signs, "--signs"),
-        torque_factor=("auto" if torque_factor == "auto"
-                       else parse_values(torque_factor, "--torque-factor")), lock=ch.locks,
-    )
+    with status(f"replaying the observer on {log.name}"):
+        result = run_replay(
+            data, ch.model, params=pick(params, cfg, "replay", "params"),
+            preset=pick(preset, cfg, "replay", "preset"), policies=policies, gain=gains,
+            window_ms=pick(window_ms, cfg, "replay", "window_ms"),
+            phases=pick(phases, cfg, "replay", "phases"),
+            signs=parse_values(signs, "--signs"),
+            torque_factor=("auto" if torque_factor == "auto"
+                           else parse_values(torque_factor, "--torque-factor")), lock=ch.locks,
+        )
     written = write_output(result, out) if out is not None else None
     rec = result.to_dict(written)
     if as_json:

@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 
 from mboreplay.cli.common import err_console, print_json
+from mboreplay.cli.progress import bar
 
 
 def simulate(
@@ -49,7 +50,8 @@ def simulate(
         raise ConfigError(f"--out {out}: --format {fmt} writes a .{fmt} file")
     check_output_dir(out)
     opts = RunOptions(scenario, controller, duration, seed, truth_seed, speed, period)
-    summary = run(opts, out, formats[fmt])  # type: ignore[arg-type]
+    with bar(f"simulating {scenario} ({duration:g} s, control ticks)") as progress:
+        summary = run(opts, out, formats[fmt], progress=progress)  # type: ignore[arg-type]
     summary["out"] = str(out)
     if as_json:
         print_json(summary)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -84,12 +85,17 @@ def motor_torque(cmd_torque: np.ndarray, qd: np.ndarray) -> np.ndarray:
 
 
 def simulate(
-    opts: RunOptions, out: str | Path, fmt: Format = "bag", compression: str | None = None
+    opts: RunOptions,
+    out: str | Path,
+    fmt: Format = "bag",
+    compression: str | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> dict[str, Any]:
     """Run the bench and write the log to `out`; return the run's summary.
 
     `compression` defaults to LZ4 chunks for ROS 1 bags and none for rosbag2; the sample logs
-    use BZ2 (smaller, slower to read).
+    use BZ2 (smaller, slower to read). `progress(done, total)` is called with control ticks
+    every 0.1 simulated s.
     """
     opts.check()
     wall0 = time.perf_counter()
@@ -159,6 +165,8 @@ def simulate(
         )
         rec.params(START_NS, params_text)
         for tick in range(n_ticks):
+            if progress is not None and tick % (CONTROL_HZ // 10) == 0:
+                progress(tick, n_ticks)
             t = tick / CONTROL_HZ
             stamp = START_NS + round(t * 1e9)
             q_true = d.qpos[plant.leg_qpos].copy()
