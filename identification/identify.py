@@ -413,6 +413,27 @@ def _solve(
     return solutions, failures, warnings
 
 
+#: Below this many training samples per identifiable parameter, or above this condition
+#: number, the run does not excite the parameters enough to pin them down (the well-excited
+#: logs here: Panda 14 samples per parameter, cond 12; the bench's excitation 6, cond 52).
+MIN_SAMPLES_PER_PARAMETER = 3.0
+MAX_COND = 1e3
+
+
+def excitation_warnings(samples: int, rank: int, cond: float) -> list[str]:
+    """A warning, with the numbers, when the training data cannot determine the parameters."""
+    per = samples / rank if rank else 0.0
+    if per >= MIN_SAMPLES_PER_PARAMETER and cond <= MAX_COND:
+        return []
+    return [
+        f"the excitation is not enough for these parameters: {samples} training samples for"
+        f" {rank} identifiable parameters ({per:.1f} per parameter; want"
+        f" ≥ {MIN_SAMPLES_PER_PARAMETER:g}), condition number {cond:.3g} (want"
+        f" ≤ {MAX_COND:g}); expect poor held-out errors. Use a longer or richer run, fewer"
+        " parameters (--tie, --no-armature), or keep more samples (a higher --decimate)"
+    ]
+
+
 def identify(
     logs: Sequence[JointLog],
     robot: RobotModel,
@@ -506,6 +527,7 @@ def _identify(
     R, z, rest, rows = stack_reduced(list(train.blocks.values()), weights, layout.size)
     ls = LeastSquares(R, z, rest, rows)
     info = identifiability(R)
+    warnings += excitation_warnings(train.samples, info.rank, info.cond)
     wh = Whitening(layout, prior, R, rows)
 
     ellipsoids = None

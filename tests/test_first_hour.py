@@ -175,6 +175,7 @@ def test_outputs_follow_the_umask_and_a_missing_out_directory_is_refused(
                           "--model", "panda", "--out", yaml,
                           "--urdf-out", urdf], tmp_path)
         assert result.returncode == 0, result.stderr
+        assert "excitation is not enough" not in result.stderr  # a well-excited run
         for out in (yaml, urdf):
             assert stat.S_IMODE(out.stat().st_mode) == 0o644, out
     finally:
@@ -251,3 +252,24 @@ def test_simulate_shows_progress_on_a_terminal_only(tmp_path: Path) -> None:
     os.close(master)
     assert proc.wait(timeout=300) == 0
     assert b"simulating free" in seen
+
+
+def test_unexplained_results_are_explained(tmp_path: Path, thirdparty: Path) -> None:
+    import json
+
+    result = run_cli(["simulate", "bungee", "--duration", "0.4", "--out", tmp_path / "b.bag",
+                      "--json"], tmp_path)
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)
+    assert summary["success"] is False
+    assert summary["why"].startswith("not a failure to clear")
+    assert set(summary["obstacle_status"]) == {"not reached"}
+    line = run_cli(["simulate", "bungee", "--duration", "0.4", "--out", tmp_path / "c.bag"],
+                   tmp_path).stderr
+    assert "not a failure to clear" in line and "None" not in line
+    kinova = thirdparty / "kinova_gen3"
+    result = run_cli(["identify", kinova / "RunTrajectory1.csv", "--model",
+                      kinova / "kinovaGen3.urdf"], tmp_path)
+    assert result.returncode == 0, result.stderr
+    warning = next(x for x in result.stderr.splitlines() if "excitation is not enough" in x)
+    assert "training samples for" in warning and "condition number" in warning

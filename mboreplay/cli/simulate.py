@@ -57,8 +57,11 @@ def simulate(
         print_json(summary)
         return
     obstacles = summary["obstacles"]
+    stuck = summary["stuck_at_s"]
     err_console.print(
         f"{out}: {scenario} / {controller}, {summary['distance_m']:.2f} m in {duration:g} s, "
         f"cleared {obstacles['cleared']}/{obstacles['total']}, "
-        f"stuck at {summary['stuck_at_s']} s, wall {summary['wall_s']:.1f} s"
+        + ("kept moving" if stuck is None else f"stuck from {stuck:g} s")
+        + f", {'success' if summary['success'] else 'no success'}: {summary['why']}"
+        f" (wall {summary['wall_s']:.1f} s)", markup=False
     )

@@ -240,12 +240,20 @@ def summarize(
     walking = np.arange(len(x)) * dt > 1.5  # after the start-up ramp
     torso_x = x[-1] if len(x) else 0.0
     cleared = 0
-    rear_toe_x = torso_x - 0.30
+    rear_toe_x, front_toe_x = torso_x - 0.30, torso_x + 0.30
+    status = []
     for ob, dof, broken in zip(plant.obstacles, plant.bar_dof, plant.broken, strict=True):
         deflection = np.hypot(*d.qpos[m.jnt_qposadr[m.dof_jntid[dof]]]) if len(dof) else 0.0
         # Cleared: every leg is past it, and it is back near rest (not dragged along), or broke.
         if rear_toe_x > ob.x + 0.03 and (broken or deflection < 0.05):
             cleared += 1
+            status.append("cleared")
+        elif rear_toe_x > ob.x + 0.03:
+            status.append("dragged along")
+        elif front_toe_x < ob.x:
+            status.append("not reached")
+        else:
+            status.append("reached, not yet passed")
     window = round(1.0 / dt)
     stuck_at = None
     on_stand = len(plant.torso_qpos) == 0
@@ -262,13 +270,17 @@ def summarize(
         return round(float(a[mask].mean()), 3) if mask.any() else None
 
     total = len(plant.obstacles)
+    success = bool(cleared == total) if total else stuck_at is None
     return {
         "scenario": opts.scenario,
         "controller": opts.controller,
         "duration_s": opts.duration_s,
         "distance_m": round(float(torso_x), 4),
         "obstacles": {"total": total, "cleared": cleared},
-        "success": bool(cleared == total) if total else stuck_at is None,
+        "success": success,
+        "why": _why(success, status, [ob.x for ob in plant.obstacles], stuck_at,
+                    float(torso_x), opts.duration_s),
+        "obstacle_status": status,
         "stuck_at_s": stuck_at,
         "power_free_w": mean(power, free),
         "power_obstacles_w": mean(power, near),
@@ -277,6 +289,25 @@ def summarize(
         "retractions_per_leg": dict(zip(("FL", "BL", "FR", "BR"), ctrl.retractions(), strict=True)),
         "wall_s": round(wall_s, 3),
     }
+
+
+def _why(success: bool, status: list[str], x_m: list[float], stuck_at: float | None,
+         distance_m: float, duration_s: float) -> str:
+    """One sentence: why the run counts as a success or not.
+
+    An obstacle not reached within the duration is not a failure to clear it: the sentence
+    says so and how far the robot got.
+    """
+    if success:
+        return ("every obstacle cleared" if status else "no obstacle; the robot kept moving")
+    if stuck_at is not None:
+        return f"the robot stopped for good at {stuck_at:g} s, {distance_m:.2f} m in"
+    parts = [f"obstacle at {x:.2f} m: {s}" for s, x in zip(status, x_m, strict=True)
+             if s != "cleared"]
+    if all(s in ("not reached", "reached, not yet passed") for s in status if s != "cleared"):
+        return (f"not a failure to clear: within {duration_s:g} s the robot got {distance_m:.2f}"
+                f" m ({'; '.join(parts)}); a longer --duration would show whether it clears")
+    return "; ".join(parts)
 
 
 def _near(flags: np.ndarray, width: int) -> np.ndarray:
