@@ -17,8 +17,9 @@ import yaml
 from mboreplay import __version__
 
 #: Bump when ingestion changes what it produces from the same bytes.
-# 2: truth_tau_ground; 3: local_plan, contact_plan from it, contact_grfs, toe forces
-INGEST_VERSION = 3
+# 2: truth_tau_ground; 3: local_plan, contact_plan from it, contact_grfs, toe forces,
+# LogMeta.missing_effort
+INGEST_VERSION = 4  # 4: both of 3 at once
 
 
 def cache_dir() -> Path:

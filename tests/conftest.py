@@ -58,7 +58,7 @@ def underbrush_runs(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
 
     base = tmp_path_factory.mktemp("underbrush")
     logs = ROOT / "logs"
-    paths = [logs / "bungee.bag", logs / "mixed.mcap"]
+    paths = [logs / "bungee.bag", logs / "mixed_rosbag2"]
     for scenario in ("bungee", "mixed", "rope", "rigid", "soft"):
         for seed in range(3):
             path = base / f"{scenario}-{seed}.bag"

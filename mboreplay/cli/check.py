@@ -19,9 +19,9 @@ from mboreplay.cli.common import (
     STATE,
     err_console,
     print_json,
-    progress_bar,
     read_choices,
 )
+from mboreplay.cli.progress import steps
 from mboreplay.errors import ConfigError
 
 _REACTION_KEYS = ("retract_vel", "tau_push", "tau_contact_start", "tau_contact_end",
@@ -117,7 +117,7 @@ def check(
     cfg = STATE.config
     params = ReactionParams(**{k: float(pick(v, cfg, "reaction", k)) for k, v in flags.items()})
     ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock)
-    with progress_bar("checking", len(expand(logs))) as step:
+    with steps("checking", len(expand(logs))) as step:
 
         def one(path: Path) -> dict[str, Any]:
             log = ch.read(path)

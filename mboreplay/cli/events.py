@@ -19,9 +19,9 @@ from mboreplay.cli.common import (
     STATE,
     err_console,
     print_json,
-    progress_bar,
     read_choices,
 )
+from mboreplay.cli.progress import steps
 from mboreplay.errors import ConfigError
 
 EVENT_COLUMNS = ("leg", "swing", "t_liftoff", "t_touchdown", "obstructed", "t_onset", "t_trigger",
@@ -130,7 +130,7 @@ def events(
         raise ConfigError(f"{out}: --out takes a .csv or .json file")
     ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock)
     records: list[dict[str, Any]] = []
-    with progress_bar("labelling", len(expand(logs))) as step:
+    with steps("labelling", len(expand(logs))) as step:
 
         def one(path: Path) -> Prepared:
             p = prepare(ch.read(path), estimates=estimates, policies=policies, model=ch.model,
