@@ -61,7 +61,7 @@ def _table(rec: dict[str, Any]) -> None:
 
 
 def check(
-    logs: list[Path] = typer.Argument(..., metavar="LOG_OR_DIR...",
+    logs: list[Path] = typer.Argument(..., metavar="LOG_OR_DIR",
                                       help="Logs, or directories of logs."),
     estimates: str = typer.Option("logged", "--estimates", metavar="logged|replayed",
                                   help="The τ̂ that drives the offline reaction: the robot's "

@@ -80,7 +80,7 @@ def _sweep_table(rows: list[dict[str, Any]]) -> None:
 
 
 def events(
-    logs: list[Path] = typer.Argument(..., metavar="LOG_OR_DIR...",
+    logs: list[Path] = typer.Argument(..., metavar="LOG_OR_DIR",
                                       help="Logs, or directories of logs."),
     threshold: float = typer.Option(None, "--threshold", metavar="NM",
                                     help="Trigger threshold on the positive hip/knee τ̂ "
