@@ -31,6 +31,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "msg_dirs": [],
         "distro": None,  # noetic for ROS 1 logs, humble for ROS 2
         "allow_partial": False,
+        "strict": False,  # a log with damaged parts skipped is an error, not a warning
         "cache": True,
     },
     "model": {
@@ -163,6 +164,7 @@ CHECKS: dict[str, dict[str, Check]] = {
         "msg_dirs": _strings,
         "distro": _string,
         "allow_partial": check_bool,
+        "strict": check_bool,
         "cache": check_bool,
     },
     "model": {"name": _string, "lock": _numbers_by_name},

@@ -66,7 +66,7 @@ def run(app: typer.Typer) -> int:
     except MboreplayError as err:
         if STATE.debug:
             raise
-        print(f"mboreplay: error: {err}", file=sys.stderr)
+        print(f"mboreplay: error: {' '.join(str(err).split())}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("mboreplay: interrupted", file=sys.stderr)
@@ -131,6 +131,7 @@ class ReadChoices:
     use_cache: bool
     model: str | None
     locks: dict[str, float]
+    strict: bool = False
 
     def read(self, path: Path) -> JointLog:
         """Ingest one log with these choices, with a progress bar on stderr if it is large."""
@@ -139,7 +140,7 @@ class ReadChoices:
         with progress_for(path, "reading") as progress:
             return ingest(path, self.profile, allow_partial=self.allow_partial,
                           msg_dirs=self.msg_dirs, distro=self.distro, use_cache=self.use_cache,
-                          progress=progress)
+                          progress=progress, strict=self.strict)
 
 
 # The read options every command that reads logs declares (typer takes one OptionInfo per
@@ -149,6 +150,7 @@ LOCK = typer.Option([], "--lock", help="NAME=VALUE for a model joint the log lac
 MSG_DIR = typer.Option([], "--msg-dir", help="Extra .msg definitions.")
 DISTRO = typer.Option(None, "--distro", help="Fallback type store: noetic, humble, jazzy.")
 ALLOW_PARTIAL = typer.Option(False, "--allow-partial", help="Read a cut-off log.")
+STRICT = typer.Option(False, "--strict", help="Refuse a log with damaged parts (exit 2).")
 NO_CACHE = typer.Option(False, "--no-cache", help="Decode again; ignore the cache.")
 AS_JSON = typer.Option(False, "--json", help="Print JSON on stdout.")
 
@@ -161,6 +163,8 @@ def read_choices(
     no_cache: bool,
     model: str | None,
     lock: list[str],
+    *,
+    strict: bool = False,
 ) -> ReadChoices:
     """The shared read options of every command that reads logs (each flag overrides a key)."""
     from mboreplay.config import pick
@@ -174,6 +178,7 @@ def read_choices(
         use_cache=not (no_cache or not cfg["ingest"]["cache"]),
         model=pick(model, cfg, "model", "name"),
         locks={**cfg["model"]["lock"], **parse_locks(lock)},
+        strict=strict or cfg["ingest"]["strict"],
     )
 
 

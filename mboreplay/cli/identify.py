@@ -24,6 +24,7 @@ from mboreplay.cli.common import (
     NO_CACHE,
     PROFILE,
     STATE,
+    STRICT,
     err_console,
     print_json,
     read_choices,
@@ -173,13 +174,15 @@ def identify(
     msg_dir: list[Path] = MSG_DIR,
     distro: str = DISTRO,
     allow_partial: bool = ALLOW_PARTIAL,
+    strict: bool = STRICT,
     no_cache: bool = NO_CACHE,
     as_json: bool = AS_JSON,
 ) -> None:
     """Identify inertial, friction and armature parameters (physically consistent)."""
     from mboreplay.config import pick
 
-    ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock)
+    ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock,
+                      strict=strict)
     cfg = STATE.config
     flags = {
         "method": method, "friction": friction, "armature": armature, "tie": tie,

@@ -16,6 +16,7 @@ from mboreplay.cli.common import (
     MSG_DIR,
     NO_CACHE,
     PROFILE,
+    STRICT,
     err_console,
     print_json,
     read_choices,
@@ -68,12 +69,14 @@ def info(
     msg_dir: list[Path] = MSG_DIR,
     distro: str = DISTRO,
     allow_partial: bool = ALLOW_PARTIAL,
+    strict: bool = STRICT,
     no_cache: bool = NO_CACHE,
     topics: bool = typer.Option(False, "--topics", help="List the container's topics only."),
     as_json: bool = AS_JSON,
 ) -> None:
     """Show a log's topics, joints, legs, streams and rates."""
-    ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock)
+    ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock,
+                      strict=strict)
     records = []
     for path in logs:
         if topics:

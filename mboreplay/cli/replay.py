@@ -17,6 +17,7 @@ from mboreplay.cli.common import (
     NO_CACHE,
     PROFILE,
     STATE,
+    STRICT,
     err_console,
     print_json,
     read_choices,
@@ -106,6 +107,7 @@ def replay(
     msg_dir: list[Path] = MSG_DIR,
     distro: str = DISTRO,
     allow_partial: bool = ALLOW_PARTIAL,
+    strict: bool = STRICT,
     no_cache: bool = NO_CACHE,
     as_json: bool = AS_JSON,
 ) -> None:
@@ -114,7 +116,8 @@ def replay(
     from mboreplay.outputs import write_output
     from mboreplay.replay import replay as run_replay
 
-    ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock)
+    ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock,
+                      strict=strict)
     cfg = STATE.config
     policies = (pick(None, cfg, "replay", "reset") if reset is None
                 else [p.strip() for p in reset.split(",") if p.strip()])

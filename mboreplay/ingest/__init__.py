@@ -34,11 +34,13 @@ def ingest(
     distro: str | None = None,
     use_cache: bool = True,
     progress: Progress | None = None,
+    strict: bool = False,
 ) -> JointLog:
     """Read a log into a JointLog, auto-detecting the profile unless one is given.
 
     With `use_cache`, the result is stored under `mboreplay.cache.cache_dir()` and later calls
     on the same bytes with the same profile and options load it instead of decoding again.
+    With `strict`, a log whose damaged parts reading would skip (with a warning) is an error.
     """
     path = Path(path)
     if isinstance(profile, (str, Path)):
@@ -62,6 +64,8 @@ def ingest(
             "distro": distro,
             "msg_dirs": [cache.content_sha256(f) for d in dirs for f in sorted(d.rglob("*.msg"))],
         }
+        if strict:
+            options["strict"] = True
         key = cache.entry(sha, profile.fingerprint if profile else "auto", options)
         if key.is_file():
             try:
@@ -82,6 +86,7 @@ def ingest(
             msg_dirs=dirs,
             distro=distro,
             progress=progress,
+            strict=strict,
         )
     log.meta.path = str(path)
     log.meta.sha256 = sha

@@ -214,6 +214,7 @@ def build(
     t = (ns - asm.start_ns) * 1e-9
     gaps, warn = find_gaps(t, asm.topic_of["joints"])
     asm.warnings += warn
+    gaps = _with_holes(gaps, source, asm)
     legs = legs_of(names) if profile.base == "quad-sdk" else {}
     leg_names = tuple(legs) or LEGS
     streams: dict[str, Stream] = {}
@@ -325,6 +326,25 @@ def build(
     return JointLog(t, asm.start_ns, tuple(names), q[order], qd[order], tau[order], streams, meta)
 
 
+def _with_holes(gaps: list[tuple[float, float]], source: Source,
+                _asm: _Assembler) -> list[tuple[float, float]]:
+    """The gaps, with the spans of the damaged parts the reader skipped (each warned about).
+
+    Times are s from the first joint sample; a hole the gap rule already found is not added
+    twice. The observer never integrates across either.
+    """
+    out = list(gaps)
+    for repair in source.repairs:
+        _asm.warnings.append(repair["text"])
+        if repair["start_ns"] is None or repair["end_ns"] is None:
+            continue
+        a = (repair["start_ns"] - _asm.start_ns) * 1e-9
+        b = (repair["end_ns"] - _asm.start_ns) * 1e-9
+        if not any(lo <= b and a <= hi for lo, hi in out):
+            out.append((a, b))
+    return sorted(out)
+
+
 def read_container(
     path: Path,
     profile: Profile | None,
@@ -333,8 +353,12 @@ def read_container(
     msg_dirs: Iterable[Path] = (),
     distro: str | None = None,
     progress: Progress | None = None,
+    strict: bool = False,
 ) -> tuple[JointLog, Profile]:
-    """Ingest a ROS 1 bag, rosbag2 directory or MCAP file."""
+    """Ingest a ROS 1 bag, rosbag2 directory or MCAP file.
+
+    `strict`: a log with damaged parts that reading skipped is an error, not a warning.
+    """
     source = open_source(path, allow_partial=allow_partial, msg_dirs=msg_dirs, distro=distro)
     chosen, roles = choose(profile, source.topics, source.store, path)
     missing = [r for r in roles if r.msgtype not in source.store.fielddefs]
@@ -345,6 +369,13 @@ def read_container(
             " standard or --msg-dir type matches"
         )
     data, counters = scan(source, roles, progress)
+    if strict and source.repairs:
+        raise LogFormatError(
+            f"{source.repairs[0]['text']} (and {len(source.repairs) - 1} more damaged parts);"
+            " --strict refuses a repaired log"
+            if len(source.repairs) > 1
+            else f"{source.repairs[0]['text']}; --strict refuses a repaired log"
+        )
     log = build(path, source, chosen, roles, data, counters)
     log.meta.profile = chosen.name
     return log, chosen

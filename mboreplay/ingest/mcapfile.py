@@ -18,9 +18,13 @@ from mboreplay.ingest.source import (
     Message,
     Partial,
     RecoveredSource,
+    Repair,
     Source,
     TopicInfo,
     cut_off,
+    hole_text,
+    one_line,
+    reader_faults,
 )
 from mboreplay.ingest.typestore import ros2_name, store_for
 
@@ -55,16 +59,17 @@ def open_mcap(
         f.seek(0)
         try:
             summary = make_reader(f).get_summary() if whole else None
-        except (McapError, EOFError, ValueError, OSError, struct.error):
+        except (McapError, *reader_faults()):
             summary = None
     found: list[Message] = []
     stop: tuple[int, str] | None = None
+    repairs: list[Repair] = []
     if summary is not None:
         channels = summary.channels
         schemas = summary.schemas
         counts = summary.statistics.channel_message_counts if summary.statistics else {}
     else:
-        channels, schemas, found, stop = _scan(path)
+        channels, schemas, found, stop, repairs = _scan(path)
         counts = {}
         if stop is not None and (not allow_partial or not found):
             raise cut_off(path, stop[0], len(found), stop[1])
@@ -105,6 +110,7 @@ def open_mcap(
             partial=partial,
             size=size,
             found=found,
+            repairs=repairs,
         )
     return McapSource(
         path=path,
@@ -128,11 +134,19 @@ class McapSource(Source):
     file: Path
 
     def messages(self) -> Iterator[Message]:
-        """Every message; a read error part-way is a cut (see `Source.stopped`)."""
+        """Every message; a reader that fails part-way hands over to the recovery scan.
+
+        The scan yields the messages the reader had not yet yielded (matched by topic and
+        time); a cut it finds is reported as `Source.stopped` does.
+        """
+        from collections import Counter
+
         from mcap.exceptions import McapError
         from mcap.reader import make_reader
 
         count = 0
+        failed = False
+        seen: Counter[tuple[str, int]] = Counter()
         with self.file.open("rb") as f:
             reader = make_reader(f)
             try:
@@ -140,18 +154,68 @@ class McapSource(Source):
                     if channel.message_encoding not in ENCODINGS:
                         continue
                     count += 1
+                    seen[channel.topic, message.log_time] += 1
                     yield channel.topic, message.log_time, message.data
-            except (McapError, EOFError, ValueError, OSError, struct.error) as err:
-                self.stopped(f.tell(), count, err, file=self.file)
+            except (McapError, *reader_faults()):
+                failed = True
+        if failed:
+            # The summary was whole but a chunk is not: the chunk-tolerant scan reads the rest.
+            _, _, found, stop, self.repairs = _scan(self.file)
+            for topic, t_ns, raw in found:
+                if seen[topic, t_ns] > 0:
+                    seen[topic, t_ns] -= 1
+                    continue
+                yield topic, t_ns, raw
+            if stop is not None:
+                self.stopped(stop[0], len(found), stop[1], file=self.file)
+
+
+@dataclass
+class _Hole:
+    """A damaged chunk or record of an MCAP file: where, why, and the messages it held."""
+
+    chunk: int | None
+    offset: int
+    error: str
+    count: int | None = None
+    start_ns: int | None = None
+    end_ns: int | None = None
+
+
+def _next_chunk(buf: Any, after: int) -> int | None:
+    """The start of the first whole, well-formed chunk record after byte `after`."""
+    size = len(buf)
+    at = after
+    while True:
+        p = buf.find(b"\x06", at)
+        if p < 0 or p + 9 + 40 > size:
+            return None
+        at = p + 1
+        (length,) = struct.unpack_from("<Q", buf, p + 1)
+        if p + 9 + length > size or length < 40:
+            continue
+        (clen,) = struct.unpack_from("<I", buf, p + 9 + 28)
+        if clen > 8 or p + 9 + 40 + clen > size:
+            continue
+        if bytes(buf[p + 9 + 32 : p + 9 + 32 + clen]) not in (b"", b"zstd", b"lz4"):
+            continue
+        (rlen,) = struct.unpack_from("<Q", buf, p + 9 + 32 + clen)
+        if 40 + clen + rlen == length:
+            return p
 
 
 def _scan(
     path: Path,
-) -> tuple[dict[int, Any], dict[int, Any], list[Message], tuple[int, str] | None]:
-    """Channels, schemas and messages of an MCAP without a summary (cut off), record by record.
+) -> tuple[
+    dict[int, Any], dict[int, Any], list[Message], tuple[int, str] | None, list[Repair]
+]:
+    """Channels, schemas and messages of an MCAP file, record by record, past damaged chunks.
 
-    Reads into a chunk that the file cuts short. Returns also where and why reading stopped,
-    or None when the records end with the footer and the magic (a whole file, no summary).
+    Reads into a chunk that the file cuts short. A chunk that does not decompress or parse
+    costs its own messages (a `Repair` with the chunk's times and the count of its message
+    indexes); a record whose length runs past the file is skipped to the next chunk found.
+    Returns also where and why reading stopped (the file is cut off), or None when the
+    records end with the footer and the magic.
     """
     import io
     import mmap
@@ -167,10 +231,14 @@ def _scan(
     channels: dict[int, Any] = {}
     schemas: dict[int, Any] = {}
     found: list[Message] = []
+    holes: list[_Hole] = []
     ended: int | None = None  # where the footer record ends
+    chunks = 0
+    chunk_count: int | None = None
+    faults = (McapError, UnicodeDecodeError, zstandard.ZstdError, *reader_faults())
 
     def chunk(
-        body: bytes, length: int, base: int, where: int, exact: bool
+        body: Any, length: int, base: int, where: int, exact: bool
     ) -> tuple[int, str] | None:
         # message start/end time, uncompressed size, crc, compression, records length, records
         try:
@@ -179,6 +247,8 @@ def _scan(
             (rlen,) = struct.unpack_from("<Q", body, 32 + clen)
         except (struct.error, UnicodeDecodeError):
             return (where, "chunk header ends early")
+        if rlen > len(body):
+            return (where, f"chunk records length {rlen} runs past the chunk")
         records = body[40 + clen : 40 + clen + rlen]
         plain = compression == "" and exact
         try:
@@ -190,8 +260,8 @@ def _scan(
                 inner = lz4.frame.LZ4FrameDecompressor().decompress(records)
             else:
                 return (where, f"unsupported chunk compression {compression!r}")
-        except (zstandard.ZstdError, RuntimeError, ValueError) as err:
-            return (where, f"chunk cannot be decompressed: {err}")
+        except faults as err:
+            return (where, f"chunk cannot be decompressed: {one_line(err)}")
         cut = parse(inner, 0, base + 40 + clen if plain else where, plain)
         if cut is None and len(body) < length:
             cut = (base + len(body) if plain else where, "chunk ends early")
@@ -202,6 +272,20 @@ def _scan(
             return Opcode(op).name.lower()
         except ValueError:
             return f"opcode {op:#04x}"
+
+    def read(op: int, body: Any, length: int) -> None:
+        stream = ReadDataStream(io.BytesIO(body))
+        if op == Opcode.SCHEMA:
+            schema = Schema.read(stream)
+            schemas[schema.id] = schema
+        elif op == Opcode.CHANNEL:
+            channel = Channel.read(stream)
+            channels[channel.id] = channel
+        else:
+            msg = McapMessage.read(stream, length)
+            ch = channels.get(msg.channel_id)
+            if ch is not None and ch.message_encoding in ENCODINGS:
+                found.append((ch.topic, msg.log_time, msg.data))
 
     def parse(buf: Any, pos: int, base: int, exact: bool) -> tuple[int, str] | None:
         # `exact`: offsets in `buf` are file offsets minus `base`; else report `base`, the
@@ -223,29 +307,69 @@ def _scan(
                 ended = base + pos + 9 + length
                 return None
             elif op in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE):
-                stream = ReadDataStream(io.BytesIO(body))
                 try:
-                    if op == Opcode.SCHEMA:
-                        schema = Schema.read(stream)
-                        schemas[schema.id] = schema
-                    elif op == Opcode.CHANNEL:
-                        channel = Channel.read(stream)
-                        channels[channel.id] = channel
-                    else:
-                        msg = McapMessage.read(stream, length)
-                        ch = channels.get(msg.channel_id)
-                        if ch is not None and ch.message_encoding in ENCODINGS:
-                            found.append((ch.topic, msg.log_time, msg.data))
-                except (McapError, struct.error, UnicodeDecodeError) as err:
-                    return (where, f"bad {kind(op)} record: {err}")
+                    read(op, body, length)
+                except faults as err:
+                    return (where, f"bad {kind(op)} record: {one_line(err)}")
             pos += 9 + length
+        return None
+
+    def top(buf: Any) -> tuple[int, str] | None:
+        # The records of the file: a damaged chunk or record that fits in the file is a hole,
+        # one that runs past the end a cut unless a whole chunk follows it.
+        nonlocal ended, chunks, chunk_count
+        pos = len(MCAP_MAGIC)
+        size = len(buf)
+        hole: _Hole | None = None  # the damaged chunk the next message indexes describe
+        while pos < size:
+            if size - pos < 9:
+                return (pos, "record header ends early")
+            op, length = struct.unpack_from("<BQ", buf, pos)
+            end = pos + 9 + length
+            if end > size:
+                nxt = _next_chunk(buf, pos + 1)
+                if nxt is None:
+                    if op == Opcode.CHUNK:
+                        return chunk(buf[pos + 9 : end], length, pos + 9, pos, True)
+                    return (pos, f"{kind(op)} record ends early")
+                hole = _Hole(None, pos, f"{kind(op)} record length {length} runs past the file")
+                holes.append(hole)
+                pos = nxt
+                continue
+            body = buf[pos + 9 : end]
+            if op == Opcode.CHUNK:
+                chunks += 1
+                before = len(found)
+                hole = None
+                cut = chunk(body, length, pos + 9, pos, True)
+                if cut is not None:
+                    del found[before:]
+                    hole = _Hole(chunks, pos, cut[1])
+                    if length >= 16:
+                        hole.start_ns, hole.end_ns = struct.unpack_from("<QQ", body, 0)
+                    holes.append(hole)
+            elif op == Opcode.MESSAGE_INDEX and hole is not None and length >= 6:
+                (rlen,) = struct.unpack_from("<I", body, 2)
+                hole.count = (hole.count or 0) + min(rlen, length - 6) // 16
+            elif op == Opcode.FOOTER:
+                ended = end
+                return None
+            elif op == Opcode.STATISTICS and length >= 26:
+                (chunk_count,) = struct.unpack_from("<I", body, 22)
+            elif op in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE):
+                try:
+                    read(op, body, length)
+                except faults as err:
+                    holes.append(_Hole(None, pos, f"bad {kind(op)} record: {one_line(err)}",
+                                       count=1 if op == Opcode.MESSAGE else 0))
+            pos = end
         return None
 
     with path.open("rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
         if mm[: len(MCAP_MAGIC)] != MCAP_MAGIC:
             raise LogFormatError(f"{path}: not an MCAP file; it starts with {mm[:12]!r}")
-        stop = parse(mm, len(MCAP_MAGIC), 0, True)
-        footer_end: int | None = ended  # set by `parse`
+        stop = top(mm)
+        footer_end: int | None = ended  # set by `top`
         if stop is None and footer_end is None:
             stop = (len(mm), "the file ends before the MCAP footer")
         elif (
@@ -254,4 +378,13 @@ def _scan(
             and mm[footer_end : footer_end + len(MCAP_MAGIC)] != MCAP_MAGIC
         ):
             stop = (footer_end, "the file ends without the closing MCAP magic")
-    return channels, schemas, found, stop
+    times = [t for _, t, _ in found] + [h.start_ns for h in holes if h.start_ns is not None]
+    origin = min(times) if times else 0
+    of = f" of {chunk_count}" if chunk_count else ""
+    repairs = []
+    for h in holes:
+        what = (f"chunk {h.chunk}{of} at byte {h.offset} is corrupt" if h.chunk
+                else f"bytes from {h.offset} are corrupt")
+        text = hole_text(f"{path}: {what} ({h.error})", h.count, h.start_ns, h.end_ns, origin)
+        repairs.append(Repair(text=text, start_ns=h.start_ns, end_ns=h.end_ns))
+    return channels, schemas, found, stop, repairs

@@ -8,19 +8,32 @@ A whole bag is read with rosbags' ROS 1 reader, through its index. A bag without
 
 from __future__ import annotations
 
+import contextlib
 import struct
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from mboreplay.errors import LogFormatError
+from mboreplay.ingest.rosbags_internals import (
+    RecordHeader,
+    RecordType,
+    normalize_msgtype,
+    normalize_topic,
+    read_header,
+)
 from mboreplay.ingest.source import (
     Message,
+    Partial,
     ReaderSource,
     RecoveredSource,
+    Repair,
     Source,
     TopicInfo,
     connection_topics,
     cut_off,
+    hole_text,
+    one_line,
+    reader_faults,
 )
 from mboreplay.ingest.typestore import store_for, store_for_connections
 
@@ -41,7 +54,8 @@ def open_rosbag1(
     reader = Reader(path)
     try:
         reader.open()
-    except ReaderError as err:
+    except (ReaderError, *reader_faults()) as err:
+        reader.close()
         return _scan(path, allow_partial, msg_dirs, distro, err)
     store, defs = store_for_connections("ros1", reader.connections, msg_dirs, distro)
     return Bag1Source(
@@ -74,103 +88,46 @@ class Bag1Source(ReaderSource):
 
         return reader_offset(self.reader)
 
+    def recover(self, err: BaseException) -> Source:
+        """The chunk-tolerant scan of the whole bag (see `_scan`)."""
+        return _scan(self.path, self.allow_partial, [], None, err)
+
 
 def _scan(
     path: Path,
     allow_partial: bool,
     msg_dirs: list[Path],
     distro: str | None,
-    open_error: Exception,
+    open_error: BaseException,
 ) -> Source:
-    """Read an unindexed (cut-off) ROS 1 bag record by record, with rosbags' record parser."""
-    import bz2
-    import io
+    """Read a ROS 1 bag record by record, with rosbags' record parser, skipping damaged chunks.
 
-    from lz4.frame import LZ4FrameDecompressor
-    from rosbags.rosbag1 import ReaderError
-
-    from mboreplay.ingest.rosbags_internals import (
-        RecordType,
-        normalize_msgtype,
-        normalize_topic,
-        read_header,
-    )
-
-    size = path.stat().st_size
-    conns: dict[int, tuple[str, str, str]] = {}
-    found: list[Message] = []
-    stop: tuple[int, str] | None = None
-
-    def unchunk(compression: str, data: bytes) -> bytes:
-        if compression == "bz2":
-            return bz2.BZ2Decompressor().decompress(data)
-        if compression == "lz4":
-            return LZ4FrameDecompressor().decompress(data)
-        return data
-
-    def parse_records(buf: io.BytesIO, base: int, exact: bool = True) -> tuple[int, str] | None:
-        # `exact`: offsets in `buf` map to file offsets (base + pos); else report `base`, the
-        # start of the compressed chunk that holds the records.
-        while True:
-            pos = buf.tell()
-            where = base + pos if exact else base
-            if not buf.read(1):
-                return None
-            buf.seek(pos)
-            try:
-                header = read_header(buf)
-                (dlen,) = struct.unpack("<I", buf.read(4))
-                start = buf.tell()
-                data = buf.read(dlen)
-                op = header.get_uint8("op")
-                if op == RecordType.CHUNK:
-                    # A chunk cut short still holds whole records before the cut.
-                    compression = header.get_string("compression")
-                    plain = compression == "none" and exact
-                    try:
-                        inner = unchunk(compression, data)
-                    except (OSError, ValueError, RuntimeError, EOFError) as err:
-                        return (where, f"chunk cannot be decompressed: {err}")
-                    cut = parse_records(io.BytesIO(inner), base + start if plain else where, plain)
-                    if cut is None and len(data) < dlen:
-                        cut = (
-                            base + start + len(data) if plain else where,
-                            "chunk data ends early",
-                        )
-                    if cut is not None:
-                        return cut
-                    continue
-                if len(data) < dlen:
-                    return (where, "record data ends early")
-                if op == RecordType.CONNECTION:
-                    # The data of a connection record is a second header (topic, type, ...).
-                    hdr = read_header(io.BytesIO(struct.pack("<I", dlen) + data))
-                    conns[header.get_uint32("conn")] = (
-                        normalize_topic(header.get_string("topic")),
-                        normalize_msgtype(hdr.get_string("type")),
-                        hdr.get_string("message_definition"),
-                    )
-                elif op == RecordType.MSGDATA:
-                    conn = conns.get(header.get_uint32("conn"))
-                    if conn is not None:
-                        found.append((conn[0], header.get_time("time"), data))
-            except (ReaderError, struct.error) as err:
-                return (where, str(err))
-
-    with path.open("rb") as f:
-        magic = f.readline()
-        if magic != BAG_MAGIC:
-            raise LogFormatError(f"{path}: not a ROS 1 bag v2.0 (starts with {magic[:16]!r})")
-        stop = parse_records(io.BytesIO(f.read()), len(magic))
-    if stop is None:  # every record is whole: the file ends before its index
-        stop = (size, f"no index at the end ({open_error})")
-    if not allow_partial or not found:
+    A chunk that does not decompress or parse costs its own messages (a `Repair` naming it,
+    with the count and times from the index records after it); a record whose length runs
+    past the file is skipped to the next chunk header found after it. A bag cut off while
+    recording (no index) is read up to its first record that is not whole (`partial`).
+    """
+    scan = _BagScan(path.read_bytes())
+    if not scan.data.startswith(BAG_MAGIC):
+        head = scan.data[:16]
+        raise LogFormatError(f"{path}: not a ROS 1 bag v2.0 (starts with {head!r})")
+    scan.run()
+    stop = scan.stop
+    if stop is None and not scan.indexed:
+        stop = (len(scan.data), f"no index at the end ({one_line(open_error)})")
+    found = scan.messages()
+    if stop is not None and (not allow_partial or not found):
         raise cut_off(path, stop[0], len(found), stop[1])
     topics: dict[str, TopicInfo] = {}
-    for topic, msgtype, _ in conns.values():
+    for topic, msgtype, _ in scan.conns.values():
         topics.setdefault(topic, TopicInfo(topic, msgtype, None, cdr=False))
-    embedded = [(t, "ros1msg", d) for _, t, d in conns.values() if d]
-    store, defs = store_for("ros1", embedded, len(conns), msg_dirs, distro)
+    if not topics:
+        raise LogFormatError(f"{path}: no connection record of the bag is readable")
+    embedded = [(t, "ros1msg", d) for _, t, d in scan.conns.values() if d]
+    store, defs = store_for("ros1", embedded, len(scan.conns), msg_dirs, distro)
+    partial = None
+    if stop is not None:
+        partial = Partial(offset=stop[0], messages_read=len(found), error=stop[1])
     return RecoveredSource(
         path=path,
         format="ros1-bag",
@@ -178,7 +135,233 @@ def _scan(
         store=store,
         definitions=defs,
         allow_partial=allow_partial,
-        partial={"offset": stop[0], "messages_read": len(found), "error": stop[1]},
-        size=size,
+        partial=partial,
+        size=len(scan.data),
         found=found,
+        repairs=scan.repairs(path),
     )
+
+
+@dataclass
+class _Hole:
+    """A damaged chunk (or span) of a bag: where, why, and what the index says it held."""
+
+    chunk: int | None
+    offset: int
+    error: str
+    count: int | None = None
+    start_ns: int | None = None
+    end_ns: int | None = None
+
+    def add(self, t_ns: int) -> None:
+        self.count = (self.count or 0) + 1
+        self.start_ns = t_ns if self.start_ns is None else min(self.start_ns, t_ns)
+        self.end_ns = t_ns if self.end_ns is None else max(self.end_ns, t_ns)
+
+
+@dataclass
+class _BagScan:
+    """The state of one pass over a bag's records (see `_scan`)."""
+
+    data: bytes
+    conns: dict[int, tuple[str, str, str]] = field(default_factory=dict)
+    raw: list[tuple[int, int, bytes]] = field(default_factory=list)
+    holes: list[_Hole] = field(default_factory=list)
+    stop: tuple[int, str] | None = None
+    indexed: bool = False  # the bag header points at an index inside the file
+    chunks: int = 0  # chunk records seen
+    chunk_count: int | None = None  # from the bag header
+
+    def record(self, pos: int) -> tuple[RecordHeader, int, int] | str:
+        """The header, data start and data end of the record at `pos`, or what is wrong."""
+        import io
+
+        from rosbags.rosbag1 import ReaderError
+
+        size = len(self.data)
+        if pos + 4 > size:
+            return "record header ends early"
+        (hlen,) = struct.unpack_from("<I", self.data, pos)
+        if pos + 8 + hlen > size:
+            return f"record header length {hlen} runs past the end of the file"
+        try:
+            header = read_header(io.BytesIO(self.data[pos : pos + 4 + hlen]))
+            header.get_uint8("op")
+        except (ReaderError, *reader_faults()) as err:
+            return f"bad record header ({one_line(err)})"
+        (dlen,) = struct.unpack_from("<I", self.data, pos + 4 + hlen)
+        start = pos + 8 + hlen
+        return header, start, start + dlen
+
+    def next_chunk(self, after: int) -> int | None:
+        """The start of the first whole, well-formed chunk record after byte `after`."""
+        size = len(self.data)
+        at = after
+        while True:
+            i = self.data.find(b"op=\x05", at)
+            if i < 0:
+                return None
+            for p in range(max(after, i - 4 - 256), i - 7):
+                (hlen,) = struct.unpack_from("<I", self.data, p)
+                if not (i + 4 <= p + 4 + hlen <= p + 4 + 512):
+                    continue
+                rec = self.record(p)
+                if (not isinstance(rec, str) and rec[2] <= size
+                        and rec[0].get_uint8("op") == RecordType.CHUNK):
+                    return p
+            at = i + 1
+
+    def run(self) -> None:
+        """Every record from the magic on (see `_scan`)."""
+        from rosbags.rosbag1 import ReaderError
+
+        size = len(self.data)
+        pos = len(BAG_MAGIC)
+        hole: _Hole | None = None  # the damaged chunk the next index records describe
+        while pos < size:
+            rec = self.record(pos)
+            if not isinstance(rec, str) and rec[2] > size:
+                rec = f"record data ends at byte {rec[2]}, past the end of the file ({size})"
+                cut = self.cut_chunk(pos)
+                if cut is not None:
+                    rec = cut
+            if isinstance(rec, str):
+                nxt = self.next_chunk(pos + 1)
+                if nxt is None:
+                    self.stop = (pos, rec)
+                    return
+                hole = _Hole(None, pos, rec)
+                self.holes.append(hole)
+                pos = nxt
+                continue
+            header, start, end = rec
+            body = self.data[start:end]
+            try:
+                op = header.get_uint8("op")
+                if op == RecordType.CHUNK:
+                    self.chunks += 1
+                    hole = None
+                    try:
+                        self.chunk(header, body)
+                    except (ReaderError, *reader_faults()) as err:
+                        hole = _Hole(self.chunks, pos, one_line(err) or type(err).__name__)
+                        self.holes.append(hole)
+                elif op == RecordType.IDXDATA and hole is not None:
+                    count = header.get_uint32("count")
+                    for k in range(min(count, len(body) // 12)):
+                        sec, nsec = struct.unpack_from("<II", body, 12 * k)
+                        hole.add(sec * 1_000_000_000 + nsec)
+                elif op == RecordType.BAGHEADER:
+                    index_pos = header.get_uint64("index_pos")
+                    self.indexed = 0 < index_pos <= size
+                    self.chunk_count = header.get_uint32("chunk_count")
+                else:
+                    self.plain(header, body)
+            except (ReaderError, *reader_faults()):
+                pass  # a damaged index or connection record outside a chunk: skipped
+            pos = end
+
+    def cut_chunk(self, pos: int) -> str | None:
+        """The whole records of a chunk that the end of the file cuts short (None: no chunk)."""
+        rec = self.record_header_only(pos)
+        if rec is None or rec[0].get_uint8("op") != RecordType.CHUNK:
+            return None
+        header, start = rec
+        if self.next_chunk(pos + 1) is not None:
+            return None  # more chunks follow: a damaged length, not a cut
+        body = self.data[start:]
+        compression = header.get_string("compression")
+        if compression != "none":
+            # the whole records before the cut are kept; the cut is reported
+            with contextlib.suppress(*reader_faults()):
+                self.records(_unchunk(compression, body), exact=False)
+            return "chunk data ends early"
+        cut = self.records(body, exact=False)
+        return cut or "chunk data ends early"
+
+    def record_header_only(self, pos: int) -> tuple[RecordHeader, int] | None:
+        """The header and data start of the record at `pos` when its header is whole."""
+        rec = self.record(pos)
+        if isinstance(rec, str):
+            return None
+        return rec[0], rec[1]
+
+    def chunk(self, header: RecordHeader, body: bytes) -> None:
+        """The records of one whole chunk; any damage raises (the chunk is then a hole)."""
+        found = len(self.raw)
+        cut = self.records(_unchunk(header.get_string("compression"), body), exact=True)
+        if cut is not None:
+            del self.raw[found:]
+            raise ValueError(cut)
+
+    def records(self, buf: bytes, *, exact: bool) -> str | None:
+        """Read the records in `buf` (a chunk's); what stopped it, or None at its end.
+
+        `exact`: every record must be whole (else the records before the first broken one
+        are kept and its fault is returned).
+        """
+        import io
+
+        pos = 0
+        while pos < len(buf):
+            if len(buf) - pos < 8:
+                return "record header ends early"
+            (hlen,) = struct.unpack_from("<I", buf, pos)
+            if pos + 8 + hlen > len(buf):
+                return "record header ends early"
+            header = read_header(io.BytesIO(buf[pos : pos + 4 + hlen]))
+            (dlen,) = struct.unpack_from("<I", buf, pos + 4 + hlen)
+            start = pos + 8 + hlen
+            if start + dlen > len(buf):
+                return "record data ends early"
+            self.plain(header, buf[start : start + dlen])
+            pos = start + dlen
+        return None
+
+    def plain(self, header: RecordHeader, body: bytes) -> None:
+        """A connection or message record."""
+        import io
+
+        op = header.get_uint8("op")
+        if op == RecordType.CONNECTION:
+            # The data of a connection record is a second header (topic, type, ...).
+            hdr = read_header(io.BytesIO(struct.pack("<I", len(body)) + body))
+            self.conns[header.get_uint32("conn")] = (
+                normalize_topic(header.get_string("topic")),
+                normalize_msgtype(hdr.get_string("type")),
+                hdr.get_string("message_definition"),
+            )
+        elif op == RecordType.MSGDATA:
+            self.raw.append((header.get_uint32("conn"), header.get_time("time"), body))
+
+    def messages(self) -> list[Message]:
+        """The messages read, in file order (those of connections never described dropped)."""
+        return [(self.conns[c][0], t, d) for c, t, d in self.raw if c in self.conns]
+
+    def repairs(self, path: Path) -> list[Repair]:
+        """One repair per hole, its times from the log's first message."""
+        times = [t for _, t, _ in self.raw] + [h.start_ns for h in self.holes if h.start_ns]
+        origin = min(times) if times else 0
+        of = f" of {self.chunk_count}" if self.chunk_count else ""
+        out: list[Repair] = []
+        for h in self.holes:
+            what = (f"chunk {h.chunk}{of} at byte {h.offset} is corrupt" if h.chunk
+                    else f"bytes from {h.offset} are corrupt")
+            text = hole_text(f"{path}: {what} ({h.error})", h.count, h.start_ns, h.end_ns, origin)
+            out.append(Repair(text=text, start_ns=h.start_ns, end_ns=h.end_ns))
+        return out
+
+
+def _unchunk(compression: str, data: bytes) -> bytes:
+    """A chunk's records, decompressed (bz2, lz4 or none)."""
+    import bz2
+
+    from lz4.frame import LZ4FrameDecompressor
+
+    if compression == "bz2":
+        return bz2.BZ2Decompressor().decompress(data)
+    if compression == "lz4":
+        return bytes(LZ4FrameDecompressor().decompress(data))
+    if compression == "none":
+        return data
+    raise ValueError(f"unknown chunk compression {compression!r}")

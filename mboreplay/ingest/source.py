@@ -10,6 +10,7 @@ reported with where reading stopped and how many whole messages came before; wit
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections import Counter
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Protocol, TypedDict
 
@@ -32,6 +33,52 @@ class Partial(TypedDict):
     offset: int | None
     messages_read: int
     error: str
+
+
+class Repair(TypedDict):
+    """A damaged part of a log that reading skipped: what, and the log times it spans (ns)."""
+
+    text: str
+    start_ns: int | None
+    end_ns: int | None
+
+
+def reader_faults() -> tuple[type[BaseException], ...]:
+    """The exceptions a third-party reader raises from inside on damaged bytes.
+
+    Asserts, missing ids, short buffers, huge length fields and failed decompression: each
+    reader's boundary turns them into the project's errors or into a recovery scan.
+    """
+    import struct
+
+    faults: list[type[BaseException]] = [
+        AssertionError, KeyError, IndexError, struct.error, OverflowError, MemoryError,
+        ValueError, RuntimeError, EOFError, OSError, TypeError, UnicodeDecodeError,
+    ]
+    try:
+        import zstandard
+
+        faults.append(zstandard.ZstdError)
+    except ImportError:  # pragma: no cover - an optional backend
+        pass
+    try:
+        from backports import zstd  # type: ignore[import-not-found,unused-ignore]
+
+        faults.append(zstd.ZstdError)
+    except ImportError:  # pragma: no cover - an optional backend
+        pass
+    return tuple(faults)
+
+
+def hole_text(what: str, count: int | None, start_ns: int | None, end_ns: int | None,
+              origin_ns: int) -> str:
+    """'chunk 12 of 40 is corrupt: 1,820 messages between 3.2 s and 4.1 s skipped'."""
+    n = "an unknown number of" if count is None else f"{count:,}"
+    span = ""
+    if start_ns is not None and end_ns is not None:
+        a, b = (start_ns - origin_ns) * 1e-9, (end_ns - origin_ns) * 1e-9
+        span = f" between {a:.3f} s and {b:.3f} s"
+    return f"{what}: {n} messages{span} skipped"
 
 
 @dataclass
@@ -71,6 +118,7 @@ class Source(ABC):
     allow_partial: bool = False
     partial: Partial | None = None
     size: int = 0  # bytes of the container's data files
+    repairs: list[Repair] = field(default_factory=list)  # damaged parts skipped
 
     @abstractmethod
     def messages(self) -> Iterator[Message]:
@@ -122,18 +170,43 @@ class ReaderSource(Source):
         """Where the reader stopped, in bytes of the file; None where it cannot tell."""
         return None
 
+    def recover(self, err: BaseException) -> Source | None:
+        """The container's recovery scan of the whole file (None: the container has none)."""
+        return None
+
     def messages(self) -> Iterator[Message]:
-        """Every message; a read error part-way is a cut (see `stopped`)."""
-        errors = self.read_errors()
+        """Every message; a reader that fails part-way hands over to the recovery scan.
+
+        The scan yields the messages the reader had not yet yielded (matched by topic and
+        time); without a scan, the failure is a cut (see `stopped`).
+        """
+        errors = self.read_errors() + reader_faults()
         count = 0
+        seen: Counter[tuple[str, int]] = Counter()
+        is_open = True
         try:
             for conn, t_ns, raw in self.reader.messages():
                 count += 1
+                seen[conn.topic, t_ns] += 1
                 yield conn.topic, t_ns, raw
         except errors as err:
-            self.stopped(self.offset(), count, err)
-        finally:
+            at = self.offset()
+            is_open = False
             self.reader.close()
+            scanned = self.recover(err)
+            if scanned is None:
+                self.stopped(at, count, err)
+                return
+            for topic, t_ns, raw in scanned.messages():
+                if seen[topic, t_ns] > 0:
+                    seen[topic, t_ns] -= 1
+                    continue
+                yield topic, t_ns, raw
+            self.partial = scanned.partial
+            self.repairs = scanned.repairs
+        finally:
+            if is_open:
+                self.reader.close()
 
 
 @dataclass(kw_only=True)
