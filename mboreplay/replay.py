@@ -182,9 +182,13 @@ def replay(
     "truth" or a Params; its inertias and armature change the model, and with the exact preset
     its friction is compensated.
     """
+    from mboreplay.plausibility import mask_implausible
+
     warnings: list[str] = []
     robot = _model(model, log, lock)
     warnings.extend(robot.warnings)
+    log, implausible = mask_implausible(log, robot)
+    warnings.extend(implausible)
     prm, prm_label = resolve_params(params, log)
     friction = None
     if prm is not None:

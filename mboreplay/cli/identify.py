@@ -197,13 +197,17 @@ def identify(
     options = IdentifyOptions.from_config(section)
     from identification.identify import identify as run_identification
     from identification.urdf_out import write_urdf
+    from mboreplay.plausibility import mask_implausible
     from mboreplay.robot import model_for_log
 
     train = [ch.read(path) for path in logs]
     tests = [ch.read(path) for path in validate]
     robot = model_for_log(ch.model, train[0], lock=ch.locks)
+    masked = [mask_implausible(log, robot) for log in [*train, *tests]]
+    train, tests = [m[0] for m in masked[: len(train)]], [m[0] for m in masked[len(train) :]]
     result = run_identification(train, robot, options, validate=tests)
     rec = result.to_dict()
+    rec["warnings"] = [w for m in masked for w in m[1]] + list(rec.get("warnings", []))
     params = result.params()
     if out is not None:
         rec["out"] = str(params.save(out))

@@ -59,7 +59,7 @@ def open_mcap(
         f.seek(0)
         try:
             summary = make_reader(f).get_summary() if whole else None
-        except (McapError, *reader_faults()):
+        except reader_faults(McapError):
             summary = None
     found: list[Message] = []
     stop: tuple[int, str] | None = None
@@ -156,7 +156,7 @@ class McapSource(Source):
                     count += 1
                     seen[channel.topic, message.log_time] += 1
                     yield channel.topic, message.log_time, message.data
-            except (McapError, *reader_faults()):
+            except reader_faults(McapError):
                 failed = True
         if failed:
             # The summary was whole but a chunk is not: the chunk-tolerant scan reads the rest.
@@ -235,7 +235,7 @@ def _scan(
     ended: int | None = None  # where the footer record ends
     chunks = 0
     chunk_count: int | None = None
-    faults = (McapError, UnicodeDecodeError, zstandard.ZstdError, *reader_faults())
+    faults = reader_faults(McapError, UnicodeDecodeError, zstandard.ZstdError)
 
     def chunk(
         body: Any, length: int, base: int, where: int, exact: bool

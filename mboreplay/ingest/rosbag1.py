@@ -54,8 +54,9 @@ def open_rosbag1(
     reader = Reader(path)
     try:
         reader.open()
-    except (ReaderError, *reader_faults()) as err:
-        reader.close()
+    except reader_faults(ReaderError) as err:
+        with contextlib.suppress(*reader_faults(ReaderError)):
+            reader.close()  # a reader that failed to open may hold the file
         return _scan(path, allow_partial, msg_dirs, distro, err)
     store, defs = store_for_connections("ros1", reader.connections, msg_dirs, distro)
     return Bag1Source(
@@ -187,7 +188,7 @@ class _BagScan:
         try:
             header = read_header(io.BytesIO(self.data[pos : pos + 4 + hlen]))
             header.get_uint8("op")
-        except (ReaderError, *reader_faults()) as err:
+        except reader_faults(ReaderError) as err:
             return f"bad record header ({one_line(err)})"
         (dlen,) = struct.unpack_from("<I", self.data, pos + 4 + hlen)
         start = pos + 8 + hlen
@@ -243,7 +244,7 @@ class _BagScan:
                     hole = None
                     try:
                         self.chunk(header, body)
-                    except (ReaderError, *reader_faults()) as err:
+                    except reader_faults(ReaderError) as err:
                         hole = _Hole(self.chunks, pos, one_line(err) or type(err).__name__)
                         self.holes.append(hole)
                 elif op == RecordType.IDXDATA and hole is not None:
@@ -257,7 +258,7 @@ class _BagScan:
                     self.chunk_count = header.get_uint32("chunk_count")
                 else:
                     self.plain(header, body)
-            except (ReaderError, *reader_faults()):
+            except reader_faults(ReaderError):
                 pass  # a damaged index or connection record outside a chunk: skipped
             pos = end
 

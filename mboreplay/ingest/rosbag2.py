@@ -26,6 +26,7 @@ from mboreplay.ingest.source import (
     connection_topics,
     cut_off,
     one_line,
+    reader_faults,
 )
 from mboreplay.ingest.typestore import ros2_name, store_for, store_for_connections
 
@@ -59,7 +60,7 @@ def open_rosbag2(
         if storage == "sqlite3" and one_file:
             _check_sqlite_size(files[0])
         reader.open()
-    except ReaderError as err:
+    except reader_faults(ReaderError) as err:
         source: Source | None = None
         if storage == "mcap" and one_file:
             source = open_mcap(files[0], allow_partial, msg_dirs, distro, fmt="rosbag2-mcap")
@@ -81,6 +82,8 @@ def open_rosbag2(
         allow_partial=allow_partial,
         size=sum(p.stat().st_size for p in files if p.is_file()),
         reader=reader,
+        data_file=files[0] if storage == "mcap" and one_file else None,
+        per_message=str(info.get("compression_mode") or "").lower() == "message",
     )
 
 
@@ -89,12 +92,21 @@ class Bag2Source(ReaderSource):
     """A rosbag2 bag that rosbags' reader opened (either storage)."""
 
     reader: Reader = field(repr=False)
+    data_file: Path | None = None  # the one MCAP file of a bag with MCAP storage
+    per_message: bool = False  # the bag compresses its messages one by one
 
     def read_errors(self) -> tuple[type[Exception], ...]:
         """Rosbags' ReaderError, and the database, file and value errors of damaged storage."""
         from rosbags.rosbag2 import ReaderError
 
         return (ReaderError, sqlite3.DatabaseError, OSError, ValueError)
+
+    def recover(self, err: BaseException) -> Source | None:
+        """The MCAP data file read past its damaged chunks (None for SQLite storage)."""
+        if self.data_file is None:
+            return None
+        source = open_mcap(self.data_file, self.allow_partial, [], None, fmt=self.format)
+        return ZstdMessages.around(source) if self.per_message else source
 
 
 @dataclass(kw_only=True)

@@ -43,15 +43,15 @@ class Repair(TypedDict):
     end_ns: int | None
 
 
-def reader_faults() -> tuple[type[BaseException], ...]:
-    """The exceptions a third-party reader raises from inside on damaged bytes.
+def reader_faults(*extra: type[Exception]) -> tuple[type[Exception], ...]:
+    """The exceptions a third-party reader raises from inside on damaged bytes, and `extra`.
 
     Asserts, missing ids, short buffers, huge length fields and failed decompression: each
     reader's boundary turns them into the project's errors or into a recovery scan.
     """
     import struct
 
-    faults: list[type[BaseException]] = [
+    faults: list[type[Exception]] = [*extra,
         AssertionError, KeyError, IndexError, struct.error, OverflowError, MemoryError,
         ValueError, RuntimeError, EOFError, OSError, TypeError, UnicodeDecodeError,
     ]
@@ -180,7 +180,7 @@ class ReaderSource(Source):
         The scan yields the messages the reader had not yet yielded (matched by topic and
         time); without a scan, the failure is a cut (see `stopped`).
         """
-        errors = self.read_errors() + reader_faults()
+        errors = reader_faults(*self.read_errors())
         count = 0
         seen: Counter[tuple[str, int]] = Counter()
         is_open = True
