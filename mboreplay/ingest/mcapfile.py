@@ -148,7 +148,7 @@ class McapSource(Source):
         failed = False
         seen: Counter[tuple[str, int]] = Counter()
         with self.file.open("rb") as f:
-            reader = make_reader(f)
+            reader = make_reader(f, validate_crcs=True)  # a damaged chunk fails its CRC
             try:
                 for _schema, channel, message in reader.iter_messages(log_time_order=False):
                     if channel.message_encoding not in ENCODINGS:
@@ -219,6 +219,7 @@ def _scan(
     """
     import io
     import mmap
+    import zlib
 
     import lz4.frame
     import zstandard
@@ -262,6 +263,9 @@ def _scan(
                 return (where, f"unsupported chunk compression {compression!r}")
         except faults as err:
             return (where, f"chunk cannot be decompressed: {one_line(err)}")
+        (crc,) = struct.unpack_from("<I", body, 24)
+        if crc and len(body) == length and zlib.crc32(inner) != crc:
+            return (where, "the chunk's CRC does not match its records")
         cut = parse(inner, 0, base + 40 + clen if plain else where, plain)
         if cut is None and len(body) < length:
             cut = (base + len(body) if plain else where, "chunk ends early")
