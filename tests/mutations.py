@@ -178,7 +178,10 @@ def _huge_length(data: bytes, rng: random.Random, fmt: str) -> bytes | None:
         struct.pack_into("<I", buf, where, rng.choice([0xFFFFFFFF, 0x7FFFFFFF, 1 << 30]))
     else:
         value = rng.choice([(1 << 64) - 1, 1 << 62, 1 << 40])
-        where = rng.choice([pos + 1, pos + 9 + 16, pos + 9 + 28])  # record, uncompressed, data
+        # the record's length, the chunk's uncompressed size, or its records' length (after
+        # the compression string; offset 28 is that string's u32 length, not a u64 field)
+        (clen,) = struct.unpack_from("<I", data, pos + 9 + 28)
+        where = rng.choice([pos + 1, pos + 9 + 16, pos + 9 + 32 + clen])
         struct.pack_into("<Q", buf, where, value)
     return bytes(buf)
 
@@ -360,6 +363,12 @@ WARNING_WORDS = re.compile(r"(skipp|repair|corrupt|damag|lost|mask|dropp|truncat
                            re.IGNORECASE)
 
 
+def _warnings(outcome: Outcome) -> set[str]:
+    """The lines of a run that report something skipped or repaired, without paths."""
+    lines = (outcome.stderr + outcome.stdout).splitlines()
+    return {re.sub(r"\S*/\S*", "", ln).strip() for ln in lines if WARNING_WORDS.search(ln)}
+
+
 def classify(outcome: Outcome, clean: Outcome) -> str:
     """same, warned, refused or broken (see the module docstring), with the clean run's output."""
     if outcome.code is None or outcome.traceback or outcome.input_changed or outcome.leftovers:
@@ -373,7 +382,8 @@ def classify(outcome: Outcome, clean: Outcome) -> str:
         return "broken"
     if _results(outcome) == _results(clean):
         return "same"
-    return "warned" if WARNING_WORDS.search(outcome.stderr + outcome.stdout) else "broken"
+    # a warning the undamaged run gives as well names nothing the damage did
+    return "warned" if _warnings(outcome) - _warnings(clean) else "broken"
 
 
 def corpus(
