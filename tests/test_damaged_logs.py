@@ -62,7 +62,8 @@ def test_fast_corpus_keeps_the_contract(work: Path) -> None:
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "mboreplay", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "mboreplay", *args], check=False,
+                          capture_output=True,
                           text=True, timeout=120)
 
 
