@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 from mboreplay.errors import LogFormatError, MessageTypeError
 from mboreplay.ingest.source import (
+    Hole,
     Message,
     Partial,
     RecoveredSource,
@@ -22,9 +23,10 @@ from mboreplay.ingest.source import (
     Source,
     TopicInfo,
     cut_off,
-    hole_text,
+    hole_repairs,
     one_line,
     reader_faults,
+    unseen,
 )
 from mboreplay.ingest.typestore import ros2_name, store_for
 
@@ -161,25 +163,9 @@ class McapSource(Source):
         if failed:
             # The summary was whole but a chunk is not: the chunk-tolerant scan reads the rest.
             _, _, found, stop, self.repairs = _scan(self.file)
-            for topic, t_ns, raw in found:
-                if seen[topic, t_ns] > 0:
-                    seen[topic, t_ns] -= 1
-                    continue
-                yield topic, t_ns, raw
+            yield from unseen(found, seen)
             if stop is not None:
                 self.stopped(stop[0], len(found), stop[1], file=self.file)
-
-
-@dataclass
-class _Hole:
-    """A damaged chunk or record of an MCAP file: where, why, and the messages it held."""
-
-    chunk: int | None
-    offset: int
-    error: str
-    count: int | None = None
-    start_ns: int | None = None
-    end_ns: int | None = None
 
 
 def _next_chunk(buf: Any, after: int) -> int | None:
@@ -232,7 +218,7 @@ def _scan(
     channels: dict[int, Any] = {}
     schemas: dict[int, Any] = {}
     found: list[Message] = []
-    holes: list[_Hole] = []
+    holes: list[Hole] = []
     ended: int | None = None  # where the footer record ends
     chunks = 0
     chunk_count: int | None = None
@@ -324,7 +310,7 @@ def _scan(
         nonlocal ended, chunks, chunk_count
         pos = len(MCAP_MAGIC)
         size = len(buf)
-        hole: _Hole | None = None  # the damaged chunk the next message indexes describe
+        hole: Hole | None = None  # the damaged chunk the next message indexes describe
         while pos < size:
             if size - pos < 9:
                 return (pos, "record header ends early")
@@ -336,7 +322,7 @@ def _scan(
                     if op == Opcode.CHUNK:
                         return chunk(buf[pos + 9 : end], length, pos + 9, pos, True)
                     return (pos, f"{kind(op)} record ends early")
-                hole = _Hole(None, pos, f"{kind(op)} record length {length} runs past the file")
+                hole = Hole(None, pos, f"{kind(op)} record length {length} runs past the file")
                 holes.append(hole)
                 pos = nxt
                 continue
@@ -348,7 +334,7 @@ def _scan(
                 cut = chunk(body, length, pos + 9, pos, True)
                 if cut is not None:
                     del found[before:]
-                    hole = _Hole(chunks, pos, cut[1])
+                    hole = Hole(chunks, pos, cut[1])
                     if length >= 16:
                         hole.start_ns, hole.end_ns = struct.unpack_from("<QQ", body, 0)
                     holes.append(hole)
@@ -364,7 +350,7 @@ def _scan(
                 try:
                     read(op, body, length)
                 except faults as err:
-                    holes.append(_Hole(None, pos, f"bad {kind(op)} record: {one_line(err)}",
+                    holes.append(Hole(None, pos, f"bad {kind(op)} record: {one_line(err)}",
                                        count=1 if op == Opcode.MESSAGE else 0))
             pos = end
         return None
@@ -382,13 +368,6 @@ def _scan(
             and mm[footer_end : footer_end + len(MCAP_MAGIC)] != MCAP_MAGIC
         ):
             stop = (footer_end, "the file ends without the closing MCAP magic")
-    times = [t for _, t, _ in found] + [h.start_ns for h in holes if h.start_ns is not None]
-    origin = min(times) if times else 0
-    of = f" of {chunk_count}" if chunk_count else ""
-    repairs = []
-    for h in holes:
-        what = (f"chunk {h.chunk}{of} at byte {h.offset} is corrupt" if h.chunk
-                else f"bytes from {h.offset} are corrupt")
-        text = hole_text(f"{path}: {what} ({h.error})", h.count, h.start_ns, h.end_ns, origin)
-        repairs.append(Repair(text=text, start_ns=h.start_ns, end_ns=h.end_ns))
+    times = [t for _, t, _ in found]
+    repairs = hole_repairs(path, holes, chunk_count, times)
     return channels, schemas, found, stop, repairs

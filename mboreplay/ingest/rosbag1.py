@@ -22,6 +22,7 @@ from mboreplay.ingest.rosbags_internals import (
     read_header,
 )
 from mboreplay.ingest.source import (
+    Hole,
     Message,
     Partial,
     ReaderSource,
@@ -31,7 +32,7 @@ from mboreplay.ingest.source import (
     TopicInfo,
     connection_topics,
     cut_off,
-    hole_text,
+    hole_repairs,
     one_line,
     reader_faults,
 )
@@ -144,30 +145,13 @@ def _scan(
 
 
 @dataclass
-class _Hole:
-    """A damaged chunk (or span) of a bag: where, why, and what the index says it held."""
-
-    chunk: int | None
-    offset: int
-    error: str
-    count: int | None = None
-    start_ns: int | None = None
-    end_ns: int | None = None
-
-    def add(self, t_ns: int) -> None:
-        self.count = (self.count or 0) + 1
-        self.start_ns = t_ns if self.start_ns is None else min(self.start_ns, t_ns)
-        self.end_ns = t_ns if self.end_ns is None else max(self.end_ns, t_ns)
-
-
-@dataclass
 class _BagScan:
     """The state of one pass over a bag's records (see `_scan`)."""
 
     data: bytes
     conns: dict[int, tuple[str, str, str]] = field(default_factory=dict)
     raw: list[tuple[int, int, bytes]] = field(default_factory=list)
-    holes: list[_Hole] = field(default_factory=list)
+    holes: list[Hole] = field(default_factory=list)
     stop: tuple[int, str] | None = None
     indexed: bool = False  # the bag header points at an index inside the file
     chunks: int = 0  # chunk records seen
@@ -218,7 +202,7 @@ class _BagScan:
 
         size = len(self.data)
         pos = len(BAG_MAGIC)
-        hole: _Hole | None = None  # the damaged chunk the next index records describe
+        hole: Hole | None = None  # the damaged chunk the next index records describe
         while pos < size:
             rec = self.record(pos)
             if not isinstance(rec, str) and rec[2] > size:
@@ -231,7 +215,7 @@ class _BagScan:
                 if nxt is None:
                     self.stop = (pos, rec)
                     return
-                hole = _Hole(None, pos, rec)
+                hole = Hole(None, pos, rec)
                 self.holes.append(hole)
                 pos = nxt
                 continue
@@ -245,7 +229,7 @@ class _BagScan:
                     try:
                         self.chunk(header, body)
                     except reader_faults(ReaderError) as err:
-                        hole = _Hole(self.chunks, pos, one_line(err) or type(err).__name__)
+                        hole = Hole(self.chunks, pos, one_line(err) or type(err).__name__)
                         self.holes.append(hole)
                 elif op == RecordType.IDXDATA and hole is not None:
                     count = header.get_uint32("count")
@@ -341,16 +325,7 @@ class _BagScan:
 
     def repairs(self, path: Path) -> list[Repair]:
         """One repair per hole, its times from the log's first message."""
-        times = [t for _, t, _ in self.raw] + [h.start_ns for h in self.holes if h.start_ns]
-        origin = min(times) if times else 0
-        of = f" of {self.chunk_count}" if self.chunk_count else ""
-        out: list[Repair] = []
-        for h in self.holes:
-            what = (f"chunk {h.chunk}{of} at byte {h.offset} is corrupt" if h.chunk
-                    else f"bytes from {h.offset} are corrupt")
-            text = hole_text(f"{path}: {what} ({h.error})", h.count, h.start_ns, h.end_ns, origin)
-            out.append(Repair(text=text, start_ns=h.start_ns, end_ns=h.end_ns))
-        return out
+        return hole_repairs(path, self.holes, self.chunk_count, [t for _, t, _ in self.raw])
 
 
 def _unchunk(compression: str, data: bytes) -> bytes:

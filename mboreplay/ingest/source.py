@@ -70,15 +70,60 @@ def reader_faults(*extra: type[Exception]) -> tuple[type[Exception], ...]:
     return tuple(faults)
 
 
-def hole_text(what: str, count: int | None, start_ns: int | None, end_ns: int | None,
-              origin_ns: int) -> str:
-    """'chunk 12 of 40 is corrupt: 1,820 messages between 3.2 s and 4.1 s skipped'."""
-    n = "an unknown number of" if count is None else f"{count:,}"
-    span = ""
-    if start_ns is not None and end_ns is not None:
-        a, b = (start_ns - origin_ns) * 1e-9, (end_ns - origin_ns) * 1e-9
-        span = f" between {a:.3f} s and {b:.3f} s"
-    return f"{what}: {n} messages{span} skipped"
+@dataclass
+class Hole:
+    """A damaged chunk (or span) of a file: where, why, and the messages its index says it held."""
+
+    chunk: int | None  # its number among the file's chunks (None: not a whole chunk)
+    offset: int  # bytes
+    error: str
+    count: int | None = None
+    start_ns: int | None = None
+    end_ns: int | None = None
+
+    def add(self, t_ns: int) -> None:
+        """One more message at log time `t_ns` (ns) was in the hole."""
+        self.count = (self.count or 0) + 1
+        self.start_ns = t_ns if self.start_ns is None else min(self.start_ns, t_ns)
+        self.end_ns = t_ns if self.end_ns is None else max(self.end_ns, t_ns)
+
+
+def hole_repairs(
+    path: Path, holes: list[Hole], chunk_count: int | None, times_ns: list[int]
+) -> list[Repair]:
+    """One repair per hole, its times (s) from the first of `times_ns` and the holes.
+
+    E.g. 'chunk 12 of 40 at byte N is corrupt (why): 1,820 messages between 3.200 s and
+    4.100 s skipped'.
+    """
+    starts = [h.start_ns for h in holes if h.start_ns is not None]
+    origin = min(times_ns + starts) if times_ns or starts else 0
+    of = f" of {chunk_count}" if chunk_count else ""
+    out: list[Repair] = []
+    for h in holes:
+        what = (f"chunk {h.chunk}{of} at byte {h.offset} is corrupt" if h.chunk
+                else f"bytes from {h.offset} are corrupt")
+        n = "an unknown number of" if h.count is None else f"{h.count:,}"
+        span = ""
+        if h.start_ns is not None and h.end_ns is not None:
+            a, b = (h.start_ns - origin) * 1e-9, (h.end_ns - origin) * 1e-9
+            span = f" between {a:.3f} s and {b:.3f} s"
+        text = f"{path}: {what} ({h.error}): {n} messages{span} skipped"
+        out.append(Repair(text=text, start_ns=h.start_ns, end_ns=h.end_ns))
+    return out
+
+
+def unseen(messages: Iterable[Message], seen: Counter[tuple[str, int]]) -> Iterator[Message]:
+    """The `messages` not counted in `seen` (topic, log time ns), which this consumes.
+
+    A recovery scan re-reads the whole file after a reader failed part-way; the messages the
+    reader already yielded are not yielded twice.
+    """
+    for topic, t_ns, raw in messages:
+        if seen[topic, t_ns] > 0:
+            seen[topic, t_ns] -= 1
+            continue
+        yield topic, t_ns, raw
 
 
 @dataclass
@@ -197,11 +242,7 @@ class ReaderSource(Source):
             if scanned is None:
                 self.stopped(at, count, err)
                 return
-            for topic, t_ns, raw in scanned.messages():
-                if seen[topic, t_ns] > 0:
-                    seen[topic, t_ns] -= 1
-                    continue
-                yield topic, t_ns, raw
+            yield from unseen(scanned.messages(), seen)
             self.partial = scanned.partial
             self.repairs = scanned.repairs
         finally:
