@@ -234,7 +234,7 @@ def _scan(
             (rlen,) = struct.unpack_from("<Q", body, 32 + clen)
         except (struct.error, UnicodeDecodeError):
             return (where, "chunk header ends early")
-        if rlen > len(body):
+        if rlen > length:
             return (where, f"chunk records length {rlen} runs past the chunk")
         records = body[40 + clen : 40 + clen + rlen]
         plain = compression == "" and exact

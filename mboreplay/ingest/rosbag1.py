@@ -206,10 +206,11 @@ class _BagScan:
         while pos < size:
             rec = self.record(pos)
             if not isinstance(rec, str) and rec[2] > size:
-                rec = f"record data ends at byte {rec[2]}, past the end of the file ({size})"
                 cut = self.cut_chunk(pos)
                 if cut is not None:
-                    rec = cut
+                    self.stop = cut
+                    return
+                rec = f"record data ends at byte {rec[2]}, past the end of the file ({size})"
             if isinstance(rec, str):
                 nxt = self.next_chunk(pos + 1)
                 if nxt is None:
@@ -246,23 +247,34 @@ class _BagScan:
                 pass  # a damaged index or connection record outside a chunk: skipped
             pos = end
 
-    def cut_chunk(self, pos: int) -> str | None:
-        """The whole records of a chunk that the end of the file cuts short (None: no chunk)."""
+    def cut_chunk(self, pos: int) -> tuple[int, str] | None:
+        """Where and why a chunk that the end of the file cuts short stops being whole.
+
+        Its whole records are read. None: no chunk at `pos`, or more chunks follow it (its
+        length is damaged, the file is not cut off).
+        """
+        from rosbags.rosbag1 import ReaderError
+
         rec = self.record_header_only(pos)
         if rec is None or rec[0].get_uint8("op") != RecordType.CHUNK:
             return None
         header, start = rec
         if self.next_chunk(pos + 1) is not None:
-            return None  # more chunks follow: a damaged length, not a cut
+            return None
         body = self.data[start:]
         compression = header.get_string("compression")
         if compression != "none":
-            # the whole records before the cut are kept; the cut is reported
-            with contextlib.suppress(*reader_faults()):
-                self.records(_unchunk(compression, body), exact=False)
-            return "chunk data ends early"
-        cut = self.records(body, exact=False)
-        return cut or "chunk data ends early"
+            # the whole records before the cut are kept; the cut is at the chunk
+            with contextlib.suppress(*reader_faults(ReaderError)):
+                self.records(_unchunk(compression, body))
+            return (pos, "chunk data ends early")
+        try:
+            cut = self.records(body)
+        except reader_faults(ReaderError) as err:
+            return (pos, one_line(err))
+        if cut is None:
+            return (start + len(body), "chunk data ends early")
+        return (start + cut[0], cut[1])
 
     def record_header_only(self, pos: int) -> tuple[RecordHeader, int] | None:
         """The header and data start of the record at `pos` when its header is whole."""
@@ -274,31 +286,30 @@ class _BagScan:
     def chunk(self, header: RecordHeader, body: bytes) -> None:
         """The records of one whole chunk; any damage raises (the chunk is then a hole)."""
         found = len(self.raw)
-        cut = self.records(_unchunk(header.get_string("compression"), body), exact=True)
+        cut = self.records(_unchunk(header.get_string("compression"), body))
         if cut is not None:
             del self.raw[found:]
-            raise ValueError(cut)
+            raise ValueError(f"{cut[1]} at byte {cut[0]} of its records")
 
-    def records(self, buf: bytes, *, exact: bool) -> str | None:
-        """Read the records in `buf` (a chunk's); what stopped it, or None at its end.
+    def records(self, buf: bytes) -> tuple[int, str] | None:
+        """Read the records in `buf` (a chunk's) up to the first that is not whole.
 
-        `exact`: every record must be whole (else the records before the first broken one
-        are kept and its fault is returned).
+        Returns where in `buf` that record starts and what is wrong, or None at its end.
         """
         import io
 
         pos = 0
         while pos < len(buf):
             if len(buf) - pos < 8:
-                return "record header ends early"
+                return (pos, "record header ends early")
             (hlen,) = struct.unpack_from("<I", buf, pos)
             if pos + 8 + hlen > len(buf):
-                return "record header ends early"
+                return (pos, "record header ends early")
             header = read_header(io.BytesIO(buf[pos : pos + 4 + hlen]))
             (dlen,) = struct.unpack_from("<I", buf, pos + 4 + hlen)
             start = pos + 8 + hlen
             if start + dlen > len(buf):
-                return "record data ends early"
+                return (pos, "record data ends early")
             self.plain(header, buf[start : start + dlen])
             pos = start + dlen
         return None
