@@ -135,6 +135,12 @@ def test_mcap_damaged_chunk_costs_only_its_messages(work: Path, fmt: str) -> Non
     assert len(hole) == 1
     assert f"chunk {number} of {len(per_chunk)}" in hole[0] and f"{lost:,} messages" in hole[0]
     assert _cli("info", str(bad), "--no-cache", "--strict").returncode == 2
+    # the topic survey (no profile) names the hole too, and --strict refuses it as well
+    topics = _cli("info", str(bad), "--topics", "--json", "--no-cache")
+    assert topics.returncode == 0, topics.stderr
+    assert json.loads(topics.stdout)[0]["warnings"] == hole if isinstance(
+        json.loads(topics.stdout), list) else json.loads(topics.stdout)["warnings"] == hole
+    assert _cli("info", str(bad), "--topics", "--no-cache", "--strict").returncode == 2
 
 
 def test_damaged_chunk_is_a_gap_for_the_observer(work: Path) -> None:

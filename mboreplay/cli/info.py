@@ -81,7 +81,9 @@ def info(
     for path in logs:
         if topics:
             rec = survey(path, allow_partial=ch.allow_partial, msg_dirs=ch.msg_dirs,
-                         distro=ch.distro)
+                         distro=ch.distro, strict=ch.strict)
+            for w in rec["warnings"] if not as_json else []:
+                err_console.print(f"[yellow]warning:[/] {w}")
             records.append(rec)
             if not as_json:
                 _topic_table(rec)

@@ -369,13 +369,8 @@ def read_container(
             " standard or --msg-dir type matches"
         )
     data, counters = scan(source, roles, progress)
-    if strict and source.repairs:
-        raise LogFormatError(
-            f"{source.repairs[0]['text']} (and {len(source.repairs) - 1} more damaged parts);"
-            " --strict refuses a repaired log"
-            if len(source.repairs) > 1
-            else f"{source.repairs[0]['text']}; --strict refuses a repaired log"
-        )
+    if strict:
+        source.refuse_repairs()
     log = build(path, source, chosen, roles, data, counters)
     log.meta.profile = chosen.name
     return log, chosen

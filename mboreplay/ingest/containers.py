@@ -80,11 +80,12 @@ def survey(
     allow_partial: bool = False,
     msg_dirs: Iterable[Path] = (),
     distro: str | None = None,
+    strict: bool = False,
 ) -> dict[str, Any]:
     """What a container holds, without a profile.
 
     Topics, types, counts, rates, and whether each topic's first message decodes with the type
-    store (embedded or fallback).
+    store (embedded or fallback); the damaged parts read past as warnings (`strict`: an error).
     """
     source = open_source(path, allow_partial=allow_partial, msg_dirs=msg_dirs, distro=distro)
     counters: dict[str, TopicCount] = {}
@@ -94,6 +95,8 @@ def survey(
         c.count += 1
         c.last = t_ns
         first.setdefault(topic, raw)
+    if strict:
+        source.refuse_repairs()
     topics = []
     for name, info in source.topics.items():
         c = counters.get(name, TopicCount())
@@ -120,4 +123,5 @@ def survey(
         "definitions": source.definitions,
         "topics": topics,
         "partial": source.partial,
+        "warnings": [r["text"] for r in source.repairs],
     }

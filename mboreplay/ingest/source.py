@@ -14,7 +14,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Protocol, TypedDict
 
-from mboreplay.errors import TruncatedLogError
+from mboreplay.errors import LogFormatError, TruncatedLogError
 
 if TYPE_CHECKING:
     from collections.abc import Iterable, Iterator
@@ -168,6 +168,15 @@ class Source(ABC):
     @abstractmethod
     def messages(self) -> Iterator[Message]:
         """Every message, as (topic, log time ns, serialized bytes), in file order."""
+
+    def refuse_repairs(self) -> None:
+        """Raise a LogFormatError naming the first damaged part read past (`--strict`)."""
+        if self.repairs:
+            more = len(self.repairs) - 1
+            and_more = f" (and {more} more damaged parts)" if more else ""
+            raise LogFormatError(
+                f"{self.repairs[0]['text']}{and_more}; --strict refuses a repaired log"
+            )
 
     def stopped(
         self, offset: int | None, count: int, err: object, *, file: Path | None = None
