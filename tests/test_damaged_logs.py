@@ -138,8 +138,7 @@ def test_mcap_damaged_chunk_costs_only_its_messages(work: Path, fmt: str) -> Non
     # the topic survey (no profile) names the hole too, and --strict refuses it as well
     topics = _cli("info", str(bad), "--topics", "--json", "--no-cache")
     assert topics.returncode == 0, topics.stderr
-    assert json.loads(topics.stdout)[0]["warnings"] == hole if isinstance(
-        json.loads(topics.stdout), list) else json.loads(topics.stdout)["warnings"] == hole
+    assert json.loads(topics.stdout)["warnings"] == hole
     assert _cli("info", str(bad), "--topics", "--no-cache", "--strict").returncode == 2
 
 
