@@ -184,11 +184,11 @@ def replay(
     """
     from mboreplay.plausibility import mask_implausible
 
-    warnings: list[str] = []
+    warnings: list[str] = list(log.meta.warnings)  # reading's: repairs, holes, gaps
     robot = _model(model, log, lock)
     warnings.extend(robot.warnings)
     log, implausible = mask_implausible(log, robot)
-    warnings.extend(implausible)
+    warnings.extend(implausible)  # (also in the masked log's meta)
     prm, prm_label = resolve_params(params, log)
     friction = None
     if prm is not None:

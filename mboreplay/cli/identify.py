@@ -207,7 +207,9 @@ def identify(
     train, tests = [m[0] for m in masked[: len(train)]], [m[0] for m in masked[len(train) :]]
     result = run_identification(train, robot, options, validate=tests)
     rec = result.to_dict()
-    rec["warnings"] = [w for m in masked for w in m[1]] + list(rec.get("warnings", []))
+    # reading's warnings (repairs, holes) and the masked implausible samples come first
+    rec["warnings"] = [w for log in [*train, *tests] for w in log.meta.warnings] + list(
+        rec.get("warnings", []))
     params = result.params()
     if out is not None:
         rec["out"] = str(params.save(out))

@@ -48,10 +48,7 @@ def scan(
         c = counters.get(topic)
         if c is None:
             c = counters[topic] = TopicCount()
-        if c.count == 0:
-            c.first = t_ns
-        c.count += 1
-        c.last = t_ns
+        c.see(t_ns)
         for _role, dec in decoders.get(topic, ()):
             dec.add(t_ns, raw)
         done += 1

@@ -91,9 +91,7 @@ def survey(
     counters: dict[str, TopicCount] = {}
     first: dict[str, bytes] = {}
     for topic, t_ns, raw in source.messages():
-        c = counters.setdefault(topic, TopicCount(first=t_ns))
-        c.count += 1
-        c.last = t_ns
+        counters.setdefault(topic, TopicCount()).see(t_ns)
         first.setdefault(topic, raw)
     if strict:
         source.refuse_repairs()

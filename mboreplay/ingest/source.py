@@ -138,11 +138,23 @@ class TopicInfo:
 
 @dataclass
 class TopicCount:
-    """How many messages of one topic a pass over a Source saw, first and last log time (ns)."""
+    """How many messages of one topic a pass over a Source saw, earliest and latest log time (ns).
+
+    Earliest and latest, not first and last in file order: chunks out of order (a damaged
+    or a rewritten file) do not change the rate.
+    """
 
     count: int = 0
     first: int = 0
     last: int = 0
+
+    def see(self, t_ns: int) -> None:
+        """One more message, at log time `t_ns`."""
+        if self.count == 0:
+            self.first = self.last = t_ns
+        else:
+            self.first, self.last = min(self.first, t_ns), max(self.last, t_ns)
+        self.count += 1
 
     @property
     def rate_hz(self) -> float:
