@@ -24,6 +24,7 @@ from mboreplay.ingest.source import (
     TopicInfo,
     cut_off,
     hole_repairs,
+    index_mismatch,
     one_line,
     reader_faults,
     unseen,
@@ -123,6 +124,7 @@ def open_mcap(
         allow_partial=allow_partial,
         size=size,
         file=path,
+        expected=sum(t.count or 0 for t in topics.values()) if summary.statistics else None,
     )
 
 
@@ -134,6 +136,7 @@ class McapSource(Source):
     """
 
     file: Path
+    expected: int | None = None  # the ros1/cdr messages the summary's statistics count
 
     def messages(self) -> Iterator[Message]:
         """Every message; a reader that fails part-way hands over to the recovery scan.
@@ -160,9 +163,13 @@ class McapSource(Source):
                     yield channel.topic, message.log_time, message.data
             except reader_faults(McapError):
                 failed = True
-        if failed:
+        mismatch = not failed and self.expected is not None and count != self.expected
+        if failed or mismatch:
             # The summary was whole but a chunk is not: the chunk-tolerant scan reads the rest.
             _, _, found, stop, self.repairs = _scan(self.file)
+            if mismatch and self.expected is not None:
+                text = index_mismatch(self.file, count, self.expected)
+                self.repairs.insert(0, Repair(text=text, start_ns=None, end_ns=None))
             yield from unseen(found, seen)
             if stop is not None:
                 self.stopped(stop[0], len(found), stop[1], file=self.file)
@@ -217,7 +224,7 @@ def _scan(
 
     channels: dict[int, Any] = {}
     schemas: dict[int, Any] = {}
-    found: list[Message] = []
+    raw: list[tuple[int, int, bytes]] = []  # channel id, log time (ns), data
     holes: list[Hole] = []
     ended: int | None = None  # where the footer record ends
     chunks = 0
@@ -273,9 +280,9 @@ def _scan(
             channels[channel.id] = channel
         else:
             msg = McapMessage.read(stream, length)
-            ch = channels.get(msg.channel_id)
-            if ch is not None and ch.message_encoding in ENCODINGS:
-                found.append((ch.topic, msg.log_time, msg.data))
+            # resolved at the end: a channel may be described after its first message when
+            # chunks are out of order, or only in the summary
+            raw.append((msg.channel_id, msg.log_time, msg.data))
 
     def parse(buf: Any, pos: int, base: int, exact: bool) -> tuple[int, str] | None:
         # `exact`: offsets in `buf` are file offsets minus `base`; else report `base`, the
@@ -329,11 +336,11 @@ def _scan(
             body = buf[pos + 9 : end]
             if op == Opcode.CHUNK:
                 chunks += 1
-                before = len(found)
+                before = len(raw)
                 hole = None
                 cut = chunk(body, length, pos + 9, pos, True)
                 if cut is not None:
-                    del found[before:]
+                    del raw[before:]
                     hole = Hole(chunks, pos, cut[1])
                     if length >= 16:
                         hole.start_ns, hole.end_ns = struct.unpack_from("<QQ", body, 0)
@@ -368,6 +375,10 @@ def _scan(
             and mm[footer_end : footer_end + len(MCAP_MAGIC)] != MCAP_MAGIC
         ):
             stop = (footer_end, "the file ends without the closing MCAP magic")
+    found: list[Message] = [
+        (channels[c].topic, t, d) for c, t, d in raw
+        if c in channels and channels[c].message_encoding in ENCODINGS
+    ]
     times = [t for _, t, _ in found]
     repairs = hole_repairs(path, holes, chunk_count, times)
     return channels, schemas, found, stop, repairs

@@ -101,6 +101,12 @@ class Bag2Source(ReaderSource):
 
         return (ReaderError, sqlite3.DatabaseError, OSError, ValueError)
 
+    def expected(self) -> int | None:
+        """The messages metadata.yaml counts, for MCAP storage (whose index may not match)."""
+        if self.data_file is None:
+            return None
+        return sum(t.count or 0 for t in self.topics.values())
+
     def recover(self, err: BaseException) -> Source | None:
         """The MCAP data file read past its damaged chunks (None for SQLite storage)."""
         if self.data_file is None:

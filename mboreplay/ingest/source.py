@@ -126,6 +126,16 @@ def unseen(messages: Iterable[Message], seen: Counter[tuple[str, int]]) -> Itera
         yield topic, t_ns, raw
 
 
+class IndexMismatchError(ValueError):
+    """A reader that read through a file's index yielded another count than the index says."""
+
+
+def index_mismatch(path: Path, count: int, expected: int) -> str:
+    """The warning for an index that does not match the file (chunks moved or damaged)."""
+    return (f"{path}: the index is damaged or does not match the file ({count:,} of"
+            f" {expected:,} messages read through it); the rest recovered record by record")
+
+
 @dataclass
 class TopicInfo:
     """One topic as the container describes it."""
@@ -240,13 +250,17 @@ class ReaderSource(Source):
         """The container's recovery scan of the whole file (None: the container has none)."""
         return None
 
+    def expected(self) -> int | None:
+        """How many messages the index says a whole pass yields (None: not checked)."""
+        return None
+
     def messages(self) -> Iterator[Message]:
         """Every message; a reader that fails part-way hands over to the recovery scan.
 
         The scan yields the messages the reader had not yet yielded (matched by topic and
         time); without a scan, the failure is a cut (see `stopped`).
         """
-        errors = reader_faults(*self.read_errors())
+        errors = reader_faults(*self.read_errors(), IndexMismatchError)
         count = 0
         seen: Counter[tuple[str, int]] = Counter()
         is_open = True
@@ -255,6 +269,9 @@ class ReaderSource(Source):
                 count += 1
                 seen[conn.topic, t_ns] += 1
                 yield conn.topic, t_ns, raw
+            expected = self.expected()
+            if expected is not None and count != expected:
+                raise IndexMismatchError(index_mismatch(self.path, count, expected))
         except errors as err:
             at = self.offset()
             is_open = False
@@ -266,6 +283,8 @@ class ReaderSource(Source):
             yield from unseen(scanned.messages(), seen)
             self.partial = scanned.partial
             self.repairs = scanned.repairs
+            if isinstance(err, IndexMismatchError):
+                self.repairs = [Repair(text=str(err), start_ns=None, end_ns=None), *self.repairs]
         finally:
             if is_open:
                 self.reader.close()
