@@ -210,3 +210,15 @@ def test_masked_samples_become_gaps() -> None:
     clean, none = mask_implausible(JointLog(t, 0, joints, np.zeros_like(q), np.zeros_like(q),
                                             np.zeros_like(q)), robot)
     assert none == [] and len(clean) == n
+
+
+@pytest.mark.parametrize(("fmt", "damage", "seed"), [("rosbag2-sqlite3", "zeroed-span", 4)])
+def test_cases_the_full_corpus_found(work: Path, fmt: str, damage: str, seed: int) -> None:
+    """A damaged SQLite page raised rosbags' apsw.CorruptError (a traceback): now exit 2."""
+    clean = _clean(work, fmt)
+    found = work / "found"
+    found.mkdir(exist_ok=True)
+    path = mut.damaged_copy(clean, found, next(d for d in mut.DAMAGE if d.name == damage), seed)
+    assert path is not None
+    outcome = mut.run("info", path, work)
+    assert mut.classify(outcome, mut.run("info", clean, work)) == "refused", outcome.stderr

@@ -67,6 +67,12 @@ def reader_faults(*extra: type[Exception]) -> tuple[type[Exception], ...]:
         faults.append(zstd.ZstdError)
     except ImportError:  # pragma: no cover - an optional backend
         pass
+    try:
+        import apsw  # rosbags' SQLite storage
+
+        faults.append(apsw.Error)
+    except ImportError:  # pragma: no cover - an optional backend
+        pass
     return tuple(faults)
 
 
