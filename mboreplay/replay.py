@@ -214,10 +214,14 @@ def replay(
     quad-sdk preset's friction compensation (a what-if: the robot's is anti-physical on abad and
     hip, DOMAIN §3a).
     """
+    from mboreplay.plausibility import mask_implausible
+
     log.require_effort("replay")
-    warnings: list[str] = []
+    warnings: list[str] = list(log.meta.warnings)  # reading's: repairs, holes, gaps
     robot = _model(model, log, lock)
     warnings.extend(robot.warnings)
+    log, implausible = mask_implausible(log, robot)
+    warnings.extend(implausible)  # (also in the masked log's meta)
     prm, prm_label = resolve_params(params, log)
     friction = None
     if prm is not None:

@@ -24,6 +24,7 @@ from mboreplay.cli.common import (
     NO_CACHE,
     PROFILE,
     STATE,
+    STRICT,
     err_console,
     print_json,
     read_choices,
@@ -174,6 +175,7 @@ def identify(
     msg_dir: list[Path] = MSG_DIR,
     distro: str = DISTRO,
     allow_partial: bool = ALLOW_PARTIAL,
+    strict: bool = STRICT,
     no_cache: bool = NO_CACHE,
     as_json: bool = AS_JSON,
 ) -> None:
@@ -183,7 +185,8 @@ def identify(
 
     check_output_dir(out)
     check_output_dir(urdf_out, "--urdf-out")
-    ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock)
+    ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock,
+                      strict=strict)
     cfg = STATE.config
     flags = {
         "method": method, "friction": friction, "armature": armature, "tie": tie,
@@ -198,14 +201,20 @@ def identify(
     options = IdentifyOptions.from_config(section)
     from identification.identify import identify as run_identification
     from identification.urdf_out import write_urdf
+    from mboreplay.plausibility import mask_implausible
     from mboreplay.robot import model_for_log
 
     train = [ch.read(path) for path in logs]
     tests = [ch.read(path) for path in validate]
     robot = model_for_log(ch.model, train[0], lock=ch.locks)
+    masked = [mask_implausible(log, robot) for log in [*train, *tests]]
+    train, tests = [m[0] for m in masked[: len(train)]], [m[0] for m in masked[len(train) :]]
     with status(f"identifying from {len(train)} log(s) ({options.method})"):
         result = run_identification(train, robot, options, validate=tests)
     rec = result.to_dict()
+    # reading's warnings (repairs, holes) and the masked implausible samples come first
+    rec["warnings"] = [w for log in [*train, *tests] for w in log.meta.warnings] + list(
+        rec.get("warnings", []))
     params = result.params()
     if out is not None:
         rec["out"] = str(params.save(out))
