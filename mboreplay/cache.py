@@ -18,8 +18,9 @@ from mboreplay import __version__
 
 #: Bump when ingestion changes what it produces from the same bytes.
 # 2: truth_tau_ground; 3: local_plan, contact_plan from it, contact_grfs, toe forces,
-# LogMeta.missing_effort
-INGEST_VERSION = 4  # 4: both of 3 at once
+# LogMeta.missing_effort; 4: both of 3 at once; 5: chunk recovery, rates from the earliest and
+# latest message, MCAP channels resolved after the scan
+INGEST_VERSION = 5
 
 
 def cache_dir() -> Path:
