@@ -23,6 +23,14 @@ SAMPLES: dict[str, tuple[str, str, float, str]] = {
     "mixed_rosbag2": ("mixed", "underbrush", 10.0, "rosbag2-mcap"),
     "wire.bag": ("wire", "underbrush", 6.0, "bag"),
     "excitation.bag": ("excitation", "default", 12.0, "bag"),
+    # one short log per remaining Table I strategy (bungee cords A-D) and Table II obstacle
+    # type (the underbrush controller); short to keep logs/ under 40 MB (see logs/README.md)
+    "always_retract.bag": ("bungee", "always-retract", 6.0, "bag"),
+    "high_step.bag": ("bungee", "high-step", 5.0, "bag"),
+    "knee_forward.bag": ("bungee", "knee-forward", 5.0, "bag"),
+    "soft.bag": ("soft", "underbrush", 7.5, "bag"),
+    "rope.bag": ("rope", "underbrush", 5.5, "bag"),
+    "rigid.bag": ("rigid", "underbrush", 6.3, "bag"),
 }
 
 

@@ -14,7 +14,8 @@ from tests.test_sim import ALL_STREAMS
 
 LOGS = Path(__file__).resolve().parents[1] / "logs"
 BENCH = ("free.bag", "bungee.bag", "bungee_default.bag", "mixed_rosbag2", "wire.bag",
-         "excitation.bag")
+         "excitation.bag", "always_retract.bag", "high_step.bag", "knee_forward.bag", "soft.bag",
+         "rope.bag", "rigid.bag")
 
 
 def _size(path: Path) -> int:
@@ -25,7 +26,8 @@ def _size(path: Path) -> int:
 def test_sample_log(name: str) -> None:
     path = LOGS / name
     assert _size(path) <= 5_000_000
-    log = ingest(path, use_cache=False)
+    # the first six are read without the cache, to test ingestion itself; the rest through it
+    log = ingest(path, use_cache=BENCH.index(name) >= 6)
     assert log.meta.profile == "quad-sdk"
     assert set(log.streams) >= ALL_STREAMS
     assert log.rate_hz == pytest.approx(500.0, rel=1e-6)
@@ -40,11 +42,23 @@ def test_sample_log(name: str) -> None:
         assert np.ptp(log.q, axis=0).min() > 0.3  # every joint is excited
 
 
-def test_all_samples_about_20_mb() -> None:
-    total = sum(
-        _size(p) for p in LOGS.iterdir() if p.name != "make_logs.py" and not p.name.endswith(".md")
-    )
-    assert total <= 25_000_000
+def test_all_samples_under_40_mb() -> None:
+    """Issue 12's budget for the whole of logs/ (a sample per Table I strategy and Table II
+    obstacle type); the script and the README count too."""
+    assert sum(_size(p) for p in LOGS.iterdir()) < 40_000_000
+
+
+def test_a_sample_per_table_row() -> None:
+    """Every Table I strategy on the bungee cords and every Table II obstacle type the bench
+    has (no net) has a sample log, so the example report shows every row."""
+    seen = set()
+    for name in BENCH:
+        params = ingest(LOGS / name).meta.truth_params
+        seen.add((params["scenario"], params["controller"]))
+    for strategy in ("default", "high-step", "knee-forward", "always-retract", "underbrush"):
+        assert ("bungee", strategy) in seen
+    for obstacle in ("soft", "rope", "rigid", "mixed"):
+        assert (obstacle, "underbrush") in seen
 
 
 def test_a_sample_regenerates_identically(tmp_path: Path) -> None:
