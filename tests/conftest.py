@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import multiprocessing
+import os
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -50,19 +53,27 @@ def synthetic_logs(
     return logs
 
 
-@pytest.fixture(scope="session")
-def underbrush_runs(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
-    """3 seeds of each underbrush scenario (4 s), plus the shipped underbrush logs."""
-    pytest.importorskip("mujoco")
+def _simulate_underbrush(job: tuple[str, int, Path]) -> Path:
     from mboreplay.sim.run import RunOptions, simulate
 
+    scenario, seed, path = job
+    simulate(RunOptions(scenario, "underbrush", duration_s=4.0, seed=seed, truth_seed=seed + 1),
+             path, "bag")
+    return path
+
+
+@pytest.fixture(scope="session")
+def underbrush_runs(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
+    """3 seeds of each underbrush scenario (4 s), plus the shipped underbrush logs.
+
+    The 15 runs are independent and deterministic, so they run on every core (2 on CI).
+    """
+    pytest.importorskip("mujoco")
     base = tmp_path_factory.mktemp("underbrush")
     logs = ROOT / "logs"
-    paths = [logs / "bungee.bag", logs / "mixed_rosbag2"]
-    for scenario in ("bungee", "mixed", "rope", "rigid", "soft"):
-        for seed in range(3):
-            path = base / f"{scenario}-{seed}.bag"
-            simulate(RunOptions(scenario, "underbrush", duration_s=4.0, seed=seed,
-                                truth_seed=seed + 1), path, "bag")
-            paths.append(path)
-    return paths
+    jobs = [(scenario, seed, base / f"{scenario}-{seed}.bag")
+            for scenario in ("bungee", "mixed", "rope", "rigid", "soft") for seed in range(3)]
+    workers = max(1, min(2, os.cpu_count() or 1))
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        simulated = list(pool.map(_simulate_underbrush, jobs))
+    return [logs / "bungee.bag", logs / "mixed_rosbag2", *simulated]

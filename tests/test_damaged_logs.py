@@ -7,8 +7,10 @@ The full corpus is `tests/benchmarks/bench_damage.py`; here one seed per format 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -31,11 +33,16 @@ def _clean(work: Path, fmt: str) -> Path:
 
 
 def test_fast_corpus_keeps_the_contract(work: Path) -> None:
-    """info on seed 0 of every format × damage, replay on a few: 0 broken."""
+    """info on seed 0 of every format × damage, replay on a few: 0 broken.
+
+    The ~70 commands are independent processes, each with its own output folder, so they run
+    two at a time (the CI machine has 2 cores; the shared cache writes atomically).
+    """
     broken: list[str] = []
     kinds: dict[str, int] = {}
     damaged = work / "damaged"
     damaged.mkdir(exist_ok=True)
+    jobs: list[tuple[str, str, str, Path, mut.Outcome]] = []
     for fmt in mut.FORMATS:
         clean = _clean(work, fmt)
         clean_info = mut.run("info", clean, work)
@@ -46,16 +53,21 @@ def test_fast_corpus_keeps_the_contract(work: Path) -> None:
             path = mut.damaged_copy(clean, damaged, damage, 0)
             if path is None:
                 continue
-            runs = [("info", clean_info)]
+            jobs.append((fmt, damage.name, "info", path, clean_info))
             if damage.name in replays and clean_replay is not None:
-                runs.append(("replay", clean_replay))
-            for cmd, ref in runs:
-                outcome = mut.run(cmd, path, work)
-                kind = mut.classify(outcome, ref)
-                kinds[kind] = kinds.get(kind, 0) + 1
-                if kind == "broken":
-                    broken.append(f"{fmt} {damage.name} {cmd}: exit {outcome.code}: "
-                                  f"{outcome.stderr.strip()[-300:]}")
+                jobs.append((fmt, damage.name, "replay", path, clean_replay))
+
+    def outcome(job: tuple[str, str, str, Path, mut.Outcome]) -> mut.Outcome:
+        return mut.run(job[2], job[3], work)
+
+    with ThreadPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1))) as pool:
+        outcomes = list(pool.map(outcome, jobs))
+    for (fmt, damage_name, cmd, _, ref), result in zip(jobs, outcomes, strict=True):
+        kind = mut.classify(result, ref)
+        kinds[kind] = kinds.get(kind, 0) + 1
+        if kind == "broken":
+            broken.append(f"{fmt} {damage_name} {cmd}: exit {result.code}: "
+                          f"{result.stderr.strip()[-300:]}")
     assert not broken, "\n".join(broken)
     assert sum(kinds.values()) >= 60
     assert kinds.get("warned", 0) > 0 and kinds.get("refused", 0) > 0
