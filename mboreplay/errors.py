@@ -51,3 +51,7 @@ class ObserverError(MboreplayError):
 
 class ReplayError(MboreplayError):
     """The replay's inputs or outputs are unusable (missing truth, unwritable output, ...)."""
+
+
+class ReportError(MboreplayError):
+    """A report cannot be made (no usable log, an output it must not replace)."""

@@ -20,6 +20,7 @@ from mboreplay.cli.identify import identify
 from mboreplay.cli.info import info
 from mboreplay.cli.metavars import Group
 from mboreplay.cli.replay import replay
+from mboreplay.cli.report import report
 from mboreplay.cli.simulate import simulate
 
 app = typer.Typer(
@@ -60,6 +61,7 @@ app.command("simulate")(simulate)
 app.command("replay")(replay)
 app.command("check")(check)
 app.command("events")(events)
+app.command("report")(report)
 config_app = typer.Typer(help="Configuration.", no_args_is_help=True)
 config_app.command("show")(config_show)
 app.add_typer(config_app, name="config")

@@ -1,0 +1,79 @@
+"""`mboreplay report`: Fig. 6, Fig. 8, Tables I and II and the rest as one HTML page."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from mboreplay.cli.common import (
+    ALLOW_PARTIAL,
+    AS_JSON,
+    DISTRO,
+    LOCK,
+    MSG_DIR,
+    NO_CACHE,
+    PROFILE,
+    STATE,
+    err_console,
+    print_json,
+    read_choices,
+)
+from mboreplay.cli.progress import steps
+from mboreplay.report.options import ReportOptions
+
+_REACTION_KEYS = ("retract_vel", "tau_push", "tau_contact_start", "tau_contact_end",
+                  "min_switch", "t_down", "t_up")
+
+
+def report(
+    logs: list[Path] = typer.Argument(..., metavar="LOG_OR_DIR",
+                                      help="Logs, or directories of logs."),
+    out: Path = typer.Option(..., "--out", metavar="DIR",
+                             help="The report's directory (new, empty, or a previous report, "
+                             "which is replaced)."),
+    params: str = typer.Option(None, "--params", metavar="FILE|truth",
+                               help="Parameters for the replays; a FILE adds the "
+                               "identification summary."),
+    title: str = typer.Option("mboreplay report", "--title", metavar="T"),
+    fmt: str = typer.Option("png", "--format", metavar="png|svg|pdf",
+                            help="Figure formats besides the page's PNG (comma-separated)."),
+    preset: str = typer.Option(None, "--preset", metavar="exact|quad-sdk"),
+    model: str = typer.Option(None, "--model", help="Robot model name or URDF."),
+    profile: str = PROFILE,
+    lock: list[str] = LOCK,
+    msg_dir: list[Path] = MSG_DIR,
+    distro: str = DISTRO,
+    allow_partial: bool = ALLOW_PARTIAL,
+    no_cache: bool = NO_CACHE,
+    as_json: bool = AS_JSON,
+) -> None:
+    """Write DIR/index.html: Fig. 6, Fig. 8, Tables I and II, events, check, provenance."""
+    from mboreplay.config import pick
+    from mboreplay.corpus import expand
+    from mboreplay.reaction import ReactionParams
+    from mboreplay.report.build import BuildOptions, build_report, check_out
+
+    check_out(out)
+    cfg = STATE.config
+    ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock)
+    reaction = ReactionParams(**{k: float(cfg["reaction"][k]) for k in _REACTION_KEYS})
+    options = BuildOptions(
+        title=title,
+        formats=tuple(f.strip().lower() for f in fmt.split(",") if f.strip()),
+        threshold_nm=reaction.tau_contact_start,
+        reaction=reaction,
+        report=ReportOptions.from_config(cfg["report"]),
+        replay={"model": ch.model, "lock": ch.locks,
+                "params": pick(params, cfg, "replay", "params"),
+                "preset": pick(preset, cfg, "replay", "preset")},
+        config=dict(cfg),
+    )
+    with steps("reporting", len(expand(logs))) as step:
+        record = build_report(logs, out, ch.read, options, step=lambda _name: step())
+    for e in record["errors"]:
+        err_console.print(f"[yellow]not used:[/] {e['log']}: {e['error']}")
+    if as_json:
+        print_json(record)
+    else:
+        err_console.print(f"wrote {out / 'index.html'} ({len(record['files'])} files)")

@@ -1,0 +1,180 @@
+"""Tables I and II from the runs' measures, each row beside the paper's.
+
+Table I has one row per controller (the bench's `controller`, else the log's file stem) over
+the bungee-cord logs (Table I's scenario), and every walking log without truth (a robot's
+own log) as a row of its own kind. Table II has the underbrush reaction's success per obstacle
+type (the bench's scenario; for a log without truth, the class of its detected events: one
+class, or "mixed"; a log without truth or events is left out), the paper's five types first
+(the net has no sample: the bench has no net), then any other type the logs hold. A row's
+values are the mean of its logs' values (each log one trial, as the paper averages its
+trials); success counts only the logs that could be judged (`mboreplay.outcome`), and every
+row lists its logs.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from mboreplay.paper import (
+    REACTION_CONTROLLER,
+    TABLE_I,
+    TABLE_I_SCENARIO,
+    TABLE_II,
+    TABLE_II_TOTAL,
+    TableIRow,
+)
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+
+    from mboreplay.outcome import Outcome
+    from mboreplay.performance import Performance
+
+NO_TRUTH_NOTE = ("no truth: success is not judged from a robot's own log (the paper's success "
+                 "is the operator's judgement)")
+MEASURES = ("power_free_w", "power_obstacles_w", "speed_free_mps", "speed_obstacles_mps")
+#: Decimals kept in the tables' data (W, m/s).
+DECIMALS = {"power_free_w": 2, "power_obstacles_w": 2, "speed_free_mps": 4,
+            "speed_obstacles_mps": 4}
+
+
+@dataclass
+class Run:
+    """What the tables need of one walking log."""
+
+    name: str
+    stem: str
+    scenario: str | None  # None: no truth
+    controller: str | None
+    performance: Performance | None
+    outcome: Outcome | None
+    classes: Counter[str] = field(default_factory=Counter)  # obstructed events per class
+
+    @property
+    def strategy(self) -> str:
+        """Table I's row key: the controller, else the file stem."""
+        return self.controller or self.stem
+
+    @property
+    def obstacle_type(self) -> str | None:
+        """Table II's row key: the scenario, else the detected events' class (None: none)."""
+        if self.scenario is not None:
+            return self.scenario
+        kinds = sorted(c for c, n in self.classes.items() if n)
+        return None if not kinds else kinds[0] if len(kinds) == 1 else "mixed"
+
+
+def _mean(runs: Sequence[Run], key: str) -> float | None:
+    values = [getattr(r.performance, key) for r in runs if r.performance is not None]
+    values = [v for v in values if v is not None]
+    return round(float(np.mean(values)), DECIMALS[key]) if values else None
+
+
+def _success(runs: Sequence[Run]) -> dict[str, Any]:
+    outcomes = [r.outcome for r in runs if r.outcome is not None]
+    judged = [o for o in outcomes if o.success is not None]
+    notes = [f"{r.name}: {r.outcome.why}" for r in runs
+             if r.outcome is not None and r.outcome.success is None]
+    notes += [f"{r.name}: {NO_TRUTH_NOTE}" for r in runs if r.outcome is None]
+    return {
+        "success": f"{sum(bool(o.success) for o in judged)}/{len(judged)}" if judged else None,
+        "judged": len(judged),
+        "not_judged": len(runs) - len(judged),
+        "cleared": (f"{sum(o.cleared for o in outcomes)}/{sum(o.total for o in outcomes)}"
+                    if outcomes else None),
+        "not_reached": sum(o.not_reached for o in outcomes) if outcomes else None,
+        "notes": notes,
+    }
+
+
+def _paper_i(row: TableIRow | None) -> dict[str, Any] | None:
+    if row is None:
+        return None
+    return {"success": row.success, "cleared": row.cleared, "power_free_w": row.power_free_w,
+            "power_obstacles_w": row.power_obstacles_w, "speed_free_mps": row.speed_free_mps,
+            "speed_obstacles_mps": row.speed_obstacles_mps}
+
+
+def table_i(runs: Sequence[Run]) -> list[dict[str, Any]]:
+    """Table I's rows: per strategy, success, cleared, P_f, P_o, v_f, v_o and the paper's."""
+    chosen = [r for r in runs if r.scenario in (TABLE_I_SCENARIO, None)]
+    groups: dict[str, list[Run]] = {}
+    for r in sorted(chosen, key=lambda r: r.name):
+        groups.setdefault(r.strategy, []).append(r)
+    order = [k for k in TABLE_I if k in groups] + sorted(k for k in groups if k not in TABLE_I)
+    rows = []
+    for key in order:
+        members = groups[key]
+        paper = TABLE_I.get(key) if members[0].scenario is not None else None
+        rows.append({
+            "strategy": key,
+            "label": paper.label if paper else key,
+            "logs": [r.name for r in members],
+            "split": sorted({r.performance.split for r in members if r.performance}),
+            **_success(members),
+            **{k: _mean(members, k) for k in MEASURES},
+            "paper": _paper_i(paper),
+        })
+    return rows
+
+
+def table_ii(runs: Sequence[Run]) -> list[dict[str, Any]]:
+    """Table II's rows: the reaction's success per obstacle type, the paper's beside it.
+
+    The last row, "total", sums the paper's five types only (so that it compares with the
+    paper's 14/16); the other types follow the paper's, marked `in_paper` False.
+    """
+    chosen = [r for r in runs if r.controller == REACTION_CONTROLLER or r.scenario is None]
+    groups: dict[str, list[Run]] = {}
+    for r in sorted(chosen, key=lambda r: r.name):
+        kind = r.obstacle_type
+        if kind is not None:  # a log without truth and without events met no obstacle
+            groups.setdefault(kind, []).append(r)
+    rows = []
+    for key in [*TABLE_II, *sorted(k for k in groups if k not in TABLE_II)]:
+        members = groups.get(key, [])
+        rows.append({"obstacle": key, "in_paper": key in TABLE_II,
+                     "logs": [r.name for r in members],
+                     **(_success(members) if members else
+                        {"success": None, "judged": 0, "not_judged": 0, "cleared": None,
+                         "not_reached": None,
+                         "notes": ["no log" + (" (the bench has no net)" if key == "net"
+                                               else "")]}),
+                     "paper": TABLE_II.get(key)})
+    paper_rows = [r for r in rows if r["in_paper"]]
+    wins = sum(int(r["success"].split("/")[0]) for r in paper_rows if r["success"])
+    judged = sum(r["judged"] for r in paper_rows)
+    rows.append({"obstacle": "total", "in_paper": True,
+                 "logs": [n for r in paper_rows for n in r["logs"]],
+                 "success": f"{wins}/{judged}" if judged else None, "judged": judged,
+                 "not_judged": sum(r["not_judged"] for r in paper_rows), "cleared": None,
+                 "not_reached": None, "notes": [], "paper": TABLE_II_TOTAL})
+    return rows
+
+
+def runs_table(runs: Sequence[Run]) -> list[dict[str, Any]]:
+    """One row per walking log: its scenario, controller, judgement and measures."""
+    out = []
+    for r in sorted(runs, key=lambda r: r.name):
+        o, p = r.outcome, r.performance
+        out.append({
+            "log": r.name, "scenario": r.scenario, "controller": r.controller,
+            "success": None if o is None else o.success,
+            "why": NO_TRUTH_NOTE if o is None else o.why,
+            "cleared": None if o is None else f"{o.cleared}/{o.total}",
+            "obstacles": None if o is None else "; ".join(
+                f"{s.name} at {s.x_m:g} m: {s.status}" for s in o.obstacles),
+            "distance_m": None if o is None else o.distance_m,
+            "stopped": None if o is None else o.stopped,
+            "split": None if p is None else p.split,
+            "walking_from_s": None if p is None else p.walking_from_s,
+            "free_s": None if p is None else p.free_s,
+            "obstacles_s": None if p is None else p.obstacles_s,
+            **{k: None if p is None or getattr(p, k) is None
+               else round(float(getattr(p, k)), DECIMALS[k]) for k in MEASURES},
+        })
+    return out
