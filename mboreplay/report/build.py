@@ -125,6 +125,7 @@ def build_report(args: Sequence[str | Path], out: str | Path, read: Callable[[Pa
                    if params not in (None, "truth") else None)
     analyses: list[LogAnalysis] = []
     errors: list[dict[str, str]] = []
+    raw: list[str] = []  # the errors as they name the files given (for the exit-2 line)
     for path in logs:
         try:
             log = read(path)
@@ -132,13 +133,14 @@ def build_report(args: Sequence[str | Path], out: str | Path, read: Callable[[Pa
                                     reaction=reaction, margins=opts.report.margins,
                                     replay_options=opts.replay, fit_against=fit_against))
         except MboreplayError as err:
-            errors.append({"log": names[path], "error": _relative(" ".join(str(err).split()),
-                                                                  path, names[path])})
+            message = " ".join(str(err).split())
+            raw.append(message)
+            errors.append({"log": names[path], "error": _relative(message, path, names[path])})
         if step is not None:
             step(names[path])
     if not analyses:
-        first = errors[0] if errors else {"log": "", "error": "no logs"}
-        raise ReportError(f"no usable log: {first['log']}: {first['error']}")
+        more = f" (and {len(raw) - 1} more)" if len(raw) > 1 else ""
+        raise ReportError(f"no usable log: {raw[0] if raw else 'no logs'}{more}")
     params_file = None
     if params not in (None, "truth"):
         from mboreplay.params import Params
@@ -175,9 +177,9 @@ def _replace(tmp: Path, out: Path) -> None:
 
 
 def _relative(message: str, path: Path, name: str) -> str:
-    """A message with the log's path (as given, and absolute) replaced by its page name."""
+    """A message without the log's path (as given, or absolute): the page names the log."""
     for form in (str(path.absolute()), str(path)):
-        message = message.replace(form, name)
+        message = message.replace(f"{form}: ", "").replace(form, name)
     return message
 
 

@@ -1,0 +1,233 @@
+"""`mboreplay report logs/ --out DIR`: the committed example, the figures' content, the page.
+
+The report of the shipped logs is made once per module (through the CLI, the README's main
+command) and checked against reports/example/, for what its figures show, as HTML and in a
+real browser.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / "reports" / "example"
+THRESHOLD_NM = 2.0  # the reaction's tau_contact_start, the report's threshold
+#: Written by the browser test into the generated report, never part of the report itself.
+SCREENSHOT = "screenshot.png"
+
+
+@pytest.fixture(scope="module")
+def generated(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The README's main job, run into a temporary directory (its own ingest cache)."""
+    base = tmp_path_factory.mktemp("example")
+    env = {**os.environ, "MBOREPLAY_CACHE_DIR": str(base / "cache")}
+    out = base / "example"
+    done = subprocess.run([sys.executable, "-m", "mboreplay", "report", "logs/", "--out",
+                           str(out)], cwd=ROOT, capture_output=True, text=True, env=env,
+                          check=False)
+    assert done.returncode == 0, done.stderr
+    return out
+
+
+def _files(directory: Path) -> list[str]:
+    return sorted(p.relative_to(directory).as_posix() for p in directory.rglob("*")
+                  if p.is_file() and p.name != SCREENSHOT)
+
+
+def _number(text: str) -> float | None:
+    try:
+        value = float(text)
+    except ValueError:
+        return None
+    return value if math.isfinite(value) else None
+
+
+# Floats are written with 6 significant digits; a replay on another machine (another BLAS)
+# may differ in the last bits, which can move a value across a rounding edge: one unit in the
+# 6th digit, 1e-5 relative. Anything larger is a real change.
+REL, ABS = 2e-5, 1e-9
+
+
+def _same(a: Any, b: Any, where: str) -> None:
+    if isinstance(a, dict) and isinstance(b, dict):
+        assert list(a) == list(b), where
+        for k in a:
+            _same(a[k], b[k], f"{where}.{k}")
+    elif isinstance(a, list) and isinstance(b, list):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            _same(x, y, f"{where}[{i}]")
+    elif isinstance(a, float) or isinstance(b, float):
+        assert isinstance(a, (int, float)) and isinstance(b, (int, float)), where
+        assert a == pytest.approx(b, rel=REL, abs=ABS), where
+    else:
+        assert a == b, where
+
+
+def _cells_same(a: str, b: str, where: str) -> None:
+    x, y = _number(a), _number(b)
+    if x is not None and y is not None and not (a.isdigit() and b.isdigit()):
+        assert x == pytest.approx(y, rel=REL, abs=ABS), where
+    else:
+        assert a == b, where
+
+
+def _page_text(html: str) -> list[str]:
+    import html5lib
+
+    doc = html5lib.parse(html, namespaceHTMLElements=False)
+    body = doc.find("body")
+    assert body is not None
+    return " ".join("".join(body.itertext()).split()).split(" ")
+
+
+def test_example_is_what_the_command_produces(generated: Path) -> None:
+    """reports/example/ is exactly what `mboreplay report logs/ --out reports/example`
+    writes: the same files, every table (CSV and report.json) and the page's text."""
+    assert _files(generated) == _files(EXAMPLE)
+    for name in _files(EXAMPLE):
+        if name.endswith(".csv"):
+            new = list(csv.reader((generated / name).open(encoding="utf-8")))
+            old = list(csv.reader((EXAMPLE / name).open(encoding="utf-8")))
+            assert len(new) == len(old) and new[0] == old[0], name
+            for r, (row, ref) in enumerate(zip(new, old, strict=True)):
+                assert len(row) == len(ref), (name, r)
+                for c, (a, b) in enumerate(zip(row, ref, strict=True)):
+                    _cells_same(a, b, f"{name} row {r} column {ref and old[0][c]}")
+    _same(json.loads((generated / "report.json").read_text(encoding="utf-8")),
+          json.loads((EXAMPLE / "report.json").read_text(encoding="utf-8")), "report.json")
+    new_text = _page_text((generated / "index.html").read_text(encoding="utf-8"))
+    old_text = _page_text((EXAMPLE / "index.html").read_text(encoding="utf-8"))
+    assert len(new_text) == len(old_text)
+    for a, b in zip(new_text, old_text, strict=True):
+        x, y = _number(a), _number(b)
+        if x is not None and y is not None and a != b:
+            # shown rounded (0 or 2 decimals): one unit in the last shown digit at most
+            unit = 10.0 ** -(len(b.split(".")[1]) if "." in b else 0)
+            assert abs(x - y) <= unit + 1e-12, (a, b)
+        else:
+            assert a == b
+
+
+def _panel_swings(rows: list[dict[str, str]], panel: str) -> list[tuple[float, np.ndarray,
+                                                                        np.ndarray]]:
+    """(lift-off, t, max(|hip|, |knee|)) of each swing that starts inside the panel."""
+    mine = [r for r in rows if r["panel"] == panel]
+    t = np.array([float(r["t_s"]) for r in mine])
+    stance = np.array([r["stance"] == "true" for r in mine])
+    tau = np.array([[float(r["hip_nm"]), float(r["knee_nm"])] for r in mine])
+    lifts = np.flatnonzero(stance[:-1] & ~stance[1:]) + 1
+    return [(float(t[k]), t, np.max(np.abs(tau), axis=1)) for k in lifts]
+
+
+def test_fig6_stance_torque_leaks_into_swing_only_without_reset(generated: Path) -> None:
+    rows = list(csv.DictReader((generated / "data" / "fig6.csv").open(encoding="utf-8")))
+    none, swing = _panel_swings(rows, "a"), _panel_swings(rows, "b")
+    assert len(none) >= 2 and len(none) == len(swing)  # a few gait cycles, the same swings
+    for lo, t, mag in none:
+        early = mag[(t >= lo) & (t < lo + 0.030)]
+        # without re-zeroing the first 30 ms of swing carry the stance torque (decaying with
+        # 1/K_O = 40 ms from its value at lift-off): far above the threshold with nothing there
+        assert np.median(early) > THRESHOLD_NM
+        assert early[0] > 0.5 * mag[np.searchsorted(t, lo) - 1]  # continuous with stance
+    for lo, t, mag in swing:
+        early = mag[(t >= lo) & (t < lo + 0.060)]
+        # re-zeroed: near zero over the window and after it, well under the threshold
+        assert early.max() < 0.5 * THRESHOLD_NM
+    record = json.loads((generated / "report.json").read_text(encoding="utf-8"))
+    info = record["figures"]["fig6"]["info"]
+    assert info["log"] == "logs/free.bag" and info["weak"]["log"] == "logs/wire.bag"
+    weak = [r for r in rows if r["panel"] == "c"]
+    truth = np.array([float(r["truth_hip_nm"]) for r in weak])
+    # the weak obstacle registers as a small force: a truth bump well under the threshold
+    assert 0.0 < truth.max() < 0.5 * THRESHOLD_NM
+
+
+def test_fig8_traces_start_at_contact_and_differ_by_obstacle(generated: Path) -> None:
+    rows = list(csv.DictReader((generated / "data" / "fig8.csv").open(encoding="utf-8")))
+    kinds = sorted({r["kind"] for r in rows})
+    assert {"bungee", "rigid", "rope", "soft"} <= set(kinds)
+    crossing, traces = {}, {}
+    for kind in kinds:
+        mine = [r for r in rows if r["kind"] == kind]
+        t = np.array(sorted({float(r["t_rel_s"]) for r in mine}))
+        both = np.full((len(t), 2), np.nan)
+        for r in mine:
+            both[np.searchsorted(t, float(r["t_rel_s"])), ("hip", "knee").index(r["joint"])] = (
+                float(r["tau_nm"]))
+        peak = np.nanmax(both, axis=1)
+        # nothing before the contact: the trace rises from t = 0 on
+        assert np.all(peak[t < 0] < THRESHOLD_NM), kind
+        after = np.flatnonzero((t >= 0) & (peak > THRESHOLD_NM))
+        assert len(after), kind
+        crossing[kind] = float(t[after[0]])
+        traces[kind] = (t, peak)
+    # the paper's Fig. 8: the rigid beam crosses at once, the soft bungee late
+    assert crossing["rigid"] < 0.02 < crossing["soft"]
+    assert crossing["rigid"] < crossing["bungee"]
+    for i, a in enumerate(kinds):  # and the traces differ by obstacle type
+        for b in kinds[i + 1:]:
+            common = np.intersect1d(np.round(traces[a][0], 6), np.round(traces[b][0], 6))
+            pa = np.interp(common, traces[a][0], traces[a][1])
+            pb = np.interp(common, traces[b][0], traces[b][1])
+            assert np.sqrt(np.mean((pa - pb) ** 2)) > 0.3, (a, b)
+
+
+def _local_links(html: str) -> tuple[list[str], list[str]]:
+    import html5lib
+
+    doc = html5lib.HTMLParser(strict=True, namespaceHTMLElements=False).parse(html)
+    refs = [el.get(attr) for el in doc.iter() for attr in ("src", "href") if el.get(attr)]
+    ids = [el.get("id") for el in doc.iter() if el.get("id")]
+    return [r for r in refs if r is not None], [i for i in ids if i is not None]
+
+
+def test_page_is_valid_html_with_local_links_only(generated: Path) -> None:
+    html = (generated / "index.html").read_text(encoding="utf-8")
+    refs, ids = _local_links(html)  # html5lib's strict parser raises on any parse error
+    assert "://" not in html and "url(" not in html  # no external URL, no CSS fetch
+    assert len(refs) > 20
+    for ref in refs:
+        if ref.startswith("#"):
+            assert ref[1:] in ids, ref
+            continue
+        assert not re.match(r"^[a-z][a-z0-9+.-]*:|^/", ref), ref  # relative: no scheme, no /
+        assert (generated / ref).is_file(), ref
+    record = json.loads((generated / "report.json").read_text(encoding="utf-8"))
+    for name in record["files"]:
+        assert (generated / name).is_file(), name
+    # every figure and table has its CSV behind it, linked from the page
+    for name in ("table1", "table2", "runs", "fig6", "fig8", "sweep", "events", "check",
+                 "logs"):
+        assert f"data/{name}.csv" in refs, name
+    assert str(ROOT) not in html and "/tmp" not in html  # no absolute path
+
+
+def test_page_in_headless_chromium(generated: Path) -> None:
+    from tests.browser import BrowserUnavailableError, open_page
+
+    shot = generated / SCREENSHOT
+    try:
+        seen = open_page(generated / "index.html", shot)
+    except BrowserUnavailableError as why:
+        pytest.skip(f"headless Chromium cannot run here: {why}")
+    assert seen.console_errors == []
+    assert seen.failed_requests == []
+    assert all(u.startswith("file://") for u in seen.requests), seen.requests
+    html = (generated / "index.html").read_text(encoding="utf-8")
+    assert len(seen.images) == html.count("<img ") == 3
+    for img in seen.images:
+        assert img["complete"] and img["width"] > 0 and img["height"] > 0, img
+    assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert seen.size[1] > 3000  # the whole page, not one screen
