@@ -150,3 +150,29 @@ def test_the_report_section_of_the_configuration(tmp_path: Path, cache: Path) ->
                                              encoding="utf-8")
     one_line_error(report([LOGS / "sample_trot.bag", "--out", out], tmp_path, cache),
                    Path("mboreplay.toml"), "report.stall_window_s")
+
+
+def test_a_params_file_adds_the_identification_summary(tmp_path: Path, cache: Path) -> None:
+    """--params FILE: the replays use it, and the page sums it up. With the bench's true
+    parameters, the observer's free-swing residual must be smaller than with the URDF's on
+    every joint (the truth differs from the URDF by --truth-seed; the residual is then noise)."""
+    from mboreplay.ingest import ingest
+    from mboreplay.params import Params
+
+    log = ingest(LOGS / "free.bag")
+    params = Params.from_dict(log.meta.truth_params["params"], "truth")
+    params.provenance = {"method": "the bench's truth", "consistent": True}
+    params.save(tmp_path / "truth.yaml")
+    out = tmp_path / "r"
+    result = report([LOGS / "free.bag", "--out", out, "--params", tmp_path / "truth.yaml",
+                     "--json"], tmp_path, cache)
+    assert result.returncode == 0, result.stderr
+    rows = json.loads(result.stdout)["tables"]["identification"]
+    assert len(rows) == 12
+    for row in rows:
+        name = row["joint"].split("(")[1].rstrip(")")
+        assert row["c_nm"] == pytest.approx(params.joints[name].c)
+        assert row["free_swing_rms_params_nm"] < row["free_swing_rms_model_nm"], row
+    page = (out / "index.html").read_text(encoding="utf-8")
+    assert "Identification — the parameters given" in page and "the bench&#x27;s truth" in page
+    assert str(tmp_path) not in page  # the file is named, not located

@@ -244,8 +244,8 @@ def _write(tmp: Path, analyses: list[LogAnalysis], errors: list[dict[str, str]],
     options = _options(opts, params_name)
     log_rows = [[a.name, a.log.meta.format, a.log.meta.profile, round(a.log.duration_s, 3),
                  a.log.meta.sha256, a.walking,
-                 None if a.walking else "no: no leg has both planned stance and swing (listed "
-                 "here only)"] for a in analyses]
+                 None if a.walking else "not a walking log (no leg has both planned stance "
+                 "and swing): listed here only"] for a in analyses]
     log_rows += [[e["log"], None, None, None, None, None, f"error: {e['error']}"]
                  for e in errors]
     config_text = json.dumps(_config(opts.config), indent=2, sort_keys=True)

@@ -29,6 +29,8 @@ table { border-collapse: collapse; margin: 0.6rem 0 0.4rem; font-size: 0.88rem; 
 caption { caption-side: top; text-align: left; font-weight: 600; padding: 0.2rem 0; }
 th, td { border: 1px solid #cfd5de; padding: 0.25rem 0.5rem; vertical-align: top; }
 th { background: #eef1f6; text-align: left; }
+td.mono { font-family: "DejaVu Sans Mono", Menlo, Consolas, monospace; font-size: 0.72rem;
+  word-break: break-all; }
 td.num { text-align: right; font-variant-numeric: tabular-nums; white-space: nowrap; }
 tr.paper td { background: #f7f4ea; color: #5a5140; font-style: italic; }
 tr.total td { font-weight: 600; }
@@ -97,14 +99,19 @@ def files_line(links: Sequence[tuple[str, str]]) -> str:
 
 
 def table(columns: Sequence[str], rows: Sequence[Sequence[Any]], *, caption: str | None = None,
-          numeric: Sequence[int] = (), row_classes: Sequence[str | None] | None = None) -> str:
-    """A table of plain values (escaped); `numeric` columns are right-aligned."""
+          numeric: Sequence[int] = (), row_classes: Sequence[str | None] | None = None,
+          mono: Sequence[int] = ()) -> str:
+    """A table of plain values (escaped).
+
+    `numeric` columns are right-aligned, `mono` ones (hashes) small and monospaced.
+    """
     head = "".join(f'<th scope="col">{escape(c)}</th>' for c in columns)
     body = []
     for k, row in enumerate(rows):
         cls = row_classes[k] if row_classes else None
-        cells = "".join(f'<td{_cls("num" if i in numeric else None)}>{text(v)}</td>'
-                        for i, v in enumerate(row))
+        cells = "".join(
+            f'<td{_cls("num" if i in numeric else "mono" if i in mono else None)}>{text(v)}'
+            "</td>" for i, v in enumerate(row))
         body.append(f"<tr{_cls(cls)}>{cells}</tr>")
     cap = f"<caption>{escape(caption)}</caption>" if caption else ""
     return (f'<div class="scroll"><table>{cap}<thead><tr>{head}</tr></thead>'

@@ -241,8 +241,11 @@ def check_section(rows: Sequence[Sequence[Any]]) -> tuple[Section, DataTable]:
         "carry-over of one)."))
     sec.parts.append(table(["log", "estimates", "swings", "agree", "agreement",
                             "offline only", "logged only", "entry Δ median (ms)",
-                            "exit Δ median (ms)", "explained", "unexplained", "note"],
-                           data.rows, numeric=tuple(range(2, 11))))
+                            "exit Δ median (ms)", "explained", "unexplained"],
+                           [r[:-1] for r in data.rows], numeric=tuple(range(2, 11))))
+    notes = [f"{r[0]}: {r[-1]}" for r in data.rows if r[-1]]
+    if notes:
+        sec.parts.append(bullets(notes, "note"))
     sec.parts.append(files_line([_csv_link("check")]))
     return sec, data
 
@@ -289,9 +292,11 @@ def provenance_section(tool: str, logs: Sequence[Sequence[Any]], options: dict[s
                      [list(r) for r in logs])
     sec = Section("provenance", "Provenance")
     sec.parts.append(definitions([("tool", tool)] + [(k, _flat(v)) for k, v in options.items()]))
-    shown = [[*r[:5], r[6] or r[5]] for r in data.rows]
     sec.parts.append(table(["log", "format", "profile", "duration (s)", "SHA-256", "walking"],
-                           shown, numeric=(3,)))
+                           [r[:6] for r in data.rows], numeric=(3,), mono=(4,)))
+    notes = [f"{r[0]}: {r[6]}" for r in data.rows if r[6]]
+    if notes:
+        sec.parts.append(bullets(notes, "note"))
     sec.parts.append(para("The effective configuration (defaults, the configuration file, "
                           "the flags):", "note"))
     sec.parts.append(preformatted(config_text))
