@@ -27,7 +27,7 @@ except where a taut rope holds the rear legs of a robot that has passed it (`hel
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -76,10 +76,6 @@ class Outcome:
     def not_reached(self) -> int:
         """How many obstacles the robot never reached."""
         return sum(o.status == NOT_REACHED for o in self.obstacles)
-
-    def to_dict(self) -> dict[str, Any]:
-        """Plain data for JSON."""
-        return {**asdict(self), "not_reached": self.not_reached}
 
 
 def hip_offsets(robot: RobotModel) -> dict[str, np.ndarray]:

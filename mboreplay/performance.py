@@ -22,8 +22,8 @@ independent truth for this module. Nothing here imports the bench.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
-from typing import TYPE_CHECKING, Any
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -66,10 +66,6 @@ class Margins:
     pass_m: float = 0.03
     end_window_s: float = 0.5
 
-    def to_dict(self) -> dict[str, float]:
-        """Plain data (the configuration's keys)."""
-        return asdict(self)
-
 
 @dataclass
 class Performance:
@@ -84,10 +80,6 @@ class Performance:
     walking_from_s: float
     split: str  # "truth" or "events": where the contact intervals came from
     power_note: str | None = None  # why there is no power, if there is none
-
-    def to_dict(self) -> dict[str, Any]:
-        """Plain data for JSON and CSV."""
-        return asdict(self)
 
 
 def joint_types(joints: Sequence[str]) -> dict[str, str] | None:

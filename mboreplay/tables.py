@@ -174,6 +174,7 @@ def runs_table(runs: Sequence[Run]) -> list[dict[str, Any]]:
             "walking_from_s": None if p is None else p.walking_from_s,
             "free_s": None if p is None else p.free_s,
             "obstacles_s": None if p is None else p.obstacles_s,
+            "power_note": None if p is None else p.power_note,
             **{k: None if p is None or getattr(p, k) is None
                else round(float(getattr(p, k)), DECIMALS[k]) for k in MEASURES},
         })

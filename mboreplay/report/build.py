@@ -271,8 +271,8 @@ def _write(tmp: Path, analyses: list[LogAnalysis], errors: list[dict[str, str]],
               "logs": [_log_record(a) for a in analyses], "errors": errors,
               "options": options, "configuration": _config(opts.config),
               "tables": tables, "figures": figures}
-    (tmp / "report.json").write_text(json.dumps(record, indent=2, sort_keys=False,
-                                                default=_plain) + "\n", encoding="utf-8")
+    # plain Python values only (the library's records are): a numpy value here is a bug
+    (tmp / "report.json").write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
     return record
 
 
@@ -280,18 +280,6 @@ _INTRO = para(
     "Figures and tables in the style of Yim et al., \"Proprioception and reaction for walking "
     "among entanglements\", computed from the logs listed under Provenance. Every figure and "
     "table links the CSV behind it; report.json holds every value and file.")
-
-
-def _plain(obj: Any) -> Any:
-    import numpy as np
-
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, Path):
-        return obj.as_posix()
-    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
 def _options(opts: BuildOptions, params_name: str | None) -> dict[str, Any]:
