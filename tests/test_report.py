@@ -89,7 +89,7 @@ def _page_text(html: str) -> list[str]:
     doc = html5lib.parse(html, namespaceHTMLElements=False)
     body = doc.find("body")
     assert body is not None
-    return " ".join("".join(body.itertext()).split()).split(" ")
+    return " ".join(" ".join(body.itertext()).split()).split(" ")
 
 
 def test_example_is_what_the_command_produces(generated: Path) -> None:

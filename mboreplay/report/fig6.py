@@ -210,7 +210,11 @@ def draw_fig6(analyses: Sequence[LogAnalysis], threshold: float, cycles: float) 
                   "stance torques continue beyond. Dashed: the obstacle truth through the "
                   "observer's filter with the panel's resets; black band at the bottom: the "
                   "truth's obstacle contact on that leg; red band at the top: a retraction the "
-                  "controller logged.")
+                  "controller logged. Chosen: the first log of the bench's free scenario (else "
+                  "the walking log with the fewest obstructed swings); the leg whose τ̂ without "
+                  "re-zeroing is largest in the first 30 ms of swing; the window from 0.15 s "
+                  "before its first lift-off after the start-up, for whole gait periods; the "
+                  "weak panel around the first contact with a wire.")
     free = pick_free_log(analyses)
     if free is None:
         drawn.missing = "no walking log to draw"

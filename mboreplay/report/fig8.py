@@ -99,7 +99,10 @@ def draw_fig8(analyses: Sequence[LogAnalysis], threshold: float) -> Drawn:
                   "aligned at its first contact with each type of obstacle (t = 0), up to its "
                   "touchdown. The paper's: a rigid beam triggers at once; a soft bungee rises "
                   "slowly and triggers late; a rope stays flat while slack, then rises "
-                  "sharply.")
+                  "sharply. Each trace is the first front-leg swing the truth calls an "
+                  "entanglement with that type (a log of the underbrush reaction on that type "
+                  "alone first); without truth, the first front-leg event of each detected "
+                  "class.")
     chosen = choose(analyses, threshold)
     if not chosen:
         drawn.missing = ("no log has a front-leg entanglement (truth) or a detected "
