@@ -149,7 +149,8 @@ def table_ii_section(rows: Sequence[dict[str, Any]]) -> tuple[Section, DataTable
 
 RUN_COLUMNS = ["log", "scenario", "controller", "success", "why", "cleared", "obstacles",
                "distance_m", "stopped", "split", "walking_from_s", "free_s", "obstacles_s",
-               "power_note", "power_free_w", "power_obstacles_w", "speed_free_mps", "speed_obstacles_mps"]
+               "power_note", "power_free_w", "power_obstacles_w", "speed_free_mps",
+               "speed_obstacles_mps"]
 
 
 def runs_section(rows: Sequence[dict[str, Any]], margins: Margins) -> tuple[Section,
