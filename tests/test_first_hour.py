@@ -227,30 +227,17 @@ def test_help_shows_metavars_and_piped_tables_are_not_cut(tmp_path: Path) -> Non
 
 def test_simulate_shows_progress_on_a_terminal_only(tmp_path: Path) -> None:
     import os
-    import pty
-    import subprocess
     import sys
+
+    from tests.terminal import stderr_on_terminal
 
     args = [sys.executable, "-m", "mboreplay", "simulate", "free", "--duration", "0.6", "--out"]
     piped = run_cli([*args[3:], tmp_path / "a.bag"], tmp_path)
     assert piped.returncode == 0, piped.stderr
     assert "simulating" not in piped.stderr and len(piped.stderr.splitlines()) == 1
-    master, slave = pty.openpty()
-    env = {**os.environ, "MBOREPLAY_CACHE_DIR": str(tmp_path / "cache"), "TERM": "xterm"}
-    proc = subprocess.Popen([*args, str(tmp_path / "b.bag")], stdout=subprocess.DEVNULL,
-                            stderr=slave, env=env, cwd=tmp_path)
-    os.close(slave)
-    seen = b""
-    while True:
-        try:
-            chunk = os.read(master, 4096)
-        except OSError:  # the child closed the terminal
-            break
-        if not chunk:
-            break
-        seen += chunk
-    os.close(master)
-    assert proc.wait(timeout=300) == 0
+    env = {**os.environ, "MBOREPLAY_CACHE_DIR": str(tmp_path / "cache")}
+    code, seen = stderr_on_terminal([*args, str(tmp_path / "b.bag")], env, tmp_path)
+    assert code == 0
     assert b"simulating free" in seen
 
 

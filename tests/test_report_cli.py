@@ -179,26 +179,13 @@ def test_a_params_file_adds_the_identification_summary(tmp_path: Path, cache: Pa
 
 
 def test_progress_shows_on_a_terminal_only(tmp_path: Path, cache: Path) -> None:
-    import pty
+    from tests.terminal import stderr_on_terminal
 
     piped = report([LOGS / "sample_trot.bag", "--out", tmp_path / "a"], tmp_path, cache)
     assert piped.returncode == 0, piped.stderr
     assert "reporting" not in piped.stderr and len(piped.stderr.splitlines()) == 1
-    master, slave = pty.openpty()
-    env = {**os.environ, "MBOREPLAY_CACHE_DIR": str(cache), "TERM": "xterm"}
-    proc = subprocess.Popen([sys.executable, "-m", "mboreplay", "report",
-                             str(LOGS / "sample_trot.bag"), "--out", str(tmp_path / "b")],
-                            stdout=subprocess.DEVNULL, stderr=slave, env=env, cwd=tmp_path)
-    os.close(slave)
-    seen = b""
-    while True:
-        try:
-            chunk = os.read(master, 4096)
-        except OSError:  # the child closed the terminal
-            break
-        if not chunk:
-            break
-        seen += chunk
-    os.close(master)
-    assert proc.wait(timeout=300) == 0
+    code, seen = stderr_on_terminal(
+        [sys.executable, "-m", "mboreplay", "report", str(LOGS / "sample_trot.bag"), "--out",
+         str(tmp_path / "b")], {**os.environ, "MBOREPLAY_CACHE_DIR": str(cache)}, tmp_path)
+    assert code == 0
     assert b"reporting" in seen
