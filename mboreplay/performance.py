@@ -1,10 +1,14 @@
 """Table I's measures of one walking log: power and forward speed, free and among obstacles.
 
-- Power (W) per joint sample: Σ_joints τ·q̇ + (τ/k_t)²·R, the mechanical power plus the
+- Power (W) per joint sample: Σ_joints τ·q̄̇ + (τ/k_t)²·R, the mechanical power plus the
   copper losses of the motor model of DOMAIN.md §1 (R = 0.174 Ω; joint-side k_t 0.546, 0.546
-  and 1.092 Nm/A for abad, hip and knee), from the logged effort and velocity. Joints are
-  matched to their type by name (Spirit's "8", "0", "1", …); a log whose joints are not
-  Spirit's has no power.
+  and 1.092 Nm/A for abad, hip and knee), from the logged effort and velocity. The effort at a
+  stamp is the torque over the sample interval that ends there (the bench's, and a driver's
+  averaged current), so it is paired with that interval's mean velocity, q̄̇_k = (q̇_{k−1} +
+  q̇_k)/2: pairing it with q̇_k instead over-counts by ½·τ·Δq̇ ∝ M·q̈²·Δt, which is always
+  positive — +6 % on the bench's retraction-heavy runs, against 0.3–0.8 % for the midpoint.
+  Joints are matched to their type by name (Spirit's "8", "0", "1", …); a log whose joints
+  are not Spirit's has no power.
 - Forward speed (m/s): the body's world linear velocity along the log's direction of travel
   (the horizontal displacement from its first to its last body sample; world x when the robot
   moved less than MIN_TRAVEL_M), so a robot turned round (knee forward) walks forward too.
@@ -96,6 +100,8 @@ def electrical_power(log: JointLog) -> np.ndarray | None:
         return None
     kt = np.array([KT_NM_PER_A[types[j]] for j in log.joints])
     tau, qd = np.asarray(log.tau, dtype=float), np.asarray(log.qd, dtype=float)
+    if len(qd) > 1:  # the interval's mean velocity (the first sample has only its own)
+        qd = np.concatenate([qd[:1], 0.5 * (qd[1:] + qd[:-1])])
     current = tau / kt
     return np.sum(tau * qd + current * current * RESISTANCE_OHM, axis=1)
 

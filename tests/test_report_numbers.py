@@ -23,7 +23,10 @@ import pytest
 KT = {"8": 0.546, "0": 0.546, "1": 1.092, "9": 0.546, "2": 0.546, "3": 1.092,
       "10": 0.546, "4": 0.546, "5": 1.092, "11": 0.546, "6": 0.546, "7": 1.092}
 R_OHM = 0.174
-RUNS = {"rigid.bag": ("rigid", "underbrush", 6.5), "stuck.bag": ("bungee", "default", 5.0)}
+#: the always-retract run is the one that tells power conventions apart (its fast retractions
+#: make τ and q̇ move together within a tick); it ends before cord C: "not judged"
+RUNS = {"rigid.bag": ("rigid", "underbrush", 6.5), "stuck.bag": ("bungee", "default", 5.0),
+        "retract.bag": ("bungee", "always-retract", 5.0)}
 
 
 @pytest.fixture(scope="module")
@@ -98,7 +101,9 @@ def _near(t: np.ndarray, t_flags: np.ndarray, flags: np.ndarray, margin: float) 
 def _independent(raw: dict[str, np.ndarray]) -> dict[str, Any]:
     """Table I's measures of one run, by the report's stated definitions, recomputed."""
     tau, qd, kt = raw["effort"], raw["velocity"], raw["kt"]
-    power = np.sum(tau * qd + (tau / kt) ** 2 * R_OHM, axis=1)
+    qd_mid = qd.copy()  # the effort is the tick's mean torque: the tick's mean velocity
+    qd_mid[1:] = 0.5 * (qd[1:] + qd[:-1])
+    power = np.sum(tau * qd_mid + (tau / kt) ** 2 * R_OHM, axis=1)
     lift = raw["t_plan"][np.argmax(~raw["plan"].all(axis=1))]
     walking = raw["t"] > lift + 1.0  # 1 s after the first planned lift-off
     among = _near(raw["t"], raw["t_contact"], raw["contact"].any(axis=1), 0.5)
@@ -111,7 +116,7 @@ def _independent(raw: dict[str, np.ndarray]) -> dict[str, Any]:
 def test_table_i_numbers_match_the_raw_logs(bench: dict[str, Any]) -> None:
     runs = {r["log"]: r for r in bench["record"]["tables"]["runs"]}
     for name in RUNS:
-        mine = _independent(_raw(bench["logs"] / name))
+        mine = _independent(_raw(bench["logs"] / name))  # (all three runs)
         row = runs[f"logs/{name}"]
         assert mine["n_free"] > 200 and mine["n_obst"] > 200  # both splits are populated
         for key in ("power_free_w", "power_obstacles_w"):
@@ -126,7 +131,10 @@ def test_success_and_cleared_match_the_bench_summary(bench: dict[str, Any]) -> N
     runs = {r["log"]: r for r in bench["record"]["tables"]["runs"]}
     for name, summary in bench["summaries"].items():
         row = runs[f"logs/{name}"]
-        assert row["success"] is summary["success"], (name, row["why"], summary["why"])
+        if summary["why"].startswith("not a failure"):  # the bench ran out of log too
+            assert row["success"] is None, (name, row["why"])
+        else:
+            assert row["success"] is summary["success"], (name, row["why"], summary["why"])
         obstacles = summary["obstacles"]
         assert row["cleared"] == f"{obstacles['cleared']}/{obstacles['total']}"
     # the stuck default run is a failure, not "not judged": it stopped in front of cord A
@@ -142,16 +150,22 @@ def test_success_and_cleared_match_the_bench_summary(bench: dict[str, Any]) -> N
 def test_power_and_speed_agree_with_the_bench_summary(bench: dict[str, Any]) -> None:
     """The bench's summary is a second truth for P and v, from the true torque and velocity.
 
-    Its power pairs each tick's mean torque with the velocity at the tick's start, while the
-    log's effort is the mean over the tick that ends at its stamp (the bench's docstring): the
-    report's P_k = τ_k·q̇_k is the summary's τ_{k+1}·q̇_k shifted by one tick. That offset, Δ,
-    is computed exactly from the log. What remains is sensor noise (q̇ ± 0.05 rad/s, current
-    ± 0.08 A, both white): a bias of 12·σ_I²·R = 0.013 W from the copper term and a random
-    part whose standard error over N samples is s/√N with s² = mean Σ_j (τ_j·σ_q̇)² +
-    (k_t·q̇_j·σ_I)², bounded at 5 standard errors; plus the masks' one-tick offset (the
-    summary's contact flag for tick k is the log's at k + 1), at most one sample at each edge
-    of each contact interval, each moving the mean by at most max|P|/N. The speed has the
-    body-velocity noise (0.01 m/s) and the same edges.
+    Its power is exact at the physics' resolution (each 0.5 ms step's torque times the step's
+    mean true velocity, plus I²R), averaged per 2 ms tick. The log has each tick's mean torque
+    and the noisy velocity at the tick's ends, so the report's midpoint pairing misses the
+    within-tick covariance of τ and q̇ (and τ's variation in the I²R term): a discretisation
+    error that grows with the joints' accelerations; 2 % bounds it with margin (measured
+    0.3–0.8 % on underbrush and always-retract runs through the cords, 0.1 % on the default
+    run). What remains is sensor noise (q̇ ± 0.05 rad/s, current ± 0.08 A, both white): a
+    bias of 12·σ_I²·R = 0.013 W from the copper term and a random part whose standard error
+    over N samples is s/√N with s² = mean Σ_j (τ_j·σ_q̇)² + (k_t·q̇_j·σ_I)² (halved by the
+    midpoint's averaging, not counted), bounded at 5 standard errors; plus the masks' one-tick
+    offset: the summary's tick k is the log's sample k + 1 (its effort and contact truth are
+    stamped at the tick's end), and it splits with its own masks (walking after 1.5 s, within
+    250 ticks of a contact); those masks, mapped onto the log's samples, differ from the
+    report's in d samples (a handful at the edges), whose effect on the mean is computed here
+    exactly and taken out. The speed has the body-velocity noise (0.01 m/s) and the same
+    edges, each moving a mean over N samples by at most 2·0.7/N m/s.
     """
     from mboreplay.sim.sensors import SensorNoise
 
@@ -161,21 +175,30 @@ def test_power_and_speed_agree_with_the_bench_summary(bench: dict[str, Any]) -> 
         raw = _raw(bench["logs"] / name)
         mine = _independent(raw)
         tau, qd, kt = raw["effort"], raw["velocity"], raw["kt"]
-        shifted = np.full(len(tau), np.nan)
-        shifted[:-1] = np.sum(tau[1:] * qd[:-1] + (tau[1:] / kt[1:]) ** 2 * R_OHM, axis=1)
-        edges = 2 * (int(np.sum(np.diff(raw["contact"].any(axis=1).astype(int)) != 0)) + 2)
         lift = raw["t_plan"][np.argmax(~raw["plan"].all(axis=1))]
         walking = raw["t"] > lift + 1.0
         among = _near(raw["t"], raw["t_contact"], raw["contact"].any(axis=1), 0.5)
-        for key, mask, n in (("power_free_w", walking & ~among, mine["n_free"]),
-                             ("power_obstacles_w", walking & among, mine["n_obst"])):
-            delta = mine[key] - np.nanmean(shifted[mask])
+        # the summary's masks per tick k, then on the log's sample k + 1
+        touching = raw["contact"].any(axis=1)[np.searchsorted(raw["t_contact"], raw["t"])]
+        ticks = np.arange(len(raw["t"]) - 1)
+        near_s = np.convolve(touching[1:].astype(float), np.ones(501), mode="same") > 0
+        walking_s = ticks * 0.002 > 1.5
+        for key, mask, mask_s, n in (
+            ("power_free_w", walking & ~among, walking_s & ~near_s, mine["n_free"]),
+            ("power_obstacles_w", walking & among, walking_s & near_s, mine["n_obst"]),
+        ):
+            d = int(np.sum(mask[1:] != mask_s))
+            assert d <= 6, (name, key, d)  # the masks agree but at their edges
+            # what those d samples move: the report's per-sample power over either mask
+            p = mine["power"][1:]
+            shift = float(np.mean(p[mask[1:]]) - np.mean(p[mask_s]))
             s2 = np.mean(np.sum((tau[mask] * noise.velocity_std) ** 2
                                 + (kt[mask] * qd[mask] * noise.current_std) ** 2, axis=1))
-            bound = (12 * noise.current_std**2 * R_OHM + 5 * np.sqrt(s2 / n)
-                     + edges * np.max(np.abs(mine["power"])) / n + 0.0005)
-            assert abs(runs[f"logs/{name}"][key] - summary[key] - delta) <= bound, (name, key)
+            bound = (0.02 * abs(summary[key]) + 12 * noise.current_std**2 * R_OHM
+                     + 5 * np.sqrt(s2 / n) + 0.005)
+            assert abs(runs[f"logs/{name}"][key] - shift - summary[key]) <= bound, (name, key)
+        edges = 6
         for key, n in (("speed_free_mps", mine["n_free"]),
                        ("speed_obstacles_mps", mine["n_obst"])):
-            bound = 5 * noise.body_vel_std / np.sqrt(n) + edges * 0.7 / n + 0.0005
+            bound = 5 * noise.body_vel_std / np.sqrt(n) + 2 * edges * 0.7 / n + 0.0005
             assert abs(runs[f"logs/{name}"][key] - summary[key]) <= bound, (name, key)

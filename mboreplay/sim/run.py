@@ -194,6 +194,7 @@ def simulate(
                 planned = plan.contact_at(stamp) if plan else np.zeros(4, dtype=bool)
             rec.truth(stamp, *last_truth)
             tau_sum = np.zeros(12)
+            power_sum = 0.0
             tau_ext, force, tau_ground = np.zeros(12), np.zeros((4, 3)), np.zeros(12)
             contact = np.zeros(4, dtype=bool)
             for _ in range(substeps):
@@ -201,8 +202,13 @@ def simulate(
                 qd_now = d.qvel[plant.leg_dof]
                 tau_applied = motor_torque(cmd.torque(q_now, qd_now), qd_now)
                 d.qfrc_applied[plant.leg_dof] = tau_applied
+                qd_before = qd_now.copy()
                 plant.step()
                 tau_sum += tau_applied
+                # the step's electrical power: τ is constant over it, q̇ taken at its midpoint
+                power_sum += electrical_power_w(
+                    tau_applied, 0.5 * (qd_before + d.qvel[plant.leg_dof])
+                )
                 # after mj_step the contacts are those the step integrated with (its start)
                 step_ext, step_contact, step_force, step_ground = plant.contact_truth()
                 tau_ext += step_ext
@@ -212,7 +218,7 @@ def simulate(
             tau_mean = tau_sum / substeps
             last_truth = (tau_ext / substeps, contact, force / substeps, tau_ground / substeps)
             xs[tick], vs[tick] = heading * bx, heading * bvx
-            powers[tick] = electrical_power_w(tau_mean, qd_true)
+            powers[tick] = power_sum / substeps  # over the tick, at the physics' resolution
             touching[tick] = contact.any()
             rec.robot_state(stamp, q_m, qd_m, effort, body_m, planned, heading)
             rec.command(stamp, cmd.kp, cmd.kd, cmd.pos_setpoint, cmd.vel_setpoint, cmd.torque_ff)
