@@ -15,7 +15,7 @@ unexplained one, `drivers` gives what held τ̂ above the threshold at its trigg
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -33,11 +33,13 @@ from mboreplay.reaction import (
     flag_intervals,
     react,
 )
+from mboreplay.results import Provenance, SavedResult
 
 if TYPE_CHECKING:
     from collections.abc import Mapping, Sequence
 
     from mboreplay.log import JointLog
+    from mboreplay.observer import Estimate
 
 RULE_NAMES = {LEAVE: "1 leave", ENTER: "2 enter", FORCED: "3 forced extension",
               CARRY_OVER: "4 carry-over"}
@@ -79,10 +81,15 @@ def replayed_estimates(log: JointLog, legs: Mapping[str, Sequence[str]], *,
     from mboreplay.replay import replay
 
     res = replay(log, preset=preset, policies=["swing"], friction_viscous=viscous, **options)
-    est = res.estimate
-    tau = est.tau_ext["swing"]
-    cols = {leg: [est.joints.index(j) for j in joints[1:3]] for leg, joints in legs.items()}
     label = f"replayed ({preset}{'' if viscous else ', no viscous friction term'})"
+    return estimates_of(res.estimate, legs, label)
+
+
+def estimates_of(est: Estimate, legs: Mapping[str, Sequence[str]], label: str,
+                 policy: str = "swing") -> Estimates:
+    """A replay's τ̂ of `policy` (the robot's own: `swing`) as the reaction reads it."""
+    tau = est.tau_ext[policy]
+    cols = {leg: [est.joints.index(j) for j in joints[1:3]] for leg, joints in legs.items()}
     keep = est.valid
     return Estimates(to_ns(est.t[keep]), {leg: tau[keep][:, c] for leg, c in cols.items()}, label)
 
@@ -101,8 +108,143 @@ def _stats(values: list[float]) -> dict[str, float | None]:
             "max": round(float(a.max()), 6)}
 
 
+@dataclass
+class Why:
+    """Where a mismatching swing first differs: the tick, and the machine's inputs there.
+
+    Times in s, τ̂ in Nm.
+    """
+
+    tick_s: float
+    offline_retracting: bool
+    logged_retracting: bool
+    offline_rule: str
+    hip_nm: float
+    knee_nm: float
+    since_liftoff_s: float
+    to_touchdown_s: float
+    conditions: dict[str, bool]
+    offset_ms: float | None
+    within_tolerance_ms: float
+
+
+@dataclass
+class SwingCheck:
+    """One planned swing of one leg: offline and logged retractions, and whether they agree."""
+
+    leg: str
+    swing: int
+    t_liftoff: float
+    t_touchdown: float
+    offline: int  # retractions offline
+    logged: int  # retractions logged
+    kind: str  # both, neither, offline only, logged only
+    agree: bool
+    why: Why | None = None  # set when they do not agree
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data for JSON (`why` only on a mismatch)."""
+        d = asdict(self)
+        if self.why is None:
+            d.pop("why")
+        return d
+
+
+@dataclass
+class Unexplained:
+    """A retraction with no truth obstacle contact behind it, and what held τ̂ up."""
+
+    leg: str
+    swing: int
+    t_s: float
+    rule: str
+    trigger: dict[str, Any] | None  # `drivers` at its trigger tick (None: no trigger found)
+
+
+@dataclass
+class Explained:
+    """Retractions explained by a truth contact (or its carry-over), and the others."""
+
+    explained: int = 0
+    unexplained: int = 0
+    unexplained_retractions: list[Unexplained] = field(default_factory=list)
+
+
+@dataclass
+class CheckResult(SavedResult):
+    """The offline reaction against the logged decisions on one log (see the module docstring).
+
+    `to_dict` is the JSON record of `mboreplay check`; `save`/`load` write and read the result
+    (mboreplay.results).
+    """
+
+    KIND = "check"
+
+    estimates: str
+    params: ReactionParams
+    tolerance_ms: float
+    swings: list[SwingCheck]
+    entry_dt_ms: list[float]  # offline − logged entry time per retraction both made, ms
+    exit_dt_ms: list[float]
+    retractions: dict[str, list[tuple[float, float]]]  # leg → offline [start, end) s
+    logged_retractions: dict[str, list[tuple[float, float]]]
+    explained: Explained | None  # the logged retractions (with truth only)
+    explained_offline: Explained | None  # the offline ones
+    path: str | None = None
+    provenance: Provenance | None = None
+
+    @property
+    def agree(self) -> int:
+        """The number of swings that agree."""
+        return sum(s.agree for s in self.swings)
+
+    @property
+    def agreement(self) -> float | None:
+        """The fraction of swings that agree (None without swings)."""
+        return round(self.agree / len(self.swings), 6) if self.swings else None
+
+    @property
+    def mismatches(self) -> list[SwingCheck]:
+        """The swings that do not agree."""
+        return [s for s in self.swings if not s.agree]
+
+    def to_dict(self) -> dict[str, Any]:
+        """The stable JSON record of `mboreplay check`."""
+        kinds = {k: sum(s.kind == k for s in self.swings)
+                 for k in ("both", "neither", "offline only", "logged only")}
+        return {
+            "estimates": self.estimates,
+            "params": self.params.to_dict(),
+            "tolerance_ms": self.tolerance_ms,
+            "swings": len(self.swings),
+            "agree": self.agree,
+            "agreement": self.agreement,
+            "kinds": kinds,
+            "offline_only": kinds["offline only"],
+            "logged_only": kinds["logged only"],
+            "entry_dt_ms": _stats(self.entry_dt_ms),
+            "exit_dt_ms": _stats(self.exit_dt_ms),
+            "mismatches": [s.to_dict() for s in self.mismatches],
+            "retractions": {leg: [list(iv) for iv in ivs] for leg, ivs in self.retractions.items()},
+            "logged_retractions": {leg: [list(iv) for iv in ivs]
+                                   for leg, ivs in self.logged_retractions.items()},
+            # the logged retractions, classified with the offline trace (exact where they
+            # agree), and the offline ones (what a what-if such as --no-viscous would have done)
+            "explained": None if self.explained is None else asdict(self.explained),
+            "explained_offline": (None if self.explained_offline is None
+                                  else asdict(self.explained_offline)),
+        }
+
+
 def check(log: JointLog, legs: Mapping[str, Sequence[str]], estimates: Estimates,
           params: ReactionParams | None = None, tolerance_ms: float = 2.0) -> dict[str, Any]:
+    """`check_result(...)`'s JSON record (`CheckResult.to_dict`)."""
+    return check_result(log, legs, estimates, params, tolerance_ms).to_dict()
+
+
+def check_result(log: JointLog, legs: Mapping[str, Sequence[str]], estimates: Estimates,
+                 params: ReactionParams | None = None,
+                 tolerance_ms: float = 2.0) -> CheckResult:
     """The offline reaction against the logged decisions, per swing (see the module docstring).
 
     `legs` maps each leg to its (abad, hip, knee) joint names.
@@ -118,7 +260,7 @@ def check(log: JointLog, legs: Mapping[str, Sequence[str]], estimates: Estimates
     rx = react(ticks, PlanMessages.from_stream(plan_stream), estimates.t_ns,
                estimates.hip_knee, params)
     tol_ns = tolerance_ms * 1e6
-    swings: list[dict[str, Any]] = []
+    swings: list[SwingCheck] = []
     entry_dt: list[float] = []
     exit_dt: list[float] = []
     for leg, mine in rx.legs.items():
@@ -127,13 +269,11 @@ def check(log: JointLog, legs: Mapping[str, Sequence[str]], estimates: Estimates
         theirs = logged[leg]
         for index, (a, b) in enumerate(_runs(mine.swing)):
             ours, logs = _runs(mine.retracting[a:b]), _runs(theirs[a:b])
-            rec: dict[str, Any] = {
-                "leg": leg, "swing": index, "t_liftoff": round(float(ticks[a]) * 1e-9, 9),
-                "t_touchdown": round(float(ticks[b - 1]) * 1e-9, 9),
-                "offline": len(ours), "logged": len(logs),
-                "kind": ("both" if ours and logs else "offline only" if ours
-                         else "logged only" if logs else "neither"),
-            }
+            rec = SwingCheck(
+                leg, index, round(float(ticks[a]) * 1e-9, 9), round(float(ticks[b - 1]) * 1e-9, 9),
+                len(ours), len(logs),
+                ("both" if ours and logs else "offline only" if ours
+                 else "logged only" if logs else "neither"), False)
             agree = len(ours) == len(logs)
             if ours and logs and agree:
                 d_in = [(ticks[a + o[0]] - ticks[a + g[0]]) * 1e-6 for o, g in zip(ours, logs,
@@ -143,42 +283,28 @@ def check(log: JointLog, legs: Mapping[str, Sequence[str]], estimates: Estimates
                 entry_dt += d_in
                 exit_dt += d_out
                 agree = all(abs(x) <= tolerance_ms for x in d_in + d_out)
-            rec["agree"] = bool(agree)
+            rec.agree = bool(agree)
             if not agree:
-                rec["why"] = _why(rx, leg, estimates, ticks, a, b, theirs, tol_ns)
+                rec.why = _why(rx, leg, estimates, ticks, a, b, theirs, tol_ns)
             swings.append(rec)
-    n = len(swings)
-    n_agree = sum(s["agree"] for s in swings)
-    return {
-        "estimates": estimates.source,
-        "params": rx.params.to_dict(),
-        "tolerance_ms": tolerance_ms,
-        "swings": n,
-        "agree": n_agree,
-        "agreement": round(n_agree / n, 6) if n else None,
-        "kinds": {k: sum(s["kind"] == k for s in swings)
-                  for k in ("both", "neither", "offline only", "logged only")},
-        "offline_only": sum(s["kind"] == "offline only" for s in swings),
-        "logged_only": sum(s["kind"] == "logged only" for s in swings),
-        "entry_dt_ms": _stats(entry_dt),
-        "exit_dt_ms": _stats(exit_dt),
-        "mismatches": [s for s in swings if not s["agree"]],
-        "retractions": {leg: [[round(x, 9), round(y, 9)] for x, y in rx.intervals(leg)]
-                        for leg in rx.legs},
-        "logged_retractions": {leg: [[round(x, 9), round(y, 9)]
-                                     for x, y in flag_intervals(ticks, logged[leg])]
-                               for leg in logged},
-        # the logged retractions, classified with the offline trace (exact where they agree),
-        # and the offline ones (what a what-if such as --no-viscous would have done)
-        "explained": (explain(log, rx, logged, ticks, estimates)
-                      if log.stream("truth_contact") else None),
-        "explained_offline": (explain(log, rx, {k: v.retracting for k, v in rx.legs.items()},
-                                      ticks, estimates) if log.stream("truth_contact") else None),
-    }
+    has_truth = bool(log.stream("truth_contact"))
+    return CheckResult(
+        estimates=estimates.source, params=rx.params, tolerance_ms=tolerance_ms, swings=swings,
+        entry_dt_ms=[float(x) for x in entry_dt], exit_dt_ms=[float(x) for x in exit_dt],
+        retractions={leg: [(round(x, 9), round(y, 9)) for x, y in rx.intervals(leg)]
+                     for leg in rx.legs},
+        logged_retractions={leg: [(round(x, 9), round(y, 9))
+                                  for x, y in flag_intervals(ticks, logged[leg])]
+                            for leg in logged},
+        explained=explain(log, rx, logged, ticks, estimates) if has_truth else None,
+        explained_offline=(explain(log, rx, {k: v.retracting for k, v in rx.legs.items()},
+                                   ticks, estimates) if has_truth else None),
+        path=log.meta.path,
+    )
 
 
 def _why(rx: Reaction, leg: str, est: Estimates, ticks: np.ndarray, a: int, b: int,
-         theirs: np.ndarray, tol_ns: float) -> dict[str, Any]:
+         theirs: np.ndarray, tol_ns: float) -> Why:
     """The first tick of swing [a, b) where offline and logged differ, and the machine there."""
     mine = rx.legs[leg]
     diff = np.flatnonzero(mine.retracting[a:b] != theirs[a:b])
@@ -187,28 +313,28 @@ def _why(rx: Reaction, leg: str, est: Estimates, ticks: np.ndarray, a: int, b: i
     hip, knee = (est.hip_knee[leg][latest] if latest >= 0 else (np.nan, np.nan))
     prm = rx.params
     now = int(ticks[k])
-    return {
-        "tick_s": round(now * 1e-9, 9),
-        "offline_retracting": bool(mine.retracting[k]),
-        "logged_retracting": bool(theirs[k]),
-        "offline_rule": rule_names(int(mine.rule[k])),
-        "hip_nm": round(float(hip), 6), "knee_nm": round(float(knee), 6),
-        "since_liftoff_s": round((now - int(mine.t_lo_ns[k])) * 1e-9, 6),
-        "to_touchdown_s": round((int(mine.t_td_ns[k]) - now) * 1e-9, 6),
-        "conditions": {
+    return Why(
+        tick_s=round(now * 1e-9, 9),
+        offline_retracting=bool(mine.retracting[k]),
+        logged_retracting=bool(theirs[k]),
+        offline_rule=rule_names(int(mine.rule[k])),
+        hip_nm=round(float(hip), 6), knee_nm=round(float(knee), 6),
+        since_liftoff_s=round((now - int(mine.t_lo_ns[k])) * 1e-9, 6),
+        to_touchdown_s=round((int(mine.t_td_ns[k]) - now) * 1e-9, 6),
+        conditions={
             "knee_above_start": bool(knee > prm.tau_contact_start),
             "hip_above_start": bool(hip > prm.tau_contact_start),
             "knee_below_end": bool(knee < prm.tau_contact_end),
             "past_t_up": bool(now - int(mine.t_lo_ns[k]) > prm.t_up * 1e9),
             "before_t_down": bool(int(mine.t_td_ns[k]) - now >= prm.t_down * 1e9),
         },
-        "offset_ms": None if len(diff) == 0 else round(float(ticks[k] - ticks[a]) * 1e-6, 3),
-        "within_tolerance_ms": tol_ns * 1e-6,
-    }
+        offset_ms=None if len(diff) == 0 else round(float(ticks[k] - ticks[a]) * 1e-6, 3),
+        within_tolerance_ms=tol_ns * 1e-6,
+    )
 
 
 def explain(log: JointLog, rx: Reaction, logged: Mapping[str, np.ndarray],
-            ticks: np.ndarray, est: Estimates) -> dict[str, Any]:
+            ticks: np.ndarray, est: Estimates) -> Explained:
     """Each logged retraction, explained by a truth obstacle contact or not.
 
     A retraction that a leg enters in a swing (rule 2) is explained by a truth contact on that
@@ -224,7 +350,7 @@ def explain(log: JointLog, rx: Reaction, logged: Mapping[str, np.ndarray],
     contact = np.asarray(truth.fields["contact"], dtype=bool)
     t_truth = to_ns(truth.t)
     joint_ns = to_ns(log.t)  # once: the triggers look up their joint samples in it
-    out: dict[str, Any] = {"explained": 0, "unexplained": 0, "unexplained_retractions": []}
+    out = Explained()
     for leg, flags in logged.items():
         if leg not in rx.legs or leg not in truth.columns:
             continue
@@ -256,16 +382,13 @@ def explain(log: JointLog, rx: Reaction, logged: Mapping[str, np.ndarray],
                 carry = bool(int(rules[r0]) & CARRY_OVER)
                 ok = (bool(si) and cause[si - 1]) if carry else touched(a, b)
                 if ok:
-                    out["explained"] += 1
+                    out.explained += 1
                     continue
-                out["unexplained"] += 1
+                out.unexplained += 1
                 k = (trigger[si - 1] if si else None) if carry else a + r0
-                out["unexplained_retractions"].append({
-                    "leg": leg, "swing": si, "t_s": round(float(ticks[a + r0]) * 1e-9, 9),
-                    "rule": rule_names(int(rules[r0])),
-                    "trigger": (None if k is None
-                                else drivers(log, joint_ns, leg, rx, ticks, int(k), est)),
-                })
+                out.unexplained_retractions.append(Unexplained(
+                    leg, si, round(float(ticks[a + r0]) * 1e-9, 9), rule_names(int(rules[r0])),
+                    None if k is None else drivers(log, joint_ns, leg, rx, ticks, int(k), est)))
     return out
 
 

@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from mboreplay.results import Provenance, SavedResult
 from mboreplay.timegrid import TOL_S
 
 if TYPE_CHECKING:
@@ -33,6 +34,7 @@ if TYPE_CHECKING:
 
     from mboreplay.log import JointLog
     from mboreplay.phases import Phases
+    from mboreplay.replay import ReplayResult
 
 RIGID_RISE_S = 0.012
 SOFT_RISE_S = 0.060
@@ -94,6 +96,20 @@ class Events:
         if truth:
             out["truth"] = truth_summary(self.events, self.threshold_nm)
         return out
+
+
+@dataclass
+class LogEvents(SavedResult):
+    """The events of one log, per reset policy: what `events --save` writes (mboreplay.results).
+
+    `policies` maps each policy (or "logged") to its Events.
+    """
+
+    KIND = "events"
+
+    path: str | None
+    policies: dict[str, Events]
+    provenance: Provenance | None = None
 
 
 def truth_summary(events: Sequence[Event], threshold_nm: float) -> dict[str, Any]:
@@ -294,11 +310,18 @@ class Prepared:
 def prepare(log: JointLog, *, estimates: str = "replayed", policies: Sequence[str] = ("swing",),
             **replay_options: Any) -> Prepared:
     """Replay (or read the logged estimate) once, for events at any threshold and policy."""
-    from mboreplay.errors import ReplayError
-    from mboreplay.metrics import filtered_truth, held_truth
     from mboreplay.replay import replay
 
     res = replay(log, policies=list(policies), **replay_options)
+    return prepared_from(log, res, estimates=estimates, policies=policies)
+
+
+def prepared_from(log: JointLog, res: ReplayResult, *, estimates: str = "replayed",
+                  policies: Sequence[str] = ("swing",)) -> Prepared:
+    """`prepare` on a replay already made (`res`, of `log`, with every policy of `policies`)."""
+    from mboreplay.errors import ReplayError
+    from mboreplay.metrics import filtered_truth, held_truth
+
     est, phases = res.estimate, res.phases
     if phases is None:
         raise ReplayError(f"{log.meta.path or 'the log'}: events need gait phases (legs)")

@@ -27,6 +27,7 @@ from mboreplay.observer import (
 )
 from mboreplay.phases import Phases, detect_phases
 from mboreplay.quadsdk_leg import LEG_ORDER, estimator_toe_forces
+from mboreplay.results import Provenance, SavedResult
 from mboreplay.torque_factor import fit_torque_factor
 
 if TYPE_CHECKING:
@@ -49,8 +50,14 @@ __all__ = [
 
 
 @dataclass
-class ReplayResult:
-    """An observer replay and its scores."""
+class ReplayResult(SavedResult):
+    """An observer replay and its scores; `save`/`load` write and read it (mboreplay.results).
+
+    The scores (`vs_logged`, `vs_truth`, `early_swing_bias`, ...) are the JSON records of
+    mboreplay.metrics, kept as they are printed.
+    """
+
+    KIND = "replay"
 
     log_path: str | None
     model: str
@@ -68,6 +75,7 @@ class ReplayResult:
     # policy → (M, legs, 3) toe forces (N) from the estimator's J_MO (quad-sdk preset only)
     toe_forces: dict[str, np.ndarray] | None = None
     vs_logged_toe_forces: dict[str, Any] | None = None
+    provenance: Provenance | None = None  # set by whoever saves it (the CLI: --save)
 
     def table(self) -> dict[str, np.ndarray]:
         """The output table's columns, each one value per grid point.

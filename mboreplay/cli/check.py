@@ -22,6 +22,7 @@ from mboreplay.cli.common import (
     read_choices,
 )
 from mboreplay.cli.progress import steps
+from mboreplay.cli.saving import SAVE_HELP, save_result, save_targets
 from mboreplay.errors import ConfigError
 
 _REACTION_KEYS = ("retract_vel", "tau_push", "tau_contact_start", "tau_contact_end",
@@ -88,6 +89,8 @@ def check(
     t_up: float = typer.Option(None, "--t-up", metavar="S"),
     out: Path = typer.Option(None, "--out", metavar="FILE.json",
                              help="Write the JSON record (all logs) to a file."),
+    save: Path = typer.Option(None, "--save", metavar="FILE.npz|DIR",
+                              help=SAVE_HELP.format(kind="check")),
     model: str = typer.Option(None, "--model", help="Robot model name or URDF."),
     profile: str = PROFILE,
     lock: list[str] = LOCK,
@@ -101,8 +104,7 @@ def check(
     import json
 
     from mboreplay.atomic import write_atomically
-    from mboreplay.check import check as run_check
-    from mboreplay.check import logged_estimates, replayed_estimates
+    from mboreplay.check import check_result, logged_estimates, replayed_estimates
     from mboreplay.config import pick
     from mboreplay.corpus import expand, run_each
     from mboreplay.reaction import ReactionParams
@@ -117,6 +119,10 @@ def check(
     cfg = STATE.config
     params = ReactionParams(**{k: float(pick(v, cfg, "reaction", k)) for k, v in flags.items()})
     ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock)
+    targets = save_targets(save, expand(logs), "check")
+    options = {"estimates": estimates, "preset": preset, "viscous": viscous,
+               "tolerance_ms": tolerance_ms, "model": ch.model, "lock": ch.locks,
+               "reaction": params.to_dict()}
     with steps("checking", len(expand(logs))) as step:
 
         def one(path: Path) -> dict[str, Any]:
@@ -126,9 +132,10 @@ def check(
             est = (logged_estimates(log, legs) if estimates == "logged" else
                    replayed_estimates(log, legs, preset=preset, viscous=viscous,
                                       model=None if ch.model is None else robot))
-            rec = {"path": str(path), **run_check(log, legs, est, params, tolerance_ms)}
+            res = check_result(log, legs, est, params, tolerance_ms)
+            save_result(res, targets.get(path), log, "check", cfg, options)
             step()
-            return rec
+            return {"path": str(path), **res.to_dict()}
 
         records, skipped = run_each(logs, logs, one)
     single = len(records) == 1 and not skipped

@@ -22,6 +22,7 @@ from mboreplay.cli.common import (
     read_choices,
 )
 from mboreplay.cli.progress import steps
+from mboreplay.cli.saving import SAVE_HELP, save_result, save_targets
 from mboreplay.errors import ConfigError
 
 EVENT_COLUMNS = ("leg", "swing", "t_liftoff", "t_touchdown", "obstructed", "t_onset", "t_trigger",
@@ -98,6 +99,8 @@ def events(
                               help="Detections and false triggers per threshold and policy."),
     out: Path = typer.Option(None, "--out", metavar="FILE.csv|FILE.json",
                              help="Write the events (CSV) or everything (JSON)."),
+    save: Path = typer.Option(None, "--save", metavar="FILE.npz|DIR",
+                              help=SAVE_HELP.format(kind="events")),
     model: str = typer.Option(None, "--model", help="Robot model name or URDF."),
     profile: str = PROFILE,
     lock: list[str] = LOCK,
@@ -115,7 +118,7 @@ def events(
     from mboreplay.atomic import write_atomically
     from mboreplay.config import pick
     from mboreplay.corpus import expand, run_each
-    from mboreplay.events import JOINT_KINDS, Prepared, prepare
+    from mboreplay.events import JOINT_KINDS, LogEvents, Prepared, prepare
     from mboreplay.events import sweep as run_sweep
 
     kinds = tuple(k.strip() for k in joints.split(",") if k.strip())
@@ -129,16 +132,22 @@ def events(
     if out is not None and out.suffix.lower() not in (".csv", ".json"):
         raise ConfigError(f"{out}: --out takes a .csv or .json file")
     ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock)
+    targets = save_targets(save, expand(logs), "events")
+    options: dict[str, Any] = {
+        "estimates": estimates, "policies": policies, "model": ch.model, "lock": ch.locks,
+        "params": pick(params, cfg, "replay", "params"),
+        "preset": pick(preset, cfg, "replay", "preset")}
     records: list[dict[str, Any]] = []
     with steps("labelling", len(expand(logs))) as step:
 
         def one(path: Path) -> Prepared:
-            p = prepare(ch.read(path), estimates=estimates, policies=policies, model=ch.model,
-                        lock=ch.locks, params=pick(params, cfg, "replay", "params"),
-                        preset=pick(preset, cfg, "replay", "preset"))
-            for pol in p.tau:
-                records.append({"path": str(path), "policy": pol,
-                                **p.events(pol, thr, kinds).to_dict()})
+            log = ch.read(path)
+            p = prepare(log, **options)
+            found = {pol: p.events(pol, thr, kinds) for pol in p.tau}
+            for pol, ev in found.items():
+                records.append({"path": str(path), "policy": pol, **ev.to_dict()})
+            save_result(LogEvents(str(path), found), targets.get(path), log, "events", cfg,
+                        {**options, "threshold_nm": thr, "joints": list(kinds)})
             step()
             return p
 

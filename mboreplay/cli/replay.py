@@ -23,6 +23,7 @@ from mboreplay.cli.common import (
     read_choices,
 )
 from mboreplay.cli.progress import status
+from mboreplay.cli.saving import SAVE_HELP, save_result, save_targets
 from mboreplay.errors import ConfigError
 
 
@@ -195,6 +196,8 @@ def replay(
         help="τ = factor·signs·effort. auto (quad-sdk default when the log has the robot's "
         "estimates) fits it per joint to them; else Quad-SDK's 0.546,0.546,1.092."),
     out: Path = typer.Option(None, "--out", help="Write FILE.parquet, .csv, .npz or .mcap."),
+    save: Path = typer.Option(None, "--save", metavar="FILE.npz|DIR",
+                              help=SAVE_HELP.format(kind="replay")),
     profile: str = PROFILE,
     lock: list[str] = LOCK,
     msg_dir: list[Path] = MSG_DIR,
@@ -211,6 +214,7 @@ def replay(
     from mboreplay.replay import replay as run_replay
 
     check_output_dir(out)
+    target = save_targets(save, [log], "replay").get(log)
     ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock,
                       strict=strict)
     cfg = STATE.config
@@ -218,17 +222,18 @@ def replay(
                 else [p.strip() for p in reset.split(",") if p.strip()])
     gains = pick(parse_values(gain, "--gain"), cfg, "replay", "gain")
     data = ch.read(log)
+    options: dict[str, Any] = {
+        "model": ch.model, "params": pick(params, cfg, "replay", "params"),
+        "preset": pick(preset, cfg, "replay", "preset"), "policies": policies, "gain": gains,
+        "window_ms": pick(window_ms, cfg, "replay", "window_ms"),
+        "phases": pick(phases, cfg, "replay", "phases"), "signs": parse_values(signs, "--signs"),
+        "torque_factor": ("auto" if torque_factor == "auto"
+                          else parse_values(torque_factor, "--torque-factor")), "lock": ch.locks,
+    }
     with status(f"replaying the observer on {log.name}"):
-        result = run_replay(
-            data, ch.model, params=pick(params, cfg, "replay", "params"),
-            preset=pick(preset, cfg, "replay", "preset"), policies=policies, gain=gains,
-            window_ms=pick(window_ms, cfg, "replay", "window_ms"),
-            phases=pick(phases, cfg, "replay", "phases"),
-            signs=parse_values(signs, "--signs"),
-            torque_factor=("auto" if torque_factor == "auto"
-                           else parse_values(torque_factor, "--torque-factor")), lock=ch.locks,
-        )
+        result = run_replay(data, **options)
     written = write_output(result, out) if out is not None else None
+    save_result(result, target, data, "replay", cfg, options)
     rec = result.to_dict(written)
     if as_json:
         print_json(rec)
