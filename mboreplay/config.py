@@ -4,12 +4,13 @@ Each flag overrides exactly one key. Every key's value is checked when the file 
 unknown section or key, or a value of the wrong type, is a ConfigError that names the file,
 the key and what was found.
 
-The sections `ingest`, `model` and `replay` are mboreplay's own. A package built on mboreplay
-adds its section with `register_section` when it is imported, and names that module under the
-entry-point group `mboreplay.config` (identification's `[identify]`, in pyproject.toml). A file
-with a section not yet registered loads the group's plugins first: mboreplay discovers the
-packages that use it without ever naming them. `MismatchError`, `check_bool`, `check_number`
-and `check_choice` are the building blocks of a section's checks.
+The sections `ingest`, `model`, `replay`, `reaction`, `events` and `regress` are mboreplay's
+own. A package built on mboreplay adds its section with `register_section` when it is imported,
+and names that module under the entry-point group `mboreplay.config` (identification's
+`[identify]`, in pyproject.toml). A file with a section not yet registered loads the group's
+plugins first: mboreplay discovers the packages that use it without ever naming them.
+`MismatchError`, `check_bool`, `check_number` and `check_choice` are the building blocks of a
+section's checks.
 """
 
 from __future__ import annotations
@@ -54,6 +55,26 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "min_switch": 0.1,  # s
         "t_down": 0.135,  # s
         "t_up": 0.04,  # s
+    },
+    "events": {
+        "threshold_nm": None,  # trigger threshold on the hip/knee τ̂; None: tau_contact_start
+    },
+    # What `regress` compares and how closely (README "Regression testing"). The replay is
+    # deterministic: the same log and configuration give the same numbers on one machine, so
+    # the tolerances only absorb what differs across machines (BLAS, libm, SIMD: ~1e-12
+    # relative, ~1e-9 after the observer's scans over thousands of samples) and the
+    # baseline's 10 significant digits (5e-10 relative); a parameter change a user makes
+    # moves τ̂ by mNm or more and a decision by whole control ticks (2 ms).
+    "regress": {
+        "quantiles": [0.05, 0.5, 0.95],  # of τ̂ per joint and phase
+        # events' triggers and retractions' starts and ends match within this; every grid
+        # is 2 ms or coarser, so a move by one tick is a change and round-off is not
+        "time_s": 0.001,
+        # events round peaks to 1 µNm, and one round-off can flip that last digit
+        "peak_abs_nm": 1e-5,
+        "peak_rel": 1e-6,
+        "tau_abs_nm": 1e-6,  # τ̂ quantiles: far above round-off, far below any change
+        "tau_rel": 1e-6,
     },
 }
 FILENAME = "mboreplay.toml"
@@ -166,6 +187,13 @@ def _reset(value: Any) -> list[str]:
     return value
 
 
+def _fractions(value: Any) -> list[float]:
+    if (not isinstance(value, list) or not value
+            or not all(_is_number(v) and 0.0 <= v <= 1.0 for v in value)):
+        raise MismatchError("a list of numbers from 0 to 1")
+    return [float(v) for v in value]
+
+
 #: Section → key → its check: the value as the configuration holds it, or MismatchError.
 CHECKS: dict[str, dict[str, Check]] = {
     "ingest": {
@@ -193,6 +221,15 @@ CHECKS: dict[str, dict[str, Check]] = {
         "min_switch": check_number(0.0),
         "t_down": check_number(0.0),
         "t_up": check_number(0.0),
+    },
+    "events": {"threshold_nm": check_number(0.0)},
+    "regress": {
+        "quantiles": _fractions,
+        "time_s": check_number(0.0),
+        "peak_abs_nm": check_number(0.0),
+        "peak_rel": check_number(0.0),
+        "tau_abs_nm": check_number(0.0),
+        "tau_rel": check_number(0.0),
     },
 }
 

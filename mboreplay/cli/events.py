@@ -85,7 +85,8 @@ def events(
                                       help="Logs, or directories of logs."),
     threshold: float = typer.Option(None, "--threshold", metavar="NM",
                                     help="Trigger threshold on the positive hip/knee τ̂ "
-                                    "(default: [reaction] tau_contact_start, 2 Nm)."),
+                                    "(default: [events] threshold_nm, else [reaction] "
+                                    "tau_contact_start, 2 Nm)."),
     joints: str = typer.Option("hip,knee", "--joints", metavar="hip,knee",
                                help="The leg joints to watch (abad, hip, knee)."),
     estimates: str = typer.Option("replayed", "--estimates", metavar="replayed|logged",
@@ -125,7 +126,8 @@ def events(
     if not kinds or any(k not in JOINT_KINDS for k in kinds):
         raise ConfigError(f"--joints {joints!r}: choose from {', '.join(JOINT_KINDS)}")
     cfg = STATE.config
-    thr = float(pick(threshold, cfg, "reaction", "tau_contact_start"))
+    thr = float(pick(pick(threshold, cfg, "events", "threshold_nm"), cfg, "reaction",
+                     "tau_contact_start"))
     thresholds = parse_sweep(sweep) if sweep else None
     policies = ([p.strip() for p in reset.split(",") if p.strip()] if reset
                 else (["none", "swing"] if thresholds else ["swing"]))

@@ -1,0 +1,127 @@
+"""Running the per-log task over a corpus: in this process, a process pool, or a Dask cluster.
+
+Each task is one log (`stages.summarise_path`). `workers=1` runs them here, one after the
+other; `workers=N` in a pool of N processes reused across the logs (started by a fork server
+that has imported the stages once, so a worker costs a fork, not an interpreter start), each
+limited to one BLAS thread so N workers use N cores; `scheduler="tcp://HOST:PORT"` submits them
+to an existing dask.distributed cluster (the optional `dask` extra; the logs must be at the same
+path on its workers, and each worker uses its own ingest cache). A log that fails with a
+project error (corrupt, unreadable) fails alone: its outcome holds the error and the others
+run. An unexpected exception in a task (a bug) is reported the same way, as an internal error,
+unless `debug`, where it is raised.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from dataclasses import dataclass
+from functools import partial
+from typing import TYPE_CHECKING, Any
+
+from mboreplay.errors import MboreplayError
+from mboreplay.regress.stages import Stages, summarise_path
+
+if TYPE_CHECKING:
+    from collections.abc import Callable, Sequence
+    from concurrent.futures import Future
+    from pathlib import Path
+
+#: How long to wait for a Dask scheduler to answer.
+CONNECT_TIMEOUT_S = 10
+
+
+class SchedulerError(MboreplayError):
+    """The Dask scheduler cannot be used: not installed, unreachable or a bad address."""
+
+
+@dataclass
+class Outcome:
+    """One log's result: its summary, or the error that stopped it."""
+
+    log: str  # the path as the corpus names it (the baseline's key)
+    summary: dict[str, Any] | None
+    error: str | None
+
+
+def run_tasks(logs: Sequence[Path], stages: Stages, *, workers: int = 1,
+              scheduler: str | None = None, done: Callable[[], None] | None = None,
+              debug: bool = False) -> list[Outcome]:
+    """The outcome of every log, in the order of `logs`; `done()` after each finishes."""
+    names = [p.as_posix() for p in logs]
+    tasks = [str(p.absolute()) for p in logs]
+    if scheduler is not None:
+        raw = _on_dask(scheduler, tasks, stages, done, debug)
+    elif workers > 1 and len(tasks) > 1:
+        raw = _in_pool(min(workers, len(tasks)), tasks, stages, done, debug)
+    else:
+        raw = []
+        for task in tasks:
+            raw.append(_guarded(partial(summarise_path, task, stages), debug))
+            if done is not None:
+                done()
+    return [Outcome(name, summary, error) for name, (summary, error) in zip(names, raw,
+                                                                              strict=True)]
+
+
+Result = tuple[dict[str, Any] | None, str | None]
+
+
+def _guarded(call: Callable[[], Result], debug: bool) -> Result:
+    """The task's result; an unexpected exception becomes an internal error (raised if debug)."""
+    try:
+        return call()
+    except Exception as err:
+        if debug:
+            raise
+        return None, f"internal error ({type(err).__name__}: {err}); --debug shows the traceback"
+
+
+def _one_thread() -> None:
+    """Pool initializer: one BLAS thread per worker process (N workers, N cores)."""
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)
+
+
+def _in_pool(workers: int, tasks: list[str], stages: Stages,
+             done: Callable[[], None] | None, debug: bool) -> list[Result]:
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    methods = multiprocessing.get_all_start_methods()
+    context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+    if "forkserver" in methods:
+        context.set_forkserver_preload(["mboreplay.regress.stages", "mboreplay.replay",
+                                        "mboreplay.events", "mboreplay.check",
+                                        "mboreplay.ingest"])
+    out: list[Result | None] = [None] * len(tasks)
+    with ProcessPoolExecutor(workers, mp_context=context, initializer=_one_thread) as pool:
+        futures: dict[Future[Result], int] = {
+            pool.submit(summarise_path, task, stages): i for i, task in enumerate(tasks)}
+        for fut in as_completed(futures):
+            out[futures[fut]] = _guarded(fut.result, debug)
+            if done is not None:
+                done()
+    return [r if r is not None else (None, "not run") for r in out]
+
+
+def _on_dask(address: str, tasks: list[str], stages: Stages,
+             done: Callable[[], None] | None, debug: bool) -> list[Result]:
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise SchedulerError(f"--scheduler {address}: Dask is not installed; pip install "
+                             "'mboreplay[dask]' (dask and distributed)") from None
+    try:
+        client = Client(address, timeout=CONNECT_TIMEOUT_S)
+    except (OSError, TimeoutError, ValueError, TypeError) as err:
+        raise SchedulerError(f"--scheduler {address}: no Dask scheduler answers there "
+                             f"({type(err).__name__}: {err})") from None
+    out: list[Result | None] = [None] * len(tasks)
+    with client:
+        futures = {client.submit(summarise_path, task, stages, pure=False): i
+                   for i, task in enumerate(tasks)}
+        for fut in as_completed(list(futures)):
+            out[futures[fut]] = _guarded(fut.result, debug)
+            if done is not None:
+                done()
+    return [r if r is not None else (None, "not run") for r in out]
