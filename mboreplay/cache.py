@@ -31,7 +31,7 @@ def cache_dir() -> Path:
     return Path(base) / "mboreplay"
 
 
-def _files_of(path: Path) -> list[Path]:
+def files_of(path: Path) -> list[Path]:
     """The files whose bytes make up a log (a rosbag2 directory has several)."""
     if not path.is_dir():
         return [path]
@@ -49,7 +49,7 @@ def content_sha256(path: Path) -> str:
     if not path.is_dir():
         with path.open("rb") as fh:
             return hashlib.file_digest(fh, "sha256").hexdigest()
-    return digest_files(_files_of(path))
+    return digest_files(files_of(path))
 
 
 def digest_files(files: list[Path]) -> str:

@@ -70,18 +70,22 @@ def _delta(value: Any) -> str:
     return f"{value:+d}" if isinstance(value, int) else f"{value:+.4g}"
 
 
+def _logs(n: int) -> str:
+    return f"{n} log" if n == 1 else f"{n} logs"
+
+
 def print_report(report: RegressReport) -> None:
     """The table of changes, failed logs, configuration changes and notes, on stderr."""
     rec = report.to_dict()
     against = (f"{report.now} against {report.baseline}" if report.now != "this run"
-               else f"{len(report.logs)} logs against {report.baseline}")
+               else f"{_logs(len(report.logs))} against {report.baseline}")
     version = f" (mboreplay {report.baseline_version})" if report.baseline_version else ""
     if report.baseline_version is None and report.now == "this run":
         err_console.print(f"[bold]regress[/]: {against}: no baseline yet")
     elif report.changes:
         parts = ", ".join(f"{k} {v}" for k, v in report.counts().items())
         err_console.print(f"[bold]regress[/]: {against}{version}: {len(report.changes)} "
-                          f"changes in {len(rec['changed_logs'])} logs ({parts})")
+                          f"changes in {_logs(len(rec['changed_logs']))} ({parts})")
         table = Table("log", "leg", "metric", "baseline", "now", "Δ")
         for c in report.changes:
             table.add_row(c.log, c.leg, c.metric, _cell(c.baseline), _cell(c.now),

@@ -81,7 +81,7 @@ def compare_logs(base: Mapping[str, Any], now: Mapping[str, Any], tol: Tolerance
     out: list[Change] = []
     for name in names:
         if name not in base:
-            out.append(Change(name, WHOLE_LOG, "log", None, "new log", "new"))
+            out.append(Change(name, WHOLE_LOG, "log", None, "new in the corpus", "new"))
         elif name not in now:
             out.append(Change(name, WHOLE_LOG, "log", "in the baseline", None, "gone"))
         else:
@@ -94,11 +94,12 @@ def compare_log(name: str, base: Mapping[str, Any], now: Mapping[str, Any],
     """The changes of one log's summary."""
     out: list[Change] = []
     if base.get("sha256") != now.get("sha256"):
-        out.append(Change(name, WHOLE_LOG, "sha256 (the log's bytes)", base.get("sha256"),
+        out.append(Change(name, WHOLE_LOG, "log.sha256", base.get("sha256"),
                           now.get("sha256"), "changed"))
-    for key in ("preset", "agreement"):
+    for key, metric in (("preset", "log.preset"), ("duration_s", "log.duration_s"),
+                        ("agreement", "check.agreement")):
         if base.get(key) != now.get(key):
-            out.append(_scalar(name, WHOLE_LOG, key, base.get(key), now.get(key)))
+            out.append(_scalar(name, WHOLE_LOG, metric, base.get(key), now.get(key)))
     legs_b, legs_n = base.get("legs", {}), now.get("legs", {})
     per_leg: list[Change] = []
     for leg in sorted(set(legs_b) | set(legs_n)):
@@ -113,7 +114,7 @@ def compare_log(name: str, base: Mapping[str, Any], now: Mapping[str, Any],
 
 
 #: The order of a log's changes in a report.
-SECTION_ORDER = ("decisions", "check", "events", "tau_ext", "other")
+SECTION_ORDER = ("log", "decisions", "check", "events", "tau_ext", "other")
 
 
 def section_of(metric: str) -> str:

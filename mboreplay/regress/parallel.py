@@ -1,9 +1,9 @@
 """Running the per-log task over a corpus: in this process, a process pool, or a Dask cluster.
 
 Each task is one log (`stages.summarise_path`). `workers=1` runs them here, one after the
-other; `workers=N` in a pool of N processes reused across the logs (started by a fork server
-that has imported the stages once, so a worker costs a fork, not an interpreter start), each
-limited to one BLAS thread so N workers use N cores; `scheduler="tcp://HOST:PORT"` submits them
+other; `workers=N` in a pool of N processes reused across the logs (forked on Linux after the
+stages' modules are imported, so a worker costs a fork, not an interpreter start), each limited
+to one BLAS thread so N workers use N cores; `scheduler="tcp://HOST:PORT"` submits them
 to an existing dask.distributed cluster (the optional `dask` extra; the logs must be at the same
 path on its workers, and each worker uses its own ingest cache). A log that fails with a
 project error (corrupt, unreadable) fails alone: its outcome holds the error and the others
@@ -16,6 +16,7 @@ from __future__ import annotations
 import multiprocessing
 from dataclasses import dataclass
 from functools import partial
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from mboreplay.errors import MboreplayError
@@ -24,7 +25,6 @@ from mboreplay.regress.stages import Stages, summarise_path
 if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
     from concurrent.futures import Future
-    from pathlib import Path
 
 #: How long to wait for a Dask scheduler to answer.
 CONNECT_TIMEOUT_S = 10
@@ -76,6 +76,24 @@ def _guarded(call: Callable[[], Result], debug: bool) -> Result:
         return None, f"internal error ({type(err).__name__}: {err}); --debug shows the traceback"
 
 
+def largest_first(tasks: Sequence[str]) -> list[int]:
+    """The tasks' indices, largest log first.
+
+    The longest tasks start first, so the last to finish is a short one and the workers end
+    together (a log's size in bytes stands for its work).
+    """
+    from mboreplay.cache import files_of
+
+    def size(path: str) -> int:
+        try:
+            return sum(f.stat().st_size for f in files_of(Path(path)))
+        except OSError:
+            return 0
+
+    sizes = [size(t) for t in tasks]
+    return sorted(range(len(tasks)), key=lambda i: -sizes[i])
+
+
 def _one_thread() -> None:
     """Pool initializer: one BLAS thread per worker process (N workers, N cores)."""
     from threadpoolctl import threadpool_limits
@@ -87,21 +105,37 @@ def _in_pool(workers: int, tasks: list[str], stages: Stages,
              done: Callable[[], None] | None, debug: bool) -> list[Result]:
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    methods = multiprocessing.get_all_start_methods()
-    context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
-    if "forkserver" in methods:
-        context.set_forkserver_preload(["mboreplay.regress.stages", "mboreplay.replay",
-                                        "mboreplay.events", "mboreplay.check",
-                                        "mboreplay.ingest"])
+    context = _pool_context()
     out: list[Result | None] = [None] * len(tasks)
     with ProcessPoolExecutor(workers, mp_context=context, initializer=_one_thread) as pool:
         futures: dict[Future[Result], int] = {
-            pool.submit(summarise_path, task, stages): i for i, task in enumerate(tasks)}
+            pool.submit(summarise_path, tasks[i], stages): i for i in largest_first(tasks)}
         for fut in as_completed(futures):
             out[futures[fut]] = _guarded(fut.result, debug)
             if done is not None:
                 done()
     return [r if r is not None else (None, "not run") for r in out]
+
+
+#: What every task imports: loaded before the pool forks, so a worker starts with them.
+TASK_MODULES = ("mboreplay.ingest", "mboreplay.replay", "mboreplay.events", "mboreplay.check",
+                "mboreplay.robot")
+
+
+def _pool_context() -> multiprocessing.context.BaseContext:
+    """The pool's start method: fork on Linux, with the task's modules imported first.
+
+    A worker then costs a fork, not an interpreter start and its imports. Elsewhere the
+    platform's default (spawn on macOS and Windows, where fork is unsafe or absent).
+    """
+    import importlib
+    import sys
+
+    if sys.platform.startswith("linux"):
+        for name in TASK_MODULES:
+            importlib.import_module(name)
+        return multiprocessing.get_context("fork")
+    return multiprocessing.get_context()
 
 
 def _on_dask(address: str, tasks: list[str], stages: Stages,
@@ -118,8 +152,8 @@ def _on_dask(address: str, tasks: list[str], stages: Stages,
                              f"({type(err).__name__}: {err})") from None
     out: list[Result | None] = [None] * len(tasks)
     with client:
-        futures = {client.submit(summarise_path, task, stages, pure=False): i
-                   for i, task in enumerate(tasks)}
+        futures = {client.submit(summarise_path, tasks[i], stages, pure=False): i
+                   for i in largest_first(tasks)}
         for fut in as_completed(list(futures)):
             out[futures[fut]] = _guarded(fut.result, debug)
             if done is not None:

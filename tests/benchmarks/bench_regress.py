@@ -1,0 +1,93 @@
+"""Benchmark: `regress` on a corpus with 1 and 2 worker processes, cold and from the cache.
+
+    python tests/benchmarks/bench_regress.py [--simulate 3] [--seconds 10] [--repeats 3]
+                                             [--dir DIR]
+
+The corpus is every shipped log (logs/: 7 logs, 57 s) plus --simulate bench runs of --seconds
+each (underbrush on rope, rigid, soft, ... with their own seeds), simulated once into --dir
+(default: a folder under the system's temp directory, reused by later runs). It times the
+work `mboreplay regress` does (mboreplay.regress.parallel.run_tasks: read, replay, events,
+decisions, check, τ̂ quantiles per log; the pool's start included, the interpreter's not):
+- cold: an empty ingest cache, every log decoded (and cached);
+- warm: the same again, every log loaded from the cache (best of --repeats);
+each with --workers 1 (in process, the baseline) and --workers 2 (a process pool reused across
+the logs). It prints the wall times, the time per hour of log and the speed-up of 2 workers
+over 1. Target (printed, never asserted): a speed-up ≥ 1.8 on a 2-core machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+from mboreplay.config import load_config
+from mboreplay.corpus import expand
+from mboreplay.regress.parallel import run_tasks
+from mboreplay.regress.stages import Reading, Stages
+
+LOGS = Path(__file__).resolve().parents[2] / "logs"
+SCENARIOS = ("rope", "rigid", "soft", "mixed", "bungee", "wire")
+TARGET = 1.8
+
+
+def corpus(directory: Path, extra: int, seconds: float) -> list[Path]:
+    """The shipped logs and `extra` simulated ones (made once in `directory`)."""
+    from mboreplay.sim.run import RunOptions, simulate
+
+    directory.mkdir(parents=True, exist_ok=True)
+    for k in range(extra):
+        path = directory / f"{SCENARIOS[k % len(SCENARIOS)]}-{k}-{seconds:g}s.bag"
+        if not path.is_file():
+            print(f"simulating {path.name} ({seconds:g} s)", flush=True)
+            simulate(RunOptions(SCENARIOS[k % len(SCENARIOS)], "underbrush", duration_s=seconds,
+                                seed=k, truth_seed=k + 1), path, "bag")
+    return expand([LOGS, *sorted(directory.glob(f"*-{seconds:g}s.bag"))])
+
+
+def timed(logs: list[Path], stages: Stages, workers: int) -> tuple[float, float]:
+    """Wall time of one run over the corpus and the hours of log it read; all must succeed."""
+    t0 = time.perf_counter()
+    outcomes = run_tasks(logs, stages, workers=workers)
+    wall = time.perf_counter() - t0
+    failed = [o for o in outcomes if o.error]
+    if failed:
+        raise SystemExit(f"{failed[0].log}: {failed[0].error}")
+    return wall, sum(o.summary["duration_s"] for o in outcomes if o.summary) / 3600.0
+
+
+def main() -> None:
+    """Print the figures (see the module docstring)."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--simulate", type=int, default=3, help="extra simulated logs")
+    ap.add_argument("--seconds", type=float, default=10.0, help="length of each, s")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--dir", type=Path,
+                    default=Path(tempfile.gettempdir()) / "mboreplay-bench-regress")
+    args = ap.parse_args()
+    logs = corpus(args.dir, args.simulate, args.seconds)
+    stages = Stages.from_config(load_config(), Reading())
+    results: dict[tuple[str, int], float] = {}
+    hours = 0.0
+    for workers in (1, 2):
+        cache = Path(tempfile.mkdtemp(prefix="mboreplay-bench-cache-"))
+        os.environ["MBOREPLAY_CACHE_DIR"] = str(cache)  # read by every ingest (and worker)
+        try:
+            results[("cold", workers)], hours = timed(logs, stages, workers)
+            results[("warm", workers)] = min(timed(logs, stages, workers)[0]
+                                             for _ in range(args.repeats))
+        finally:
+            shutil.rmtree(cache, ignore_errors=True)
+    print(f"{len(logs)} logs, {hours * 3600:.1f} s of log; {os.cpu_count()} cores")
+    for kind in ("cold", "warm"):
+        one, two = results[(kind, 1)], results[(kind, 2)]
+        print(f"{kind}: --workers 1 {one:7.2f} s ({one / hours:6.1f} s per hour of log), "
+              f"--workers 2 {two:7.2f} s ({two / hours:6.1f} s per hour of log); "
+              f"speed-up {one / two:.2f}x (target >= {TARGET}x)")
+
+
+if __name__ == "__main__":
+    main()
