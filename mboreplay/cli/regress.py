@@ -141,6 +141,7 @@ def regress(
     from mboreplay.corpus import expand
     from mboreplay.regress import Reading, Stages, Tolerances, compare_baselines
     from mboreplay.regress import regress as run_regress
+    from mboreplay.regress.stages import absolute_path
 
     if config is not None:
         STATE.config_path = config
@@ -164,8 +165,8 @@ def regress(
             check_output_dir(baseline, "--baseline")
         ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock,
                           strict=strict)
-        reading = Reading(ch.profile, tuple(str(d.absolute()) for d in ch.msg_dirs), ch.distro,
-                          ch.allow_partial, ch.use_cache, ch.strict)
+        reading = Reading(absolute_path(ch.profile), tuple(str(d.absolute()) for d in ch.msg_dirs),
+                          ch.distro, ch.allow_partial, ch.use_cache, ch.strict)
         stages = Stages.from_config(cfg, reading, ch.model, ch.locks)
         paths = expand(logs)
         with steps("regress", len(paths)) as step:

@@ -100,25 +100,21 @@ class Baseline:
 
 def dumps(value: Any, indent: int = 0) -> str:
     """Stable JSON: sorted keys, floats as given, flat short items inline (module docstring)."""
+    if not isinstance(value, (dict, list, tuple)):
+        return _scalar(value)
+    brackets = "{}" if isinstance(value, dict) else "[]"
+    if not value:
+        return brackets
+    inline = _inline(value)
+    if inline is not None:
+        return inline
     if isinstance(value, dict):
-        if not value:
-            return "{}"
-        inline = _inline(value)
-        if inline is not None:
-            return inline
-        pad = " " * (indent + 2)
-        items = [f"{pad}{json.dumps(k)}: {dumps(value[k], indent + 2)}" for k in sorted(value)]
-        return "{\n" + ",\n".join(items) + "\n" + " " * indent + "}"
-    if isinstance(value, (list, tuple)):
-        if not value:
-            return "[]"
-        inline = _inline(value)
-        if inline is not None:
-            return inline
-        pad = " " * (indent + 2)
-        return ("[\n" + ",\n".join(pad + dumps(v, indent + 2) for v in value) + "\n"
-                + " " * indent + "]")
-    return _scalar(value)
+        items = [f"{json.dumps(k)}: {dumps(value[k], indent + 2)}" for k in sorted(value)]
+    else:
+        items = [dumps(v, indent + 2) for v in value]
+    pad = " " * (indent + 2)
+    return (brackets[0] + "\n" + ",\n".join(pad + item for item in items) + "\n" + " " * indent
+            + brackets[1])
 
 
 def _scalar(value: Any) -> str:

@@ -93,18 +93,21 @@ class Stages:
         thr = cfg["events"]["threshold_nm"]
         params = rp["params"]
         return cls(
-            reading=reading, model=_absolute(model), lock=tuple(sorted((lock or {}).items())),
+            reading=reading, model=absolute_path(model), lock=tuple(sorted((lock or {}).items())),
             preset=rp["preset"], policies=tuple(rp["reset"] or DEFAULT_POLICIES),
             gain=rp["gain"], window_ms=rp["window_ms"], phases=rp["phases"],
-            params=params if params in (None, "truth") else _absolute(params),
+            params=params if params in (None, "truth") else absolute_path(params),
             reaction=ReactionParams(**cfg["reaction"]),
             threshold_nm=float(cfg["reaction"]["tau_contact_start"] if thr is None else thr),
             quantiles=tuple(cfg["regress"]["quantiles"]),
         )
 
 
-def _absolute(spec: str | None) -> str | None:
-    """A path that exists, made absolute (a worker may run elsewhere); names stay names."""
+def absolute_path(spec: str | None) -> str | None:
+    """A path that exists, made absolute: a worker may run in another directory.
+
+    A name (a shipped profile or model) stays as it is.
+    """
     if spec is None or not Path(spec).exists():
         return spec
     return str(Path(spec).resolve())
