@@ -106,7 +106,7 @@ def print_report(report: RegressReport) -> None:
     for note in report.notes:
         err_console.print(f"note: {note}", markup=False)
     if report.updated:
-        err_console.print(f"baseline {report.baseline} written ({len(report.logs)} logs)")
+        err_console.print(f"baseline {report.baseline} written ({_logs(len(report.logs))})")
 
 
 def regress(

@@ -9,7 +9,7 @@ that failed, the configuration keys that differ, and the exit code.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from mboreplay import __version__
@@ -71,7 +71,7 @@ class RegressReport:
             "changed_logs": sorted({c.log for c in self.changes}), "counts": self.counts(),
             "changes": [c.to_dict() for c in self.changes], "errors": list(self.errors),
             "config_changes": list(self.config_changes),
-            "tolerances": self.tolerances.__dict__.copy(), "updated": self.updated,
+            "tolerances": asdict(self.tolerances), "updated": self.updated,
             "notes": list(self.notes),
         }
 
