@@ -134,8 +134,10 @@ def test_a_changed_parameter_exits_1_listing_events_and_decisions_then_update_ex
     written = json.loads(mine.read_text())
     assert written["config"][section][key] == value and written["version"] == __version__
     assert not list(tmp_path.glob(".baseline.json.*"))  # no temporary file left behind
-    done = regress(*CORPUS, "--baseline", mine, "--config", config, cwd=tmp_path, cache=cache)
-    assert done.returncode == 0, done.stderr
+    if what == "gain":  # and the next run is unchanged (once: each run costs a second)
+        done = regress(*CORPUS, "--baseline", mine, "--config", config, cwd=tmp_path,
+                       cache=cache)
+        assert done.returncode == 0, done.stderr
 
 
 def test_the_events_threshold_alone_changes_the_events_only(baseline: Path, cache: Path,
