@@ -1,7 +1,7 @@
 """Benchmark: `regress` on a corpus with 1 and 2 worker processes, cold and from the cache.
 
     python tests/benchmarks/bench_regress.py [--simulate 3] [--seconds 10] [--repeats 3]
-                                             [--dir DIR]
+                                             [--cold-repeats 2] [--dir DIR]
 
 The corpus is every shipped log (logs/: 7 logs, 57 s) plus --simulate bench runs of --seconds
 each (underbrush on rope, rigid, soft, ... with their own seeds), simulated once into --dir
@@ -9,10 +9,12 @@ each (underbrush on rope, rigid, soft, ... with their own seeds), simulated once
 work `mboreplay regress` does (mboreplay.regress.parallel.run_tasks: read, replay, events,
 decisions, check, τ̂ quantiles per log; the pool's start included, the interpreter's not):
 - cold: an empty ingest cache, every log decoded (and cached);
-- warm: the same again, every log loaded from the cache (best of --repeats);
+- warm: the same again, every log loaded from the cache;
 each with --workers 1 (in process, the baseline) and --workers 2 (a process pool reused across
-the logs). It prints the wall times, the time per hour of log and the speed-up of 2 workers
-over 1. Target (printed, never asserted): a speed-up ≥ 1.8 on a 2-core machine.
+the logs), interleaved, best of --cold-repeats (cold) and --cold-repeats × --repeats (warm).
+It prints the wall times, the time per hour of log, the speed-up of 2 workers over 1 and the
+load average (another process on the machine takes cores from the pool). Target (printed,
+never asserted): a speed-up ≥ 1.8 on a 2-core machine.
 """
 
 from __future__ import annotations
@@ -64,29 +66,38 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--simulate", type=int, default=3, help="extra simulated logs")
     ap.add_argument("--seconds", type=float, default=10.0, help="length of each, s")
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=3, help="warm runs per cold run")
+    ap.add_argument("--cold-repeats", type=int, default=2)
     ap.add_argument("--dir", type=Path,
                     default=Path(tempfile.gettempdir()) / "mboreplay-bench-regress")
     args = ap.parse_args()
     logs = corpus(args.dir, args.simulate, args.seconds)
     stages = Stages.from_config(load_config(), Reading())
-    results: dict[tuple[str, int], float] = {}
+    load = os.getloadavg()[0]
+    cold: dict[int, list[float]] = {1: [], 2: []}
+    warm: dict[int, list[float]] = {1: [], 2: []}
     hours = 0.0
-    for workers in (1, 2):
-        cache = Path(tempfile.mkdtemp(prefix="mboreplay-bench-cache-"))
-        os.environ["MBOREPLAY_CACHE_DIR"] = str(cache)  # read by every ingest (and worker)
-        try:
-            results[("cold", workers)], hours = timed(logs, stages, workers)
-            results[("warm", workers)] = min(timed(logs, stages, workers)[0]
-                                             for _ in range(args.repeats))
-        finally:
-            shutil.rmtree(cache, ignore_errors=True)
-    print(f"{len(logs)} logs, {hours * 3600:.1f} s of log; {os.cpu_count()} cores")
-    for kind in ("cold", "warm"):
-        one, two = results[(kind, 1)], results[(kind, 2)]
+    # interleaved, best of each: another process on the machine slows some runs, not all
+    for _ in range(args.cold_repeats):
+        for workers in (1, 2):
+            cache = Path(tempfile.mkdtemp(prefix="mboreplay-bench-cache-"))
+            os.environ["MBOREPLAY_CACHE_DIR"] = str(cache)  # read by every ingest (and worker)
+            try:
+                wall, hours = timed(logs, stages, workers)
+                cold[workers].append(wall)
+                if workers == 2:  # the cache is full: warm runs, interleaved
+                    for _ in range(args.repeats):
+                        for w in (1, 2):
+                            warm[w].append(timed(logs, stages, w)[0])
+            finally:
+                shutil.rmtree(cache, ignore_errors=True)
+    print(f"{len(logs)} logs, {hours * 3600:.1f} s of log; {os.cpu_count()} cores; load "
+          f"average {load:.2f} before, {os.getloadavg()[0]:.2f} after (other processes)")
+    for kind, runs in (("cold", cold), ("warm", warm)):
+        one, two = min(runs[1]), min(runs[2])
         print(f"{kind}: --workers 1 {one:7.2f} s ({one / hours:6.1f} s per hour of log), "
               f"--workers 2 {two:7.2f} s ({two / hours:6.1f} s per hour of log); "
-              f"speed-up {one / two:.2f}x (target >= {TARGET}x)")
+              f"speed-up {one / two:.2f}x (target >= {TARGET}x; best of {len(runs[1])})")
 
 
 if __name__ == "__main__":
