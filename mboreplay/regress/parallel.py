@@ -119,7 +119,8 @@ def _in_pool(workers: int, tasks: list[str], stages: Stages,
 
 #: What every task imports: loaded before the pool forks, so a worker starts with them.
 TASK_MODULES = ("mboreplay.ingest", "mboreplay.replay", "mboreplay.events", "mboreplay.check",
-                "mboreplay.robot")
+                "mboreplay.robot", "mboreplay.dynamics", "mboreplay.plausibility",
+                "mboreplay.params", "numpy.ma")  # numpy.ma: np.median's NaN check
 
 
 def _pool_context() -> multiprocessing.context.BaseContext:
