@@ -48,7 +48,7 @@ def report(
     no_cache: bool = NO_CACHE,
     as_json: bool = AS_JSON,
 ) -> None:
-    """Write DIR/index.html: Fig. 6, Fig. 8, Tables I and II, events, check, provenance."""
+    """Write DIR/index.html: figures 6 and 8, tables I and II, events, check, provenance."""
     from mboreplay.config import pick
     from mboreplay.corpus import expand
     from mboreplay.reaction import ReactionParams
