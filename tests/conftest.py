@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -17,10 +18,36 @@ THIRDPARTY = ROOT.parent / "shared" / "thirdparty"
 SUFFIX = {"bag": ".bag", "mcap-ros1": ".mcap", "mcap-ros2": ".mcap"}
 
 
+@pytest.fixture(scope="session")
+def _shipped_cache(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, frozenset[str]]:
+    """A session's decoded entries of the shipped sample logs, and those logs' hash prefixes."""
+    from mboreplay.cache import content_sha256
+
+    logs = [p for p in (ROOT / "logs").iterdir() if p.suffix == ".bag" or p.is_dir()]
+    return tmp_path_factory.mktemp("shipped-cache"), frozenset(
+        content_sha256(p)[:32] for p in logs)
+
+
 @pytest.fixture(autouse=True)
-def _isolated_cache(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch):
-    """Every test gets its own empty cache directory, never the user's."""
-    monkeypatch.setenv("MBOREPLAY_CACHE_DIR", str(tmp_path_factory.mktemp("cache")))
+def _isolated_cache(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch,
+                    _shipped_cache: tuple[Path, frozenset[str]]) -> Iterator[None]:
+    """Every test gets its own cache directory, never the user's.
+
+    It is empty but for the shipped sample logs' entries that earlier tests decoded (bz2
+    decoding costs 0.24 s per second of log, and dozens of tests read the same 13 read-only
+    logs): those are hard links into the session's store, safe because the cache only ever
+    replaces a file by renaming a new one over it. Entries of any other file never carry over,
+    so a test of a cache miss on its own log still sees one.
+    """
+    shared, prefixes = _shipped_cache
+    mine = tmp_path_factory.mktemp("cache")
+    for entry in shared.iterdir():
+        os.link(entry, mine / entry.name)
+    monkeypatch.setenv("MBOREPLAY_CACHE_DIR", str(mine))
+    yield
+    for entry in mine.glob("*.npz") if mine.is_dir() else ():
+        if entry.name[:32] in prefixes and not (shared / entry.name).exists():
+            os.link(entry, shared / entry.name)
 
 
 @pytest.fixture(scope="session")

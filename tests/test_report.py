@@ -29,9 +29,9 @@ SCREENSHOT = "screenshot.png"
 
 @pytest.fixture(scope="module")
 def generated(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The README's main job, run into a temporary directory (its own ingest cache)."""
+    """The README's main job, run into a temporary directory (the test's ingest cache)."""
     base = tmp_path_factory.mktemp("example")
-    env = {**os.environ, "MBOREPLAY_CACHE_DIR": str(base / "cache")}
+    env = dict(os.environ)
     out = base / "example"
     done = subprocess.run([sys.executable, "-m", "mboreplay", "report", "logs/", "--out",
                            str(out)], cwd=ROOT, capture_output=True, text=True, env=env,
