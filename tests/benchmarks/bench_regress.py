@@ -3,7 +3,7 @@
     python tests/benchmarks/bench_regress.py [--simulate 3] [--seconds 10] [--repeats 3]
                                              [--cold-repeats 2] [--dir DIR]
 
-The corpus is every shipped log (logs/: 7 logs, 57 s) plus --simulate bench runs of --seconds
+The corpus is every shipped log (logs/: 13 logs, 91 s) plus --simulate bench runs of --seconds
 each (underbrush on rope, rigid, soft, ... with their own seeds), simulated once into --dir
 (default: a folder under the system's temp directory, reused by later runs). It times the
 work `mboreplay regress` does (mboreplay.regress.parallel.run_tasks: read, replay, events,
