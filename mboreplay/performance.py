@@ -60,6 +60,10 @@ class Margins:
         of thumb: the hip offset of 0.226 m plus half a stride).
     pass_m: an obstacle is passed when the rear toes are this far beyond it (m).
     end_window_s: "at the log's end" means within this of its last sample (s).
+    effort_lag_samples: how far before its stamp the logged effort is centred, in samples, so
+        that power pairs it with the velocity there: 0.5 for a torque over the interval that
+        ends at the stamp (the bench's, and a driver's averaged current: the interval's mean
+        velocity), 0 for an effort sampled at its stamp.
     """
 
     obstacle_s: float = 0.5
@@ -69,6 +73,7 @@ class Margins:
     reach_m: float = 0.30
     pass_m: float = 0.03
     end_window_s: float = 0.5
+    effort_lag_samples: float = 0.5
 
 
 @dataclass
@@ -93,15 +98,20 @@ def joint_types(joints: Sequence[str]) -> dict[str, str] | None:
     return {j: JOINT_KINDS[JOINT_NAMES.index(j) % 3] for j in joints}
 
 
-def electrical_power(log: JointLog) -> np.ndarray | None:
-    """Electrical power (W) at every joint sample, or None when the joints are not Spirit's."""
+def electrical_power(log: JointLog, effort_lag_samples: float = 0.5) -> np.ndarray | None:
+    """Electrical power (W) at every joint sample, or None when the joints are not Spirit's.
+
+    The effort is paired with the velocity `effort_lag_samples` before its stamp (linear
+    between samples; see Margins).
+    """
     types = joint_types(log.joints)
     if types is None:
         return None
     kt = np.array([KT_NM_PER_A[types[j]] for j in log.joints])
     tau, qd = np.asarray(log.tau, dtype=float), np.asarray(log.qd, dtype=float)
-    if len(qd) > 1:  # the interval's mean velocity (the first sample has only its own)
-        qd = np.concatenate([qd[:1], 0.5 * (qd[1:] + qd[:-1])])
+    if len(qd) > 1 and effort_lag_samples:  # the first sample has only its own velocity
+        lag = effort_lag_samples
+        qd = np.concatenate([qd[:1], (1.0 - lag) * qd[1:] + lag * qd[:-1]])
     current = tau / kt
     return np.sum(tau * qd + current * current * RESISTANCE_OHM, axis=1)
 
@@ -197,7 +207,7 @@ def performance(log: JointLog, phases: Phases, intervals: Sequence[Interval], sp
     t = np.asarray(log.t, dtype=float)
     walking = t > start
     among = near(t, intervals, m.obstacle_s)
-    power = electrical_power(log)
+    power = electrical_power(log, m.effort_lag_samples)
     speed = forward_speed(log)
     if speed is not None:
         ts, v = speed

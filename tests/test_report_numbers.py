@@ -202,3 +202,23 @@ def test_power_and_speed_agree_with_the_bench_summary(bench: dict[str, Any]) -> 
                        ("speed_obstacles_mps", mine["n_obst"])):
             bound = 5 * noise.body_vel_std / np.sqrt(n) + 2 * edges * 0.7 / n + 0.0005
             assert abs(runs[f"logs/{name}"][key] - summary[key]) <= bound, (name, key)
+
+
+@pytest.mark.parametrize("lag", [0.0, 0.5, 0.25])
+def test_effort_lag_pairs_the_effort_with_the_velocity_before_its_stamp(lag: float) -> None:
+    """`[report] effort_lag_samples`: 0 pairs each effort with the velocity at its own stamp
+    (an instantaneous sample), 0.5 with the interval's mean (the bench's tick-mean torque);
+    recomputed from the raw bag, sample by sample."""
+    from mboreplay.ingest import ingest
+    from mboreplay.performance import electrical_power
+
+    path = Path(__file__).resolve().parents[1] / "logs" / "free.bag"
+    raw = _raw(path)
+    tau, qd, kt = raw["effort"], raw["velocity"], raw["kt"]
+    paired = qd.copy()
+    paired[1:] = (1 - lag) * qd[1:] + lag * qd[:-1]
+    expected = np.sum(tau * paired + (tau / kt) ** 2 * R_OHM, axis=1)
+    power = electrical_power(ingest(path), lag)
+    assert power is not None
+    # the same arithmetic on the same float64 values, summed in another order
+    np.testing.assert_allclose(power, expected, rtol=1e-12, atol=1e-9)

@@ -57,5 +57,6 @@ CONFIG_CHECKS: dict[str, Check] = {
     "stall_window_s": check_number(0.0, above=True),
     "sweep_step_nm": check_number(0.0, above=True),
     "fig6_cycles": check_number(0.0, above=True),
+    "effort_lag_samples": check_number(0.0, 1.0),
 }
 register_section("report", CONFIG_DEFAULTS, CONFIG_CHECKS)
