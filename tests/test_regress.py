@@ -272,3 +272,20 @@ def test_bad_usage_is_one_line_and_exit_2(baseline: Path, cache: Path, tmp_path:
         assert done.returncode == 2, (args, done.stderr)
         assert len(done.stderr.splitlines()) == 1 and found in done.stderr, done.stderr
         assert done.stderr.startswith("mboreplay: error:"), done.stderr
+
+
+def test_keys_are_relative_to_the_baseline_so_any_working_directory_matches(
+        cache: Path, tmp_path: Path) -> None:
+    """A repository with its baseline at the top and its logs in logs/: the keys are
+    "logs/…", whether the job runs from the top (logs/) or from a subfolder (../logs/)."""
+    repo = tmp_path / "repo"
+    (repo / "logs").mkdir(parents=True)
+    (repo / "sub").mkdir()
+    shutil.copy(LOGS / "free.bag", repo / "logs" / "free.bag")
+    done = regress("logs", "--baseline", "regress.json", "--update", cwd=repo, cache=cache)
+    assert done.returncode == 0, done.stderr
+    assert list(json.loads((repo / "regress.json").read_text())["logs"]) == ["logs/free.bag"]
+    done = regress("../logs/free.bag", "--baseline", "../regress.json", "--json",
+                   cwd=repo / "sub", cache=cache)
+    assert done.returncode == 0, done.stderr
+    assert report(done)["logs"] == ["logs/free.bag"]

@@ -45,9 +45,12 @@ class Outcome:
 
 def run_tasks(logs: Sequence[Path], stages: Stages, *, workers: int = 1,
               scheduler: str | None = None, done: Callable[[], None] | None = None,
-              debug: bool = False) -> list[Outcome]:
-    """The outcome of every log, in the order of `logs`; `done()` after each finishes."""
-    names = [p.as_posix() for p in logs]
+              debug: bool = False, names: Sequence[str] | None = None) -> list[Outcome]:
+    """The outcome of every log, in the order of `logs`; `done()` after each finishes.
+
+    `names` are the outcomes' keys (default: the paths as given).
+    """
+    names = list(names) if names is not None else [p.as_posix() for p in logs]
     tasks = [str(p.absolute()) for p in logs]
     if scheduler is not None:
         raw = _on_dask(scheduler, tasks, stages, done, debug)

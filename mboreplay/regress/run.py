@@ -10,6 +10,7 @@ that failed, the configuration keys that differ, and the exit code.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from mboreplay import __version__
@@ -25,7 +26,6 @@ from mboreplay.regress.parallel import run_tasks
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Mapping, Sequence
-    from pathlib import Path
 
     from mboreplay.regress.stages import Stages
 
@@ -87,6 +87,19 @@ def config_changes(base: Mapping[str, Any], now: Mapping[str, Any]) -> list[dict
     return out
 
 
+def log_key(log: Path, baseline: Path) -> str:
+    """The baseline's key for a log, the same from any working directory.
+
+    Its path relative to the baseline file's directory when it lies inside it (a CI job and a
+    developer's subfolder find the same keys), else its absolute path; both resolved.
+    """
+    path = log.resolve()
+    try:
+        return path.relative_to(baseline.resolve().parent).as_posix()
+    except ValueError:
+        return path.as_posix()
+
+
 def regress(logs: Sequence[Path], stages: Stages, baseline: Path, config: Mapping[str, Any],
             tolerances: Tolerances, *, update: bool = False, workers: int = 1,
             scheduler: str | None = None, done: Callable[[], None] | None = None,
@@ -107,7 +120,7 @@ def regress(logs: Sequence[Path], stages: Stages, baseline: Path, config: Mappin
         if isinstance(err, BaselineSchemaError):
             notes.append(f"{' '.join(str(err).split())}; replaced")
     outcomes = run_tasks(logs, stages, workers=workers, scheduler=scheduler, done=done,
-                         debug=debug)
+                         debug=debug, names=[log_key(p, baseline) for p in logs])
     now = {o.log: o.summary for o in outcomes if o.summary is not None}
     errors = [{"log": o.log, "error": o.error} for o in outcomes if o.error is not None]
     failed = {e["log"] for e in errors}
