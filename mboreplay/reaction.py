@@ -17,7 +17,8 @@ This shares nothing with the bench's controller (mboreplay.sim): the bench plays
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 import numpy as np
@@ -44,6 +45,13 @@ class ReactionParams:
     def to_dict(self) -> dict[str, float]:
         """Plain data for JSON, with the config's key names."""
         return asdict(self)
+
+    @classmethod
+    def from_config(cls, section: Mapping[str, Any],
+                    overrides: Mapping[str, float | None] | None = None) -> ReactionParams:
+        """The parameters a `[reaction]` section sets, with any non-None `overrides` (flags)."""
+        flags = {k: v for k, v in (overrides or {}).items() if v is not None}
+        return cls(**{f.name: float(flags.get(f.name, section[f.name])) for f in fields(cls)})
 
 
 @dataclass

@@ -164,8 +164,8 @@ def test_power_and_speed_agree_with_the_bench_summary(bench: dict[str, Any]) -> 
     stamped at the tick's end), and it splits with its own masks (walking after 1.5 s, within
     250 ticks of a contact); those masks, mapped onto the log's samples, differ from the
     report's in d samples (a handful at the edges), whose effect on the mean is computed here
-    exactly and taken out. The speed has the body-velocity noise (0.01 m/s) and the same
-    edges, each moving a mean over N samples by at most 2·0.7/N m/s.
+    exactly and taken out. The speed is the body's velocity at the tick's start (the log's
+    sample k), with the body-velocity noise (0.01 m/s); its mask edges are taken out alike.
     """
     from mboreplay.sim.sensors import SensorNoise
 
@@ -183,25 +183,30 @@ def test_power_and_speed_agree_with_the_bench_summary(bench: dict[str, Any]) -> 
         ticks = np.arange(len(raw["t"]) - 1)
         near_s = np.convolve(touching[1:].astype(float), np.ones(501), mode="same") > 0
         walking_s = ticks * 0.002 > 1.5
-        for key, mask, mask_s, n in (
-            ("power_free_w", walking & ~among, walking_s & ~near_s, mine["n_free"]),
-            ("power_obstacles_w", walking & among, walking_s & near_s, mine["n_obst"]),
+        for split, mask, mask_s, n in (
+            ("free", walking & ~among, walking_s & ~near_s, mine["n_free"]),
+            ("obstacles", walking & among, walking_s & near_s, mine["n_obst"]),
         ):
-            d = int(np.sum(mask[1:] != mask_s))
-            assert d <= 6, (name, key, d)  # the masks agree but at their edges
-            # what those d samples move: the report's per-sample power over either mask
-            p = mine["power"][1:]
-            shift = float(np.mean(p[mask[1:]]) - np.mean(p[mask_s]))
-            s2 = np.mean(np.sum((tau[mask] * noise.velocity_std) ** 2
-                                + (kt[mask] * qd[mask] * noise.current_std) ** 2, axis=1))
-            bound = (0.02 * abs(summary[key]) + 12 * noise.current_std**2 * R_OHM
-                     + 5 * np.sqrt(s2 / n) + 0.005)
-            assert abs(runs[f"logs/{name}"][key] - shift - summary[key]) <= bound, (name, key)
-        edges = 6
-        for key, n in (("speed_free_mps", mine["n_free"]),
-                       ("speed_obstacles_mps", mine["n_obst"])):
-            bound = 5 * noise.body_vel_std / np.sqrt(n) + 2 * edges * 0.7 / n + 0.0005
-            assert abs(runs[f"logs/{name}"][key] - summary[key]) <= bound, (name, key)
+            # power: the summary's tick k is the log's sample k + 1; speed: the body velocity
+            # at the tick's start, the log's sample k
+            for key, values, first in ((f"power_{split}_w", mine["power"], 1),
+                                       (f"speed_{split}_mps", raw["vx"], 0)):
+                on_ticks = mask[first:first + len(mask_s)]
+                d = int(np.sum(on_ticks != mask_s))
+                assert d <= 6, (name, key, d)  # the masks agree but at their edges
+                # what those d samples move: the log's per-sample values over either mask
+                aligned = values[first:first + len(mask_s)]
+                shift = float(np.mean(aligned[on_ticks]) - np.mean(aligned[mask_s]))
+                if key.startswith("power"):
+                    s2 = np.mean(np.sum((tau[mask] * noise.velocity_std) ** 2
+                                        + (kt[mask] * qd[mask] * noise.current_std) ** 2,
+                                        axis=1))
+                    bound = (0.02 * abs(summary[key]) + 12 * noise.current_std**2 * R_OHM
+                             + 5 * np.sqrt(s2 / n) + 0.005)
+                else:  # the body-velocity noise, and the table's rounding
+                    bound = 5 * noise.body_vel_std / np.sqrt(n) + 0.00005
+                assert abs(runs[f"logs/{name}"][key] - shift - summary[key]) <= bound, (
+                    name, key)
 
 
 @pytest.mark.parametrize("lag", [0.0, 0.5, 0.25])

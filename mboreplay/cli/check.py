@@ -105,7 +105,6 @@ def check(
 
     from mboreplay.atomic import write_atomically
     from mboreplay.check import check_result, logged_estimates, replayed_estimates
-    from mboreplay.config import pick
     from mboreplay.corpus import expand, run_each
     from mboreplay.reaction import ReactionParams
     from mboreplay.robot import model_for_log
@@ -117,7 +116,7 @@ def check(
     flags = dict(zip(_REACTION_KEYS, (retract_vel, tau_push, tau_contact_start, tau_contact_end,
                                       min_switch, t_down, t_up), strict=True))
     cfg = STATE.config
-    params = ReactionParams(**{k: float(pick(v, cfg, "reaction", k)) for k, v in flags.items()})
+    params = ReactionParams.from_config(cfg["reaction"], flags)
     ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock)
     targets = save_targets(save, expand(logs), "check")
     options = {"estimates": estimates, "preset": preset, "viscous": viscous,

@@ -22,9 +22,6 @@ from mboreplay.cli.common import (
 from mboreplay.cli.progress import steps
 from mboreplay.report.options import ReportOptions
 
-_REACTION_KEYS = ("retract_vel", "tau_push", "tau_contact_start", "tau_contact_end",
-                  "min_switch", "t_down", "t_up")
-
 
 def report(
     logs: list[Path] = typer.Argument(..., metavar="LOG_OR_DIR",
@@ -57,7 +54,7 @@ def report(
     check_out(out)
     cfg = STATE.config
     ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock)
-    reaction = ReactionParams(**{k: float(cfg["reaction"][k]) for k in _REACTION_KEYS})
+    reaction = ReactionParams.from_config(cfg["reaction"])
     options = BuildOptions(
         title=title,
         formats=tuple(f.strip().lower() for f in fmt.split(",") if f.strip()),

@@ -97,7 +97,7 @@ class Stages:
             preset=rp["preset"], policies=tuple(rp["reset"] or DEFAULT_POLICIES),
             gain=rp["gain"], window_ms=rp["window_ms"], phases=rp["phases"],
             params=params if params in (None, "truth") else absolute_path(params),
-            reaction=ReactionParams(**cfg["reaction"]),
+            reaction=ReactionParams.from_config(cfg["reaction"]),
             threshold_nm=float(cfg["reaction"]["tau_contact_start"] if thr is None else thr),
             quantiles=tuple(cfg["regress"]["quantiles"]),
         )
