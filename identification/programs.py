@@ -8,12 +8,15 @@ rows were divided by each joint's noise level (so f ≈ 1 at the noise floor):
   of θ undetermined, the solution is the one closest to the prior (minimum norm in the
   whitened coordinates below), so that non-identifiable parameters keep their URDF values.
 - `lmi`: f subject to every body's pseudo-inertia J ⪰ 0 and friction, armature ≥ 0 (torque
-  offsets, when modelled, are free). Where
-  the data leave directions free, its optimal set is unbounded (a body's mass can grow
-  without limit along a joint axis) and an interior-point solver stalls; so lmi is solved
-  as the central-path point of the geometric program at γ = LMI_EPSILON: its data term is
-  within about 4·bodies·LMI_EPSILON of the LMI optimum, and it is the analytic-centre-like
-  solution nearest the prior.
+  offsets, when modelled, are free). Where the data leave directions free, its optimal set
+  is unbounded (a body's mass can grow without limit along a joint axis) and an
+  interior-point solver stalls; so lmi is solved with the euclidean program's proximal term
+  at the vanishing weight γ = LMI_EPSILON: the unique LMI solution nearest the prior, its
+  data term within LMI_EPSILON·Σ ½|Q − I|² of the LMI optimum. (A vanishing log-det term
+  was used before; at a target outside the physical set its optimum sits a barrier's width,
+  ~1e-9, inside the boundary J ⪰ 0, below the solver's feasibility tolerance, so Clarabel
+  returned eigenvalues of −3e-9 or stalled at optimal_inaccurate: a conditioning defect the
+  quadratic term does not have.)
 - `euclidean`: lmi + γ·Σ ½|Q − I|²_F, the squared distance to the prior in whitened
   coordinates (the local metric of the log-det divergence at the prior; a plain |φ − φ₀|²
   would weigh kg against kg·m² arbitrarily).
@@ -68,9 +71,31 @@ CLARABEL_SETTINGS: dict[str, object] = {
     "tol_feas": 1e-8,
     "max_iter": 500,
 }
-#: The γ of the log-det term with which lmi is solved (see the module doc). The duality gap
-#: of the log-det barrier at weight ε is 4·bodies·ε (plus ε·tr Q from the linear part),
-#: orders below the γ rule's slack; smaller values make Clarabel stall.
+#: What Clarabel is asked, in order, until it says "optimal"; the name of the one that did
+#: goes into the result (`solver.settings`). The PSD cones here are small (each body's 4×4 Q;
+#: cvxpy's log_det adds an 8×8 one), so Clarabel's chordal decomposition (on by default)
+#: gains nothing, and it is what makes the central path stall: on a one-body geometric
+#: program at γ = 1e-6 whose target violates the triangle inequality, with Clarabel 0.11.1
+#: and cvxpy 1.9.4, it ends "AlmostSolved" after 12 iterations with the decomposition and
+#: "Solved" in 12 without it.
+#: Then more iterations with a smaller static regularisation, and last the decomposition
+#: itself (the settings used before).
+CLARABEL_ATTEMPTS: tuple[tuple[str, dict[str, object]], ...] = (
+    ("scaled", {**CLARABEL_SETTINGS, "chordal_decomposition_enable": False}),
+    (
+        "scaled, tight",
+        {
+            **CLARABEL_SETTINGS,
+            "chordal_decomposition_enable": False,
+            "max_iter": 2000,
+            "static_regularization_constant": 1e-7,
+        },
+    ),
+    ("scaled, chordal", {**CLARABEL_SETTINGS, "max_iter": 2000}),
+)
+#: The weight of lmi's proximal term (see the module doc): it moves the data term by
+#: LMI_EPSILON·Σ ½|Q − I|² at most, orders below the γ rule's slack (rank/rows ≥ 1e-4),
+#: and picks the one LMI optimum nearest the prior.
 LMI_EPSILON = 1e-6
 SCS_SETTINGS: dict[str, object] = {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iters": 200_000}
 GAMMA_STEPS = 3  # bisection steps within the decade found: 1/8 decade resolution
@@ -102,20 +127,31 @@ class LeastSquares:
 
 @dataclass(frozen=True)
 class SolverInfo:
-    """Which solver ran, what it said, and the wall time of all its solves (s)."""
+    """Which solver and settings gave the result, what it said, and all solves' wall time (s).
+
+    `attempts` lists every (solver, settings, status) tried for the accepted solve, in order:
+    a fallback is never silent.
+    """
 
     name: str
     status: str
     seconds: float
     solves: int = 1
+    settings: str = "default"
+    attempts: tuple[tuple[str, str, str], ...] = ()
 
     def to_dict(self) -> dict[str, object]:
         """For JSON."""
         return {
             "name": self.name,
             "status": self.status,
+            "settings": self.settings,
             "seconds": round(self.seconds, 4),
             "solves": self.solves,
+            "attempts": [
+                {"solver": name, "settings": settings, "status": status}
+                for name, settings, status in self.attempts
+            ],
         }
 
 
@@ -178,8 +214,8 @@ class Whitening:
 
 
 def _regulariser(method: str, Qs: Sequence[np.ndarray]) -> float:
-    """The regulariser of a method at whitened Qs (lmi: its vanishing log-det term)."""
-    if method in ("geometric", "lmi"):
+    """The regulariser of a method at whitened Qs (lmi: its vanishing proximal term)."""
+    if method == "geometric":
         total = 0.0
         for Q in Qs:
             w = np.linalg.eigvalsh(0.5 * (Q + Q.T))
@@ -247,9 +283,9 @@ class ConvexProgram:
             i = layout.bodies.index(b)
             L = wh.L[i]
             cons.append(cp.sum(cp.multiply(L @ Qe @ L, self.Qs[i])) >= 0)
-        if method == "euclidean":
+        if method in ("euclidean", "lmi"):  # lmi at the vanishing weight LMI_EPSILON
             reg = sum(0.5 * cp.sum_squares(Q - np.eye(4)) for Q in self.Qs)
-        else:  # geometric; lmi at the vanishing weight LMI_EPSILON
+        else:  # geometric
             reg = sum(cp.trace(Q) - cp.log_det(Q) - 4.0 for Q in self.Qs)
         objective = data + (self.gamma if method != "lmi" else LMI_EPSILON) * reg
         self.problem = cp.Problem(cp.Minimize(objective), cons)
@@ -260,39 +296,75 @@ class ConvexProgram:
         self.seconds = 0.0
         self.solves = 0
 
-    def _run(self) -> str:
-        """Solve; on "optimal_inaccurate" try once more with more iterations."""
+    def _attempt(self, solver: str, settings: dict[str, object]) -> str:
+        """One solve; its status (a solver error is a status too)."""
+        t0 = time.perf_counter()
+        try:
+            with warnings.catch_warnings():  # the status is checked below, not warned
+                warnings.simplefilter("ignore", UserWarning)
+                self.problem.solve(solver=solver, **settings)
+            return str(self.problem.status)
+        except cp.error.SolverError as err:
+            return f"solver error: {err}"
+        finally:
+            self.seconds += time.perf_counter() - t0
+            self.solves += 1
+
+    def _run(self) -> tuple[str, str, str, list[tuple[str, str, str]]]:
+        """Solve until a solver says "optimal": (solver, settings, status, attempts).
+
+        With CLARABEL: the CLARABEL_ATTEMPTS in order, then, if none is optimal and SCS is
+        installed, SCS, whose "optimal" is taken only when its objective is no worse than
+        Clarabel's best inaccurate one (SCS has returned "optimal" with wrong answers; here
+        Clarabel's near-solution is the check). With SCS: SCS alone. Without an optimal one,
+        the best inaccurate Clarabel solution is restored, for `allow_inaccurate`.
+        """
+        tried: list[tuple[str, str, str]] = []
         if self.solver == "SCS":
-            attempts: list[dict[str, object]] = [SCS_SETTINGS]
-        else:
-            attempts = [
-                CLARABEL_SETTINGS,
-                {**CLARABEL_SETTINGS, "max_iter": 2000, "static_regularization_constant": 1e-7},
-            ]
-        status = "not run"
-        for extra in attempts:
-            t0 = time.perf_counter()
-            try:
-                with warnings.catch_warnings():  # the status is checked below, not warned
-                    warnings.simplefilter("ignore", UserWarning)
-                    self.problem.solve(solver=self.solver, **extra)
-                status = str(self.problem.status)
-            except cp.error.SolverError as err:
-                status = f"solver error: {err}"
-            finally:
-                self.seconds += time.perf_counter() - t0
-                self.solves += 1
+            status = self._attempt("SCS", SCS_SETTINGS)
+            tried.append(("SCS", "default", status))
+            return "SCS", "default", status, tried
+        best: tuple[float, str, dict[str, object]] | None = None
+        for name, settings in CLARABEL_ATTEMPTS:
+            status = self._attempt("CLARABEL", settings)
+            tried.append(("CLARABEL", name, status))
             if status == cp.OPTIMAL:
-                break
-        return status
+                return "CLARABEL", name, status, tried
+            value = self.problem.value
+            inaccurate = status == cp.OPTIMAL_INACCURATE and value is not None
+            if inaccurate and np.isfinite(value) and (best is None or float(value) < best[0]):
+                best = (float(value), name, settings)
+        if best is not None and "SCS" in cp.installed_solvers():
+            status = self._attempt("SCS", SCS_SETTINGS)
+            tried.append(("SCS", "default", status))
+            value = self.problem.value
+            if (
+                status == cp.OPTIMAL
+                and value is not None
+                and float(value) <= best[0] + OBJECTIVE_RTOL * max(1.0, abs(best[0]))
+            ):
+                return "SCS", "default (checked against Clarabel)", status, tried
+            if status == cp.OPTIMAL:
+                tried[-1] = ("SCS", "default", "rejected: worse than Clarabel's inaccurate")
+        if best is not None:  # restore the best inaccurate one, for allow_inaccurate
+            status = self._attempt("CLARABEL", best[2])
+            tried.append(("CLARABEL", best[1], status))
+            return "CLARABEL", best[1], status, tried
+        return "CLARABEL", tried[-1][1], tried[-1][2], tried
 
     def solve(self, gamma: float = 0.0) -> Solution:
         """Solve at this γ and verify; raise SolverError unless the result can be trusted."""
         self.gamma.value = float(gamma)
-        status = self._run()
+        used, settings, status, tried = self._run()
         notes = []
         weight = f"γ = {gamma:.3g}" if self.method != "lmi" else f"ε = {LMI_EPSILON:g}"
-        label = f"{self.method} ({weight}, {self.solver})"
+        label = f"{self.method} ({weight}, {used})"
+        if used != self.solver:
+            notes.append(
+                f"{label}: {self.solver} did not solve it accurately "
+                f"({'; '.join(f'{n}: {st}' for sv, n, st in tried if sv == self.solver)}); "
+                f"{used} did, {settings}"
+            )
         if status == cp.OPTIMAL_INACCURATE and self.allow_inaccurate:
             notes.append(f"{label}: the solver reports optimal_inaccurate; accepted on request")
         elif status != cp.OPTIMAL:
@@ -314,7 +386,7 @@ class ConvexProgram:
         g = float(gamma) if self.method != "lmi" else LMI_EPSILON
         obj = data + g * reg
         self._verify(label, Qs, xf, obj)
-        info = SolverInfo(self.solver, status, self.seconds, self.solves)
+        info = SolverInfo(used, status, self.seconds, self.solves, settings, tuple(tried))
         return Solution(
             self.method,
             theta,
@@ -334,7 +406,7 @@ class ConvexProgram:
         reported is exactly physical.
         """
         worst = min(float(np.linalg.eigvalsh(Q)[0]) for Q in Qs)
-        if worst < -FEAS_TOL or (self.method != "euclidean" and worst <= 0):
+        if worst < -FEAS_TOL or (self.method == "geometric" and worst <= 0):
             raise SolverError(f"{label}: a pseudo-inertia eigenvalue is {worst:.3g}; rejected")
         if xf.size and self.nonneg.any() and float(xf[self.nonneg].min()) < -FEAS_TOL:
             raise SolverError(
@@ -431,6 +503,13 @@ def select_gamma(
                 good, best = mid, sol
             else:
                 bad = mid
-    best.solver = SolverInfo(best.solver.name, best.solver.status, program.seconds, program.solves)
+    best.solver = SolverInfo(
+        best.solver.name,
+        best.solver.status,
+        program.seconds,
+        program.solves,
+        best.solver.settings,
+        best.solver.attempts,
+    )
     best.gamma_trace = trace
     return best, trace

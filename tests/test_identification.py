@@ -301,7 +301,7 @@ def test_lmi_keeps_physical_bodies_and_corrects_impossible_ones() -> None:
     )
     ls, wh = _one_body_problem(heavier, box)
     sol = ConvexProgram("lmi", ls, wh).solve()
-    # a physical target is reached: lmi's vanishing log-det weight (1e-6) moves it ~1e-6
+    # a physical target is reached: lmi's vanishing proximal weight (1e-6) moves it ~1e-6
     np.testing.assert_allclose(sol.theta, heavier, rtol=1e-4, atol=1e-7)
     assert sol.data_term < 1e-6
     # principal moments (1, 1, 3)·1e-3 about the COM: positive, but I_xx + I_yy < I_zz
@@ -317,6 +317,80 @@ def test_lmi_keeps_physical_bodies_and_corrects_impossible_ones() -> None:
     assert check_body(fixed.theta).consistent and triangle_inequalities_hold(fixed.theta, 1e-6)
     assert fixed.data_term > 1e-3  # it had to move
     assert not check_body(solve_ols(ls, wh).theta).consistent  # ols keeps the impossible one
+
+
+def _impossible_body(rng: np.random.Generator) -> np.ndarray:
+    """A random body whose principal moments violate the triangle inequality (I_z > I_x + I_y):
+    positive moments, no physical body; lmi must move it onto the consistent boundary."""
+    c = np.array([0.05, 0.0, 0.02]) + rng.normal(0.0, 0.02, 3)
+    mom = np.sort(rng.uniform(0.5e-3, 3e-3, 3))
+    mom[2] = mom[0] + mom[1] + rng.uniform(0.05e-3, 1e-3)
+    rot = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    m = rng.uniform(0.5, 2.0)
+    inertia = rot @ np.diag(mom) @ rot.T + m * (c @ c * np.eye(3) - np.outer(c, c))
+    return phi_from_parts(m, m * c, inertia)
+
+
+def test_lmi_solves_accurately_across_impossible_bodies() -> None:
+    """Conditioning, not luck: every one of 25 random impossible targets (their optimum on the
+    boundary J ⪰ 0, where an interior-point path is worst conditioned) gets an "optimal"
+    verified solution, a consistent body, and a record of which settings gave it. With the
+    former vanishing log-det term instead of the proximal one, Clarabel 0.11.1 returned
+    pseudo-inertia eigenvalues of −3e-9 here (the barrier's optimum lies inside the solver's
+    feasibility tolerance), and the test failed."""
+    box = pin.Inertia.FromBox(1.0, 0.2, 0.1, 0.05).toDynamicParameters()
+    rng = np.random.default_rng(7)
+    first = 0
+    for _ in range(25):
+        target = _impossible_body(rng)
+        assert not check_body(target).consistent
+        ls, wh = _one_body_problem(target, box)
+        sol = ConvexProgram("lmi", ls, wh).solve()
+        rec = sol.solver.to_dict()
+        assert rec["status"] == "optimal" and rec["name"] in ("CLARABEL", "SCS")
+        assert rec["attempts"][-1]["status"] == "optimal"
+        assert rec["attempts"][-1]["settings"] == rec["settings"]
+        assert check_body(sol.theta).consistent
+        first += len(rec["attempts"]) == 1
+    # the first settings are the well-conditioned ones: they solve nearly all at once
+    assert first >= 20
+
+
+def test_a_fallback_is_recorded_and_checked(monkeypatch) -> None:
+    """When Clarabel cannot finish accurately, SCS is tried, and its answer is taken only when
+    its objective is no worse than Clarabel's inaccurate one; the result says so."""
+    import cvxpy as cp
+
+    box = pin.Inertia.FromBox(1.0, 0.2, 0.1, 0.05).toDynamicParameters()
+    ls, wh = _one_body_problem(_impossible_body(np.random.default_rng(3)), box)
+    reference = ConvexProgram("lmi", ls, wh).solve()
+    real_solve = cp.Problem.solve
+
+    def clarabel_inaccurate(self, *args, **kwargs):
+        out = real_solve(self, *args, **kwargs)
+        if kwargs.get("solver") == "CLARABEL":
+            self._status = cp.OPTIMAL_INACCURATE
+        return out
+
+    monkeypatch.setattr(cp.Problem, "solve", clarabel_inaccurate)
+    sol = ConvexProgram("lmi", ls, wh).solve()
+    rec = sol.solver.to_dict()
+    assert rec["name"] == "SCS" and rec["status"] == "optimal"
+    assert [a["status"] for a in rec["attempts"][:3]] == ["optimal_inaccurate"] * 3
+    assert any("did not solve it accurately" in w for w in sol.warnings)
+    # SCS's eps 1e-9 on an O(1) objective: the same body to well within the 3 % per unit of f
+    # that _one_body_problem's weights resolve
+    np.testing.assert_allclose(sol.theta, reference.theta, rtol=1e-3, atol=1e-6)
+
+    def scs_worse(self, *args, **kwargs):
+        out = clarabel_inaccurate(self, *args, **kwargs)
+        if kwargs.get("solver") == "SCS":
+            self._value = out + 1.0  # an "optimal" worse than Clarabel's near-solution
+        return out
+
+    monkeypatch.setattr(cp.Problem, "solve", scs_worse)
+    with pytest.raises(SolverError, match="optimal_inaccurate"):
+        ConvexProgram("lmi", ls, wh).solve()
 
 
 def test_inaccurate_or_wrong_solutions_are_never_accepted(monkeypatch) -> None:

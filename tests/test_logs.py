@@ -4,6 +4,7 @@ stream the bench records (ground truth included)."""
 from __future__ import annotations
 
 import copy
+import json
 from pathlib import Path
 
 import numpy as np
@@ -61,22 +62,65 @@ def test_a_sample_per_table_row() -> None:
         assert (obstacle, "underbrush") in seen
 
 
+#: Bounds on the RMS difference between a shipped log and its regeneration by another
+#: physics engine than the one that wrote it (the log's ground_truth/params `software`).
+#: Contact makes the trajectories diverge a little: regenerating wire.bag (6 s, two wires
+#: that break) with mujoco 4.1.0 instead of 4.0.1 changed q by 3.9e-4 rad RMS (max 6.1e-3),
+#: q̇ by 8.4e-3 rad/s, the effort by 9.1e-3 Nm, the logged estimate by 8.8e-3 Nm and the
+#: truth torque by 1.1e-2 Nm RMS (its wire-contact samples moved by a tick), while free.bag
+#: (no obstacle) changed by 1e-11 only. The bounds: for q̇ and the effort, the bench's own
+#: sensor noise σ (0.05 rad/s; 0.08 A × 0.546 Nm/A = 0.044 Nm): a change of engine must stay
+#: below what the sensors add; for q, the estimate and the truth, 5× the measured change.
+#: The run's outcome (obstacles cleared, success) must not change at all.
+ENGINE_CHANGE_RMS = {"q": 2e-3, "qd": 0.05, "tau": 0.044, "observer_logged": 0.045,
+                     "truth_tau_ext": 0.055}
+
+
+def _rms(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.sqrt(np.mean((np.asarray(a, float) - np.asarray(b, float)) ** 2)))
+
+
 def test_a_sample_regenerates_identically(tmp_path: Path) -> None:
-    """logs/make_logs.py reproduces the committed arrays (here for the shortest bench log)."""
+    """logs/make_logs.py reproduces the committed arrays (here for the shortest bench log):
+    bit for bit when the installed engine and numerics are those that wrote the log, else
+    within ENGINE_CHANGE_RMS, with a warning that says so (never a silent skip)."""
     import subprocess
     import sys
+    import warnings
 
-    subprocess.run(
+    from mboreplay.versions import SIM_PACKAGES, describe, software
+
+    done = subprocess.run(
         [sys.executable, str(LOGS / "make_logs.py"), "--out", str(tmp_path), "wire.bag"],
         check=True,
         capture_output=True,
+        text=True,
     )
     old, new = ingest(LOGS / "wire.bag", use_cache=False), ingest(tmp_path / "wire.bag")
-    for name in ("q", "qd", "tau"):
-        np.testing.assert_array_equal(getattr(new, name), getattr(old, name))
+    made_by = old.meta.truth_params.get("software") or {}
+    installed = software(SIM_PACKAGES)
+    assert new.meta.truth_params["software"] == installed  # what wrote the new one
+    assert made_by, "logs/wire.bag does not record the software that wrote it"
+    same_engine = all(made_by.get(k) == installed[k] for k in SIM_PACKAGES)
+    pairs = [(name, getattr(new, name), getattr(old, name)) for name in ("q", "qd", "tau")]
     for stream in ("observer_logged", "truth_tau_ext", "command"):
         for key, arr in old.streams[stream].fields.items():
-            np.testing.assert_array_equal(new.streams[stream].fields[key], arr)
+            pairs.append((stream, new.streams[stream].fields[key], arr))
+    if same_engine:
+        for _, a, b in pairs:
+            np.testing.assert_array_equal(a, b)
+        return
+    warnings.warn(
+        f"logs/wire.bag was written by {describe(made_by)}; this is {describe(installed)}: "
+        "compared within the engine-change tolerances (tests/test_logs.py), not bit for bit",
+        stacklevel=1,
+    )
+    for name, a, b in pairs:
+        assert a.shape == b.shape, name
+        if name in ENGINE_CHANGE_RMS and a.dtype.kind == "f":
+            assert _rms(a, b) <= ENGINE_CHANGE_RMS[name], (name, _rms(a, b))
+    summary = json.loads(done.stdout.split(": ", 1)[1])
+    assert summary["obstacles"] == {"total": 2, "cleared": 2} and summary["success"]
 
 
 def test_slice_and_summary_leave_the_log_alone() -> None:

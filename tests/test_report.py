@@ -14,11 +14,14 @@ import os
 import re
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+
+from mboreplay.versions import describe
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "reports" / "example"
@@ -105,9 +108,19 @@ def test_example_is_what_the_command_produces(generated: Path) -> None:
                 assert len(row) == len(ref), (name, r)
                 for c, (a, b) in enumerate(zip(row, ref, strict=True)):
                     _cells_same(a, b, f"{name} row {r} column {ref and old[0][c]}")
-    _same(json.loads((generated / "report.json").read_text(encoding="utf-8")),
-          json.loads((EXAMPLE / "report.json").read_text(encoding="utf-8")), "report.json")
-    new_text = _page_text((generated / "index.html").read_text(encoding="utf-8"))
+    new_record = json.loads((generated / "report.json").read_text(encoding="utf-8"))
+    old_record = json.loads((EXAMPLE / "report.json").read_text(encoding="utf-8"))
+    new_html = (generated / "index.html").read_text(encoding="utf-8")
+    made_with, installed = old_record.pop("software"), new_record.pop("software")
+    if made_with != installed:
+        # another numpy, scipy, pinocchio or matplotlib than the example's: every table and
+        # the text are still compared, within the tolerances above (REL covers the last-bit
+        # differences another BLAS or release makes); only the software line differs
+        warnings.warn(f"reports/example was made with {describe(made_with)}; this is "
+                      f"{describe(installed)}: compared within REL = {REL:g}", stacklevel=1)
+        new_html = new_html.replace(describe(installed), describe(made_with))
+    _same(new_record, old_record, "report.json")
+    new_text = _page_text(new_html)
     old_text = _page_text((EXAMPLE / "index.html").read_text(encoding="utf-8"))
     assert len(new_text) == len(old_text)
     for a, b in zip(new_text, old_text, strict=True):

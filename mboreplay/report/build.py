@@ -40,6 +40,7 @@ from mboreplay.report.sections import (
     table_i_section,
     table_ii_section,
 )
+from mboreplay.versions import REPORT_PACKAGES, describe, software
 
 GENERATOR = "mboreplay report"
 
@@ -241,15 +242,17 @@ def _write(tmp: Path, analyses: list[LogAnalysis], errors: list[dict[str, str]],
         tables["identification"] = data["identification"].records()
 
     tool = f"mboreplay {__version__}"
+    made_with = software(REPORT_PACKAGES)
     options = _options(opts, params_name)
     log_rows = [[a.name, a.log.meta.format, a.log.meta.profile, round(a.log.duration_s, 3),
-                 a.log.meta.sha256, a.walking,
+                 a.log.meta.sha256, _written_by(a), a.walking,
                  None if a.walking else "not a walking log (no leg has both planned stance "
                  "and swing): listed here only"] for a in analyses]
-    log_rows += [[e["log"], None, None, None, None, None, f"error: {e['error']}"]
+    log_rows += [[e["log"], None, None, None, None, None, None, f"error: {e['error']}"]
                  for e in errors]
     config_text = json.dumps(_config(opts.config), indent=2, sort_keys=True)
-    sec, data["logs"] = provenance_section(tool, log_rows, options, config_text)
+    sec, data["logs"] = provenance_section(tool, describe(made_with), log_rows, options,
+                                           config_text)
     sections.append(sec)
     tables["logs"] = data["logs"].records()
 
@@ -267,7 +270,8 @@ def _write(tmp: Path, analyses: list[LogAnalysis], errors: list[dict[str, str]],
     (tmp / "index.html").write_text(html, encoding="utf-8")
     files = sorted([*(p.relative_to(tmp).as_posix() for p in tmp.rglob("*") if p.is_file()),
                     "report.json"])
-    record = {"generator": GENERATOR, "tool": tool, "title": opts.title, "files": files,
+    record = {"generator": GENERATOR, "tool": tool, "software": made_with,
+              "title": opts.title, "files": files,
               "logs": [_log_record(a) for a in analyses], "errors": errors,
               "options": options, "configuration": _config(opts.config),
               "tables": tables, "figures": figures}
@@ -300,10 +304,18 @@ def _config(cfg: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _written_by(a: LogAnalysis) -> str | None:
+    """The software a bench log records as having written it (None: not recorded)."""
+    params = a.log.meta.truth_params
+    made = params.get("software") if isinstance(params, dict) else None
+    return describe(made) if isinstance(made, dict) else None
+
+
 def _log_record(a: LogAnalysis) -> dict[str, Any]:
     truth = a.truth
     return {"name": a.name, "format": a.log.meta.format, "profile": a.log.meta.profile,
             "duration_s": round(a.log.duration_s, 3), "sha256": a.log.meta.sha256,
+            "written_by": _written_by(a),
             "walking": a.walking, "scenario": None if truth is None else truth["scenario"],
             "controller": None if truth is None else truth.get("controller")}
 

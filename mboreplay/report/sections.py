@@ -286,16 +286,18 @@ def identification_section(provenance: dict[str, Any], rows: Sequence[Sequence[A
     return sec, data
 
 
-def provenance_section(tool: str, logs: Sequence[Sequence[Any]], options: dict[str, Any],
-                       config_text: str) -> tuple[Section, DataTable]:
-    """Tool, configuration and every log's identity."""
-    data = DataTable(["log", "format", "profile", "duration_s", "sha256", "walking", "note"],
-                     [list(r) for r in logs])
+def provenance_section(tool: str, made_with: str, logs: Sequence[Sequence[Any]],
+                       options: dict[str, Any], config_text: str) -> tuple[Section, DataTable]:
+    """Tool and software, configuration, and every log's identity and maker."""
+    data = DataTable(["log", "format", "profile", "duration_s", "sha256", "written_by",
+                      "walking", "note"], [list(r) for r in logs])
     sec = Section("provenance", "Provenance")
-    sec.parts.append(definitions([("tool", tool)] + [(k, _flat(v)) for k, v in options.items()]))
-    sec.parts.append(table(["log", "format", "profile", "duration (s)", "SHA-256", "walking"],
-                           [r[:6] for r in data.rows], numeric=(3,), mono=(4,)))
-    notes = [f"{r[0]}: {r[6]}" for r in data.rows if r[6]]
+    sec.parts.append(definitions([("tool", tool), ("computed and drawn with", made_with)]
+                                 + [(k, _flat(v)) for k, v in options.items()]))
+    sec.parts.append(table(["log", "format", "profile", "duration (s)", "SHA-256", "written by",
+                            "walking"], [[*r[:5], r[5] or "not recorded", r[6]]
+                                         for r in data.rows], numeric=(3,), mono=(4,)))
+    notes = [f"{r[0]}: {r[7]}" for r in data.rows if r[7]]
     if notes:
         sec.parts.append(bullets(notes, "note"))
     sec.parts.append(para("The effective configuration (defaults, the configuration file, "

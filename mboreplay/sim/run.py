@@ -39,6 +39,7 @@ from mboreplay.sim.plant import PHYSICS_DT_S, build_plant
 from mboreplay.sim.recorder import Recorder
 from mboreplay.sim.sensors import SensorNoise, Sensors, electrical_power_w
 from mboreplay.sim.truth import draw_truth
+from mboreplay.versions import SIM_PACKAGES, software
 
 CONTROL_HZ = 500
 MBO_EVERY = 2  # ticks: 250 Hz
@@ -161,6 +162,7 @@ def simulate(
                 },
                 "physics_hz": 1.0 / PHYSICS_DT_S,
                 "tool": f"mboreplay {__version__}",
+                "software": software(SIM_PACKAGES),
             }
         )
         rec.params(START_NS, params_text)
