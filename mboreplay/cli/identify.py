@@ -43,7 +43,8 @@ def _tables(rec: dict[str, Any]) -> None:
         f"[bold]{rec['method']}[/]  model {rec['model']}  samples {rec['samples']['train']} train"
         f" / {rec['samples']['test']} test  rank {rec['rank']} of {rec['parameters']}  "
         f"cond {rec['cond']:.3g}  γ {_fmt(rec['gamma'], '.3g')}  {solver['name']} "
-        f"{solver['status']} {solver['seconds']:.2f} s  "
+        f"({solver.get('settings', 'default')}, {len(solver.get('attempts') or [1])} "
+        f"attempt(s)) {solver['status']} {solver['seconds']:.2f} s  "
         f"{'consistent' if rec['consistent'] else '[red]NOT consistent[/]'}"
     )
     joints = Table(
