@@ -2,7 +2,7 @@
 
 Run it as a script (pytest does not collect it: it defines no `test_*` functions):
 
-    python tests/benchmarks/bench_identify.py [--seconds 60] [--repeats 3]
+    python tests/benchmarks/bench_identify.py [--seconds 60] [--repeats 3] [--tiny]
 
 It simulates Spirit's four legs in the air (identification.synthetic: ±20 % bodies, friction,
 armature, encoder/velocity/current noise) along a multi-sine excitation, then times, in the
@@ -13,8 +13,12 @@ same run and as the best of `--repeats`:
 - the same programs (lmi, then the geometric γ search) on the full, un-reduced whitened
   residual instead of its QR reduction: the baseline the reduction must beat.
 
-Target (printed, never asserted): identify ≤ 10 s. The exit code reflects correctness only:
-1 when the reduced and the full programs disagree (γ, data term or θ), else 0.
+Target (printed, never asserted): identify ≤ 10 s. It ends with the process's peak memory.
+The exit code reflects correctness only: 1 when the reduced and the full programs disagree
+(γ, data term or θ), else 0.
+
+`--tiny` (the suite's run, a few seconds): 4 s of excitation, one repeat; the target is not
+judged (it is set for 60 s of log).
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -32,6 +37,10 @@ from identification.programs import ConvexProgram, LeastSquares, select_gamma
 from identification.regressor import stack_full
 from identification.synthetic import SensorModel, measure, perturbed_truth
 from mboreplay.robot import RobotModel
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the checkout, for tests.*
+
+from tests.benchmarks.peak_memory import peak_memory_line
 
 TARGET_S = 10.0
 
@@ -56,6 +65,11 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=60.0, help="log duration (s)")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--tiny", action="store_true",
+                    help="a run of a few seconds: --seconds 4 --repeats 1 (explicit sizes "
+                         "still win); the target is not judged")
+    if ap.parse_known_args()[0].tiny:
+        ap.set_defaults(seconds=4.0, repeats=1)
     args = ap.parse_args()
 
     robot = RobotModel.load("spirit")
@@ -79,7 +93,8 @@ def main() -> int:
     solve_s = geo.solver.seconds + lmi.solver.seconds
     print(
         f"identify (geometric): {best:.2f} s (target ≤ {TARGET_S:g} s: "
-        f"{'met' if best <= TARGET_S else 'MISSED'}); {result.train.samples} samples kept, "
+        f"{'not judged at --tiny' if args.tiny else 'met' if best <= TARGET_S else 'MISSED'}); "
+        f"{result.train.samples} samples kept, "
         f"{result.train.rows} rows, {result.layout.size} parameters, rank {result.info.rank}"
     )
     print(
@@ -114,6 +129,7 @@ def main() -> int:
         f"same solution: γ {same_gamma}, data term {same_f} "
         f"({reduced[1]:.9g} vs {full[1]:.9g}), max |Δθ|/max|θ| = {dtheta:.1e}"
     )
+    print(peak_memory_line())
     return 0 if (same_gamma and same_f and dtheta < 1e-3) else 1
 
 

@@ -2,7 +2,7 @@
 
 Run it as a script (pytest does not collect it: it defines no `test_*` functions):
 
-    python tests/benchmarks/bench_ingest.py [--messages N] [--format bag]
+    python tests/benchmarks/bench_ingest.py [--messages N] [--format bag] [--tiny]
 
 It writes one log of N `quad_msgs/msg/RobotState` messages (12 joints, 500 Hz) on
 `/robot_1/state/ground_truth` into a temporary directory, then times, on that same file and in
@@ -16,7 +16,8 @@ the same run, each as the best of `--repeats` runs after one untimed warm-up rea
 
 Targets (printed, never asserted): cold ingestion at least as fast as the baseline loop, and a
 cache hit at least 20x faster than it. The exit code reflects correctness only: 1 when the
-ingested joint arrays differ from what was written, else 0.
+ingested joint arrays differ from what was written, else 0. `--tiny` (the suite's run, a few
+seconds): 2000 messages, one timed run per case.
 """
 
 from __future__ import annotations
@@ -184,6 +185,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--messages", type=int, default=100_000, help="messages to write")
     parser.add_argument("--format", choices=FORMATS, default="bag", help="log format")
     parser.add_argument("--repeats", type=int, default=3, help="timed runs per case (best of)")
+    parser.add_argument("--tiny", action="store_true",
+                        help="a run of a few seconds: --messages 2000 --repeats 1 (explicit "
+                             "sizes still win)")
+    if parser.parse_known_args(argv)[0].tiny:
+        parser.set_defaults(messages=2000, repeats=1)
     args = parser.parse_args(argv)
     if args.messages < 2 or args.repeats < 1:
         parser.error("--messages must be at least 2 and --repeats at least 1")

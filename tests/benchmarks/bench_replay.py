@@ -2,7 +2,7 @@
 
 Run it as a script (pytest does not collect it: it defines no `test_*` functions):
 
-    python tests/benchmarks/bench_replay.py [--minutes 10] [--loop-samples 20000]
+    python tests/benchmarks/bench_replay.py [--minutes 10] [--loop-samples 20000] [--tiny]
 
 It synthesises a 12-joint, 500 Hz log of Spirit (the kinematic trot of mboreplay.sim.synthetic,
 with ±2 % jitter on the sample period and planned contact), then times, in the same run:
@@ -22,6 +22,10 @@ peak RSS, log included). With `--minutes 60` the hour is measured; otherwise tim
 are scaled linearly from the measured duration (an overestimate of memory: the interpreter and
 libraries do not grow with the log). The exit code reflects correctness only: 1 when the
 replay's p and β differ from the loop's on the timed subset by more than 1e-9, else 0.
+
+`--tiny` (the suite's run, about a second): 6 s of log, 1000 loop samples, one repeat; every
+figure is printed, but the targets are not judged (fixed costs dominate so short a log, and
+scaling its memory to an hour would multiply the interpreter's too).
 """
 
 from __future__ import annotations
@@ -35,7 +39,7 @@ import numpy as np
 import pinocchio as pin
 
 from mboreplay.dynamics import BatchDynamics
-from mboreplay.log import JointLog, Stream
+from mboreplay.log import JointLog, LogMeta, Stream
 from mboreplay.observer import make_config, observe
 from mboreplay.phases import detect_phases
 from mboreplay.quadsdk import JOINT_NAMES, LEGS
@@ -58,7 +62,7 @@ def synthesise(minutes: float, seed: int = 0) -> JointLog:
     contact = planned_contact(t)
     streams = {"contact_plan": Stream(t.copy(), {"contact": contact}, LEGS, "synthetic")}
     return JointLog(t, 0, JOINT_NAMES, q, qd, tau, streams,
-                    {"gaps": [], "profile": "quad-sdk", "path": "synthetic"})
+                    LogMeta(path="synthetic", profile="quad-sdk"))
 
 
 def baseline(robot: RobotModel, log: JointLog, n: int) -> tuple[float, float, np.ndarray,
@@ -111,7 +115,15 @@ def main() -> int:
     ap.add_argument("--loop-samples", type=int, default=20000,
                     help="samples of the per-sample loop to time (default 20000)")
     ap.add_argument("--repeats", type=int, default=3, help="replays to time; the best counts")
+    ap.add_argument("--tiny", action="store_true",
+                    help="a run of about a second: --minutes 0.1 --loop-samples 1000 --repeats 1 "
+                         "(explicit sizes still win); targets not judged")
+    if ap.parse_known_args()[0].tiny:
+        ap.set_defaults(minutes=0.1, loop_samples=1000, repeats=1)
     args = ap.parse_args()
+
+    def verdict(ok: bool, miss: str) -> str:
+        return "(not judged at --tiny)" if args.tiny else "OK" if ok else miss
     robot = RobotModel.load("spirit")
     log = synthesise(args.minutes)
     n = len(log.t)
@@ -152,10 +164,10 @@ def main() -> int:
     ratio, ratio_wall = loop_cpu / loop_n * n / cpu, loop_wall / loop_n * n / wall
     print(f"speed-up of the exact replay over the per-sample loop: {ratio:.0f}x in CPU time "
           f"({ratio_wall:.0f}x in wall time; the machine may be shared, CPU time is steadier) "
-          f"(target >= {SPEED_TARGET:.0f}x) {'OK' if ratio >= SPEED_TARGET else 'BELOW TARGET'}")
+          f"(target >= {SPEED_TARGET:.0f}x) {verdict(ratio >= SPEED_TARGET, 'BELOW TARGET')}")
     per_hour = cpu / hours
     print(f"one hour of log: {per_hour:.2f} s CPU (target <= {HOUR_TARGET_S:.0f} s) "
-          f"{'OK' if per_hour <= HOUR_TARGET_S else 'ABOVE TARGET'}"
+          f"{verdict(per_hour <= HOUR_TARGET_S, 'ABOVE TARGET')}"
           + ("" if args.minutes >= 60 else " (scaled from the measured duration)"))
     if args.minutes >= 60:
         hour_gb, how = peak, "measured"
@@ -163,7 +175,7 @@ def main() -> int:
         hour_gb, how = peak / hours, f"scaled from {peak:.2f} GB at {args.minutes:g} min"
     print(f"peak memory (process RSS, log included): {peak:.2f} GB (before the replays "
           f"{before:.2f} GB); one hour: {hour_gb:.2f} GB ({how}; target <= "
-          f"{MEMORY_TARGET_GB:.0f} GB) {'OK' if hour_gb <= MEMORY_TARGET_GB else 'ABOVE TARGET'}")
+          f"{MEMORY_TARGET_GB:.0f} GB) {verdict(hour_gb <= MEMORY_TARGET_GB, 'ABOVE TARGET')}")
     return 0 if err <= 1e-9 else 1
 
 

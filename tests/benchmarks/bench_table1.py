@@ -1,14 +1,21 @@
 """Table I on the bench: four bungee cords, each strategy over several seeds.
 
-Run: python tests/benchmarks/bench_table1.py [--seeds 3] [--duration 14] [--jobs 2]
+Run: python tests/benchmarks/bench_table1.py [--seeds 3] [--duration 14] [--jobs 2] [--tiny]
 Prints the simulated table beside the paper's (DOMAIN.md §5) and checks the ordering the
-issue asks for. Slow (about a minute per run per core), so it is a benchmark, not a test.
+issue asks for, then the wall time and the peak memory (this process's and the largest
+worker's). Slow (about a minute per run per core), so it is a benchmark, not a test.
+
+`--tiny` (the suite's run, a few seconds): one seed of 1.6 s per strategy, so that the free
+power and speed have 0.1 s of walking after the 1.5 s start-up; no cord is reached that soon, so
+the checks are printed as not judged.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 import tempfile
+import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -16,6 +23,10 @@ from typing import Any
 import numpy as np
 
 from mboreplay.sim.run import RunOptions, simulate
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the checkout, for tests.*
+
+from tests.benchmarks.peak_memory import peak_memory_line
 
 STRATEGIES = ("default", "high-step", "knee-forward", "always-retract", "underbrush")
 #: success, cleared, P_f W, P_o W, v_f m/s, v_o m/s (DOMAIN.md §5)
@@ -44,7 +55,13 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--duration", type=float, default=14.0)
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--tiny", action="store_true",
+                        help="a run of a few seconds: --seeds 1 --duration 1.6 (explicit sizes "
+                             "still win); the checks are not judged")
+    if parser.parse_known_args()[0].tiny:
+        parser.set_defaults(seeds=1, duration=1.6)
     args = parser.parse_args()
+    start = time.perf_counter()
     results: dict[str, list[dict[str, Any]]] = {s: [] for s in STRATEGIES}
     with tempfile.TemporaryDirectory() as tmp, ProcessPoolExecutor(args.jobs) as pool:
         jobs = [(s, seed, args.duration, tmp) for s in STRATEGIES for seed in range(args.seeds)]
@@ -57,10 +74,10 @@ def main() -> None:
     for s in STRATEGIES:
         rows = results[s]
         ok = sum(r["success"] for r in rows)
-        cleared = sum(r["obstacles"]["cleared"] for r in rows)
+        n_cleared = sum(r["obstacles"]["cleared"] for r in rows)
         total = sum(r["obstacles"]["total"] for r in rows)
         print(
-            f"{s:<16}{f'{ok}/{len(rows)}':>9}{f'{cleared}/{total}':>9}"
+            f"{s:<16}{f'{ok}/{len(rows)}':>9}{f'{n_cleared}/{total}':>9}"
             f"{_mean(rows, 'power_free_w'):>8.0f}{_mean(rows, 'power_obstacles_w'):>8.0f}"
             f"{_mean(rows, 'speed_free_mps'):>7.2f}{_mean(rows, 'speed_obstacles_mps'):>7.2f}"
             f"   | {' '.join(str(v) for v in PAPER[s])}"
@@ -85,7 +102,10 @@ def main() -> None:
         > _mean(d, "power_free_w"),
     }
     for text, holds in checks.items():
-        print(f"{'HOLDS' if holds else 'FAILS'}: {text}")
+        print(f"{'NOT JUDGED (--tiny)' if args.tiny else 'HOLDS' if holds else 'FAILS'}: {text}")
+    print(f"{len(jobs)} runs of {args.duration:g} s in {time.perf_counter() - start:.1f} s "
+          f"with {args.jobs} workers")
+    print(peak_memory_line(children="the pool's workers"))
 
 
 if __name__ == "__main__":
