@@ -102,8 +102,10 @@ def main() -> None:
     what = (f"{len(RUNS)} simulated logs of 10 s" if args.shipped is None
             else f"{len(logs)} shipped logs ({', '.join(p.name for p in logs)})")
     judged = args.shipped is None and not args.tiny
-    print(f"report over {what} (target ≤ {TARGET_S:g} s, cold, over the {len(RUNS)} simulated "
-          f"logs{'' if judged else '; not judged here'})")
+    target = (f"target ≤ {TARGET_S:g} s, cold" if judged else
+              f"target ≤ {TARGET_S:g} s for the cold report over the {len(RUNS)} simulated logs; "
+              "not judged here")
+    print(f"report over {what} ({target})")
     for label, r in (("cold (decoding every log)", cold), ("warm (ingest cache)", warm)):
         stages = ", ".join(f"{k} {v:.2f} s" for k, v in r.items() if k != "total")
         print(f"  {label:28s} {r['total']:6.2f} s  ratio {r['total'] / TARGET_S:.3f}  "
