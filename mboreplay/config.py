@@ -58,6 +58,10 @@ DEFAULTS: dict[str, dict[str, Any]] = {
     },
     "events": {
         "threshold_nm": None,  # trigger threshold on the hip/knee τ̂; None: tau_contact_start
+        # a swing is entangled when its raw hip/knee obstacle torque (the bench's truth,
+        # obstruction-positive) exceeds this; the one truth of every policy and threshold
+        # (why 1 Nm: mboreplay.events.TRUTH_NM)
+        "truth_nm": 1.0,
     },
     # What `regress` compares and how closely (README "Regression testing"). The replay is
     # deterministic: the same log and configuration give the same numbers on one machine, so
@@ -222,7 +226,7 @@ CHECKS: dict[str, dict[str, Check]] = {
         "t_down": check_number(0.0),
         "t_up": check_number(0.0),
     },
-    "events": {"threshold_nm": check_number(0.0)},
+    "events": {"threshold_nm": check_number(0.0), "truth_nm": check_number(0.0)},
     "regress": {
         "quantiles": _fractions,
         "time_s": check_number(0.0),

@@ -5,8 +5,16 @@ the reset window: the trigger is the first positive hip or knee crossing of the 
 (obstacles ahead push positive, DOMAIN §3); the onset is where τ̂ last left the noise floor
 before it, the floor being measured on the log's own contact-free swings (the 99th percentile
 of |τ̂| per joint there); peak, time above the threshold and whether it fell back below before
-touchdown (`cleared`) follow. With the simulator's truth, each swing's obstacle contact is
-matched: the onset latency of a detected one, and the truth contacts that produced no event.
+touchdown (`cleared`) follow.
+
+With the simulator's truth, every swing has one truth, the same for every policy and threshold
+(`SwingTruth`): *entangled* when the raw obstacle torque on its hip or knee, positive
+(obstruction), exceeds `[events] truth_nm`; *weak* when the obstacle touched it less; *free*
+when nothing touched it. An entangled swing is detected at a threshold when τ̂ is above it at
+some point from the truth onset (the start of the contact that first exceeds truth_nm) to the
+swing's end; its latency runs from the onset to the first such point, so it is never negative.
+A swing's first trigger before the onset is an early trigger, counted on its own; a trigger in a
+free swing is a false trigger. `detection` gives all of this for every threshold in one pass.
 
 The class (Fig. 8) comes from the rise profile between onset and trigger:
     rigid  the estimate rises at once: onset to trigger within RIGID_RISE_S;
@@ -21,7 +29,7 @@ onset after lift-off and a steep final rise.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -36,6 +44,18 @@ if TYPE_CHECKING:
     from mboreplay.phases import Phases
     from mboreplay.replay import ReplayResult
 
+#: `[events] truth_nm`, the default (Nm): a swing is entangled when its raw hip or knee obstacle
+#: torque exceeds this. A contact below the estimate's own noise cannot be told from it at any
+#: threshold: on the contact-free swings of logs/free.bag the 99th percentile of |τ̂| is 0.42 Nm
+#: (hip) and 0.71 Nm (knee) re-zeroed, 0.63 and 0.72 Nm with `match`. Over logs/ the swings'
+#: raw truth peaks run continuously from brushes of 0.5–0.7 Nm (a toe grazing a cord, the wire)
+#: to 40 Nm, while a cord pressed 8 cm (250 N/m, a ~0.2 m lever) gives ~4 Nm. 1 Nm lies above
+#: the noise and the brushes, and below every obstacle the reaction must answer.
+TRUTH_NM = 1.0
+#: The joints whose truth torque makes an entanglement (DOMAIN §4: the reaction watches these).
+TRUTH_KINDS = ("hip", "knee")
+#: Kinds of swing truth.
+ENTANGLED, WEAK, FREE = "entangled", "weak", "free"
 RIGID_RISE_S = 0.012
 SOFT_RISE_S = 0.060
 ROPE_SLOPE_RATIO = 2.0
@@ -61,9 +81,11 @@ class Event:
     cls: str | None  # rigid, rope, soft
     confidence: float | None
     truth_contact: bool | None = None  # the truth had an obstacle contact in this swing
-    t_truth_contact: float | None = None
-    truth_peak_nm: float | None = None  # the filtered truth's peak (hip/knee, positive)
-    latency_s: float | None = None  # trigger − first truth contact
+    t_truth_contact: float | None = None  # entangled: the truth onset; else the first contact
+    truth_peak_nm: float | None = None  # the raw truth's peak (hip/knee, positive)
+    latency_s: float | None = None  # truth onset → the first point above the threshold after it
+    truth_kind: str | None = None  # entangled, weak or free (SwingTruth)
+    early: bool | None = None  # entangled, and the first trigger came before the truth onset
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data (JSON and CSV rows); `class` for the class."""
@@ -81,6 +103,7 @@ class Events:
     joints: tuple[str, ...]
     floor_nm: dict[str, float]
     source: str
+    truth: dict[str, Any] | None = None  # `detection`'s summary at this threshold (with truth)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data for JSON."""
@@ -92,9 +115,8 @@ class Events:
             "classes": {c: sum(e.cls == c for e in obstructed) for c in ("rigid", "rope", "soft")},
             "events": [e.to_dict() for e in self.events],
         }
-        truth = [e for e in self.events if e.truth_contact is not None]
-        if truth:
-            out["truth"] = truth_summary(self.events, self.threshold_nm)
+        if self.truth is not None:
+            out["truth"] = self.truth
         return out
 
 
@@ -112,29 +134,229 @@ class LogEvents(SavedResult):
     provenance: Provenance | None = None
 
 
-def truth_summary(events: Sequence[Event], threshold_nm: float) -> dict[str, Any]:
-    """Detection against the truth: entanglements, false triggers, latency.
+@dataclass
+class SwingTruth:
+    """One log's truth per swing, in the events' order: the same for every policy and threshold.
 
-    An entanglement is a swing with a truth contact whose filtered truth exceeds the threshold;
-    false triggers are counted per 100 contact-free swings.
+    Per swing (arrays of the swings' count): its leg and index, the grid range [start, stop)
+    from lift-off to touchdown and `after` (the first point after the reset window), its
+    kind (ENTANGLED, WEAK, FREE), the raw truth's peak on hip/knee (positive, Nm), the onset
+    (grid index and s; −1 and NaN unless entangled), the first obstacle contact (s, NaN if
+    none) and whether the leg was commanded to retract in the reset window (the carry-over of a
+    stuck touchdown; None without logged commands).
     """
-    worth = [e for e in events if e.truth_contact and (e.truth_peak_nm or 0.0) > threshold_nm]
-    free = [e for e in events if e.truth_contact is False]
-    lat = [e.latency_s for e in worth if e.obstructed and e.latency_s is not None]
-    return {
-        "entanglements": len(worth),
-        "detected": sum(e.obstructed for e in worth),
-        "missed": sum(not e.obstructed for e in worth),
-        "missed_swings": [[e.leg, e.swing] for e in worth if not e.obstructed],
-        "contact_free_swings": len(free),
-        "false_triggers": sum(e.obstructed for e in free),
-        "false_per_100": round(100.0 * sum(e.obstructed for e in free) / len(free), 3)
-        if free else None,
-        "latency_s": {"median": round(float(np.median(lat)), 6) if lat else None,
-                      "p95": round(float(np.percentile(lat, 95)), 6) if lat else None},
-        "weak_contacts": sum(bool(e.truth_contact) and (e.truth_peak_nm or 0.0) <= threshold_nm
-                             for e in events),
+
+    truth_nm: float
+    leg: list[str]
+    swing: np.ndarray
+    start: np.ndarray
+    after: np.ndarray
+    stop: np.ndarray
+    kind: np.ndarray
+    peak_nm: np.ndarray
+    onset: np.ndarray
+    onset_s: np.ndarray
+    first_contact_s: np.ndarray
+    starts_retracting: np.ndarray | None
+
+    def __len__(self) -> int:
+        return len(self.leg)
+
+
+def _spans(t: np.ndarray, legs: Mapping[str, Sequence[str]], phases: Phases,
+           window_s: float) -> list[tuple[str, int, int, int, int, float, float]]:
+    """Every swing: (leg, index, start, after, stop, lift-off s, touchdown s) on the grid `t`."""
+    out = []
+    for leg in legs:
+        if leg not in phases.legs:
+            continue
+        for si, (lo, td) in enumerate(phases.legs[leg].swings()):
+            end = td if np.isfinite(td) else t[-1] + 1.0 if len(t) else lo + 1.0
+            s0, a, b = np.searchsorted(t, [lo - TOL_S, lo + window_s - TOL_S, end - TOL_S])
+            out.append((leg, si, int(s0), int(max(a, s0)), int(b), float(lo), float(td)))
+    return out
+
+
+def swing_truth(t: np.ndarray, truth_raw: np.ndarray, joint_names: Sequence[str],
+                legs: Mapping[str, Sequence[str]], phases: Phases, window_s: float,
+                contact: Any, truth_nm: float = TRUTH_NM,
+                retract: tuple[np.ndarray, Mapping[str, np.ndarray]] | None = None,
+                ) -> SwingTruth:
+    """Each swing's truth (SwingTruth), for every policy and threshold alike.
+
+    From the raw obstacle torque `truth_raw` (M × J on `t`, observer convention), the
+    `truth_contact` stream `contact` and, when given, the logged commands' times and each
+    leg's retraction flags (`retract`).
+    """
+    spans = _spans(t, legs, phases, window_s)
+    n = len(spans)
+    kind = np.full(n, FREE, dtype=object)
+    peak = np.zeros(n)
+    onset = np.full(n, -1, dtype=np.int64)
+    onset_s = np.full(n, np.nan)
+    first_s = np.full(n, np.nan)
+    starts = np.zeros(n, dtype=bool) if retract is not None else None
+    flags = np.asarray(contact.fields["contact"], dtype=bool) if contact is not None else None
+    names = list(joint_names)
+    for k, (leg, _si, s0, _a, b, lo, td) in enumerate(spans):
+        joints = legs[leg]
+        cols = [names.index(joints[JOINT_KINDS.index(kd)]) for kd in TRUTH_KINDS]
+        seg = truth_raw[s0:b]
+        y = seg[:, cols].max(axis=1) if b > s0 else np.zeros(0)
+        touched = bool(b > s0 and np.any(seg[:, [names.index(j) for j in joints]] != 0.0))
+        if flags is not None and leg in contact.columns:
+            col = flags[:, contact.columns.index(leg)]
+            end = td if np.isfinite(td) else np.inf
+            i, j = np.searchsorted(contact.t, [lo - TOL_S, end - TOL_S])
+            if col[i:j].any():
+                touched = True
+                first_s[k] = float(contact.t[i + int(np.argmax(col[i:j]))])
+        peak[k] = float(y.max()) if len(y) else 0.0
+        if peak[k] > truth_nm:
+            kind[k] = ENTANGLED
+            m = int(np.argmax(y > truth_nm))
+            while m > 0 and y[m - 1] > 0.0:  # back to the start of that contact
+                m -= 1
+            onset[k] = s0 + m
+            onset_s[k] = float(t[s0 + m])
+        elif touched:
+            kind[k] = WEAK
+        if starts is not None and retract is not None:
+            ticks, by_leg = retract
+            if leg in by_leg:
+                i, j = np.searchsorted(ticks, [lo - TOL_S, lo + window_s - TOL_S])
+                starts[k] = bool(by_leg[leg][i:j].any())
+    return SwingTruth(truth_nm, [s[0] for s in spans], np.array([s[1] for s in spans]),
+                      np.array([s[2] for s in spans], dtype=np.int64),
+                      np.array([s[3] for s in spans], dtype=np.int64),
+                      np.array([s[4] for s in spans], dtype=np.int64), kind, peak, onset,
+                      onset_s, first_s, starts)
+
+
+@dataclass
+class Detection:
+    """One policy's triggers against a SwingTruth, per swing (rows) and threshold (columns).
+
+    `first`: the grid index of the swing's first point above the threshold after the reset
+    window; `hit`: of its first point above it from the truth onset on (entangled swings
+    only); −1 for none.
+    """
+
+    thresholds: np.ndarray
+    first: np.ndarray
+    hit: np.ndarray
+
+
+def detection(t: np.ndarray, tau: np.ndarray, joint_names: Sequence[str],
+              legs: Mapping[str, Sequence[str]], truth: SwingTruth,
+              thresholds: Sequence[float], kinds: Sequence[str] = ("hip", "knee")) -> Detection:
+    """One policy's triggers at every threshold at once (Detection).
+
+    Per swing, the running maximum of max(τ̂ over `kinds`) is searched for all thresholds
+    together: the first point above a threshold is the first where the running maximum
+    exceeds it.
+    """
+    thr = np.asarray(thresholds, dtype=float)
+    n = len(truth)
+    first = np.full((n, len(thr)), -1, dtype=np.int64)
+    hit = np.full((n, len(thr)), -1, dtype=np.int64)
+    names = list(joint_names)
+    cols = {leg: [names.index(js[JOINT_KINDS.index(k)]) for k in kinds]
+            for leg, js in legs.items()}
+    # a masked (NaN) point never triggers
+    x_of = {leg: np.nan_to_num(tau[:, c].max(axis=1), nan=-np.inf) if len(c)
+            else np.full(len(t), -np.inf) for leg, c in cols.items()}
+    for s in range(n):
+        a, b = int(truth.after[s]), int(truth.stop[s])
+        if b <= a:
+            continue
+        x = x_of[truth.leg[s]]
+        run = np.maximum.accumulate(x[a:b])
+        k = np.searchsorted(run, thr, side="right")
+        first[s] = np.where(k < b - a, a + k, -1)
+        if truth.kind[s] == ENTANGLED:
+            o = max(a, int(truth.onset[s]))
+            if o < b:
+                run = np.maximum.accumulate(x[o:b])
+                k = np.searchsorted(run, thr, side="right")
+                hit[s] = np.where(k < b - o, o + k, -1)
+    return Detection(thr, first, hit)
+
+
+def detection_summary(t: np.ndarray, truth: SwingTruth, det: Detection,
+                      column: int) -> dict[str, Any]:
+    """Detection against the truth at one threshold (`det.thresholds[column]`).
+
+    entanglements: the entangled swings (fixed by the truth); detected/missed; early_triggers:
+    entangled swings whose first trigger came before the onset; false triggers in free swings,
+    also per 100 free swings and, with logged commands, split by whether the swing started in
+    a carry-over retraction (`by_start`); precision: of the triggering entangled and free
+    swings, the share whose first trigger came at or after the onset; recall: detected /
+    entanglements; latency: onset → first point above the threshold after it (s).
+    """
+    first, hit = det.first[:, column], det.hit[:, column]
+    ent, free, weak = truth.kind == ENTANGLED, truth.kind == FREE, truth.kind == WEAK
+    detected = ent & (hit >= 0)
+    trig = first >= 0
+    early = ent & trig & (first < truth.onset)
+    on_time = ent & trig & ~early
+    false = free & trig
+    lat = t[hit[detected]] - truth.onset_s[detected]
+    n_ent, n_free = int(ent.sum()), int(free.sum())
+    judged = int(on_time.sum() + early.sum() + false.sum())
+    out: dict[str, Any] = {
+        "truth_nm": truth.truth_nm,
+        "entanglements": n_ent,
+        "detected": int(detected.sum()),
+        "missed": int((ent & ~detected).sum()),
+        "missed_swings": [[truth.leg[s], int(truth.swing[s])]
+                          for s in np.flatnonzero(ent & ~detected)],
+        "early_triggers": int(early.sum()),
+        "contact_free_swings": n_free,
+        "false_triggers": int(false.sum()),
+        "false_per_100": round(100.0 * int(false.sum()) / n_free, 3) if n_free else None,
+        "precision": round(int(on_time.sum()) / judged, 6) if judged else None,
+        "recall": round(int(detected.sum()) / n_ent, 6) if n_ent else None,
+        "latency_s": {"median": round(float(np.median(lat)), 6) if len(lat) else None,
+                      "p95": round(float(np.percentile(lat, 95)), 6) if len(lat) else None},
+        "weak_contacts": int(weak.sum()),
+        "weak_triggers": int((weak & trig).sum()),
     }
+    if truth.starts_retracting is not None:
+        out["by_start"] = {
+            name: {"swings": int((free & flag).sum()),
+                   "false_triggers": int((false & flag).sum())}
+            for name, flag in (("retracting", truth.starts_retracting),
+                               ("normal", ~truth.starts_retracting))}
+    return out
+
+
+def _merge(parts: Sequence[tuple[np.ndarray, SwingTruth, Detection]]) -> tuple[
+        np.ndarray, SwingTruth, Detection]:
+    """Several logs' truths and detections as one (grid indices offset into one time axis)."""
+    ts, legs, arrays, dets = [], [], [], []
+    offset = 0
+    with_starts = all(tr.starts_retracting is not None for _, tr, _ in parts)
+    for t, tr, det in parts:
+        ts.append(t)
+        legs += tr.leg
+        shift = {"start": offset, "after": offset, "stop": offset}
+        arrays.append({"swing": tr.swing, **{k: getattr(tr, k) + v for k, v in shift.items()},
+                       "kind": tr.kind, "peak_nm": tr.peak_nm,
+                       "onset": np.where(tr.onset >= 0, tr.onset + offset, -1),
+                       "onset_s": tr.onset_s, "first_contact_s": tr.first_contact_s,
+                       "starts": tr.starts_retracting if with_starts
+                       else np.zeros(len(tr), dtype=bool)})
+        dets.append((np.where(det.first >= 0, det.first + offset, -1),
+                     np.where(det.hit >= 0, det.hit + offset, -1)))
+        offset += len(t)
+    cat = {k: np.concatenate([a[k] for a in arrays]) for k in arrays[0]}
+    truth = SwingTruth(parts[0][1].truth_nm, legs, cat["swing"], cat["start"], cat["after"],
+                       cat["stop"], cat["kind"], cat["peak_nm"], cat["onset"], cat["onset_s"],
+                       cat["first_contact_s"], cat["starts"] if with_starts else None)
+    det = Detection(parts[0][2].thresholds, np.concatenate([d[0] for d in dets]),
+                    np.concatenate([d[1] for d in dets]))
+    return np.concatenate(ts), truth, det
 
 
 def classify(t: np.ndarray, x: np.ndarray, onset: int, trigger: int) -> tuple[str, float]:
@@ -162,72 +384,64 @@ def _confidence(rise: float, low: float, high: float | None) -> float:
 def find_events(
     t: np.ndarray, tau: np.ndarray, joint_names: Sequence[str], legs: Mapping[str, Sequence[str]],
     phases: Phases, *, threshold_nm: float = 2.0, kinds: Sequence[str] = ("hip", "knee"),
-    window_s: float = 0.030, source: str = "", truth: JointLog | None = None,
-    truth_tau: np.ndarray | None = None,
+    window_s: float = 0.030, source: str = "", truth: SwingTruth | None = None,
 ) -> Events:
     """Events of every leg's swings from τ̂ (M × J on times `t`, observer convention).
 
-    `kinds` picks the leg joints (abad, hip, knee by position in each leg). With `truth` (a log
-    with `truth_contact`) and `truth_tau` (M × J: the obstacle torque through the observer's
-    filter, same convention), each swing is matched to the truth.
+    `kinds` picks the leg joints (abad, hip, knee by position in each leg). With `truth` (the
+    log's SwingTruth on the same grid), each swing is matched to it and the events carry
+    `detection_summary` at this threshold.
     """
     cols = {leg: [list(joint_names).index(js[JOINT_KINDS.index(k)]) for k in kinds]
             for leg, js in legs.items() if leg in phases.legs}
-    contact = truth.stream("truth_contact") if truth is not None else None
+    spans = _spans(t, {leg: legs[leg] for leg in cols}, phases, window_s)
+    if truth is not None and len(truth) != len(spans):
+        raise ValueError("the truth's swings are not these phases' swings")
     # the noise floor: |τ̂| on contact-free swing windows (truth-free: untriggered swings)
-    windows: dict[str, list[tuple[int, int, float, float]]] = {}
-    for leg in cols:
-        rows = []
-        for si, (lo, td) in enumerate(phases.legs[leg].swings()):
-            end = td if np.isfinite(td) else t[-1] + 1.0
-            a, b = np.searchsorted(t, [lo + window_s - TOL_S, end - TOL_S])
-            rows.append((si, int(a), int(b), float(lo), float(td)))
-        windows[leg] = [(a, b, lo, td) for _, a, b, lo, td in rows]
-    touched = _truth_touched(windows, contact)
     floor_by_kind: dict[str, float] = {}
     for ki, kind in enumerate(kinds):
         samples = []
-        for leg, spans in windows.items():
-            for si, (a, b, _lo, _td) in enumerate(spans):
-                seg = tau[a:b, cols[leg][ki]]
-                free = (not touched[leg][si]) if touched else bool(np.all(seg <= threshold_nm))
-                if free and len(seg):
-                    samples.append(np.abs(seg))
+        for s, (leg, _si, _s0, a, b, _lo, _td) in enumerate(spans):
+            seg = tau[a:b, cols[leg][ki]]
+            free = (truth.kind[s] == FREE) if truth is not None else bool(
+                np.all(seg <= threshold_nm))
+            if free and len(seg):
+                samples.append(np.abs(seg))
         pooled = np.concatenate(samples) if samples else np.zeros(1)
         floor_by_kind[kind] = float(np.quantile(pooled, FLOOR_QUANTILE))
     floors = np.array([floor_by_kind[k] for k in kinds])
-    events = []
-    for leg, spans in windows.items():
-        for si, (a, b, lo, td) in enumerate(spans):
-            events.append(_event(t, tau, leg, si, a, b, lo, td, cols[leg], kinds, floors,
-                                 threshold_nm, contact, truth_tau, touched))
+    events = [_event(t, tau, leg, si, a, b, lo, td, cols[leg], kinds, floors, threshold_nm)
+              for leg, si, _s0, a, b, lo, td in spans]
+    summary = None
+    if truth is not None:
+        det = detection(t, tau, joint_names, {leg: legs[leg] for leg in cols}, truth,
+                        [threshold_nm], kinds)
+        summary = detection_summary(t, truth, det, 0)
+        for s, ev in enumerate(events):
+            _match(ev, t, truth, det, s)
     return Events(events, threshold_nm, tuple(kinds),
-                  {k: round(v, 6) for k, v in floor_by_kind.items()}, source)
+                  {k: round(v, 6) for k, v in floor_by_kind.items()}, source, summary)
 
 
-def _truth_touched(windows: Mapping[str, list[tuple[int, int, float, float]]],
-                   contact: Any) -> dict[str, list[bool]]:
-    if contact is None:
-        return {}
-    flags = np.asarray(contact.fields["contact"], dtype=bool)
-    out: dict[str, list[bool]] = {}
-    for leg, spans in windows.items():
-        col = flags[:, contact.columns.index(leg)] if leg in contact.columns else None
-        out[leg] = []
-        for _a, _b, lo, td in spans:
-            if col is None:
-                out[leg].append(False)
-                continue
-            end = td if np.isfinite(td) else np.inf
-            i, j = np.searchsorted(contact.t, [lo - TOL_S, end - TOL_S])
-            out[leg].append(bool(col[i:j].any()))
-    return out
+def _match(ev: Event, t: np.ndarray, truth: SwingTruth, det: Detection, s: int) -> None:
+    """An event's truth fields from its swing's truth and detection (threshold column 0)."""
+    kind = str(truth.kind[s])
+    ev.truth_kind = kind
+    ev.truth_contact = kind != FREE
+    ev.truth_peak_nm = round(float(truth.peak_nm[s]), 6)
+    if kind == ENTANGLED:
+        ev.t_truth_contact = round(float(truth.onset_s[s]), 9)
+        first, hit = int(det.first[s, 0]), int(det.hit[s, 0])
+        ev.early = bool(0 <= first < truth.onset[s])
+        if hit >= 0:
+            ev.latency_s = round(float(t[hit] - truth.onset_s[s]), 6)
+    elif np.isfinite(truth.first_contact_s[s]):
+        ev.t_truth_contact = round(float(truth.first_contact_s[s]), 9)
 
 
 def _event(t: np.ndarray, tau: np.ndarray, leg: str, si: int, a: int, b: int, lo: float,
            td: float, cols: list[int], kinds: Sequence[str], floors: np.ndarray,
-           threshold: float, contact: Any, truth_tau: np.ndarray | None,
-           touched: Mapping[str, list[bool]]) -> Event:
+           threshold: float) -> Event:
     seg = tau[a:b][:, cols] if b > a else np.zeros((0, len(cols)))
     above = seg > threshold
     peak = float(seg.max()) if seg.size else 0.0
@@ -250,41 +464,31 @@ def _event(t: np.ndarray, tau: np.ndarray, leg: str, si: int, a: int, b: int, lo
         ev.duration_s = round(float(np.sum(dt[above.any(axis=1)])), 6)
         ev.cleared = bool(not above[-1].any())
         ev.cls, ev.confidence = classify(t[a:b], x, onset, k)
-    if touched:
-        ev.truth_contact = touched[leg][si]
-        if truth_tau is not None and b > a:
-            ev.truth_peak_nm = round(float(truth_tau[a:b][:, cols].max()), 6)
-        if ev.truth_contact and contact is not None:
-            col = np.asarray(contact.fields["contact"], dtype=bool)[:, contact.columns.index(leg)]
-            end = td if np.isfinite(td) else np.inf
-            i, jj = np.searchsorted(contact.t, [lo - TOL_S, end - TOL_S])
-            first_contact = float(contact.t[i + int(np.argmax(col[i:jj]))])
-            ev.t_truth_contact = round(first_contact, 9)
-            if ev.t_trigger is not None:
-                ev.latency_s = round(ev.t_trigger - first_contact, 6)
     return ev
 
 
 def label_events(log: JointLog, *, estimates: str = "replayed", policy: str = "swing",
                  threshold_nm: float = 2.0, kinds: Sequence[str] = ("hip", "knee"),
-                 **replay_options: Any) -> Events:
+                 truth_nm: float = TRUTH_NM, **replay_options: Any) -> Events:
     """Events of a log from a replayed policy's τ̂ (mboreplay.replay) or the logged one."""
     return events_by_policy(log, estimates=estimates, policies=(policy,),
-                            threshold_nm=threshold_nm, kinds=kinds, **replay_options)[policy]
+                            threshold_nm=threshold_nm, kinds=kinds, truth_nm=truth_nm,
+                            **replay_options)[policy]
 
 
 def events_by_policy(log: JointLog, *, estimates: str = "replayed",
                      policies: Sequence[str] = ("swing",), threshold_nm: float = 2.0,
-                     kinds: Sequence[str] = ("hip", "knee"),
+                     kinds: Sequence[str] = ("hip", "knee"), truth_nm: float = TRUTH_NM,
                      **replay_options: Any) -> dict[str, Events]:
     """The events of several reset policies from one replay (or of the logged estimate)."""
-    prepared = prepare(log, estimates=estimates, policies=policies, **replay_options)
+    prepared = prepare(log, estimates=estimates, policies=policies, truth_nm=truth_nm,
+                       **replay_options)
     return {pol: prepared.events(pol, threshold_nm, kinds) for pol in prepared.tau}
 
 
 @dataclass
 class Prepared:
-    """One log's estimates, phases and filtered truth, ready for events at any threshold."""
+    """One log's estimates, phases and truth, ready for events at any threshold."""
 
     log: JointLog
     t: np.ndarray
@@ -293,31 +497,47 @@ class Prepared:
     phases: Phases
     tau: dict[str, np.ndarray]  # policy (or "logged") → M × J, observer convention
     # policy → the obstacle truth through the observer's filter with that policy's resets
+    # (what the policy would ideally show: Fig. 6 draws it)
     truth_tau: dict[str, np.ndarray] | None
     window_s: float
     source: str
+    truth_raw: np.ndarray | None = None  # M × J: the raw obstacle truth on `t`, observer conv.
+    truth_nm: float = TRUTH_NM
+    _truth: SwingTruth | None = field(default=None, repr=False, compare=False)
+
+    def swing_truth(self) -> SwingTruth | None:
+        """The log's SwingTruth (computed once), or None without truth."""
+        if self._truth is None and self.truth_raw is not None:
+            from mboreplay.decisions import retracting
+
+            flags = retracting(self.log, self.legs)
+            cmd = self.log.stream("command")
+            retract = (None if not flags or cmd is None
+                       else (np.asarray(cmd.t, dtype=float), flags))
+            self._truth = swing_truth(self.t, self.truth_raw, self.joints, self.legs,
+                                      self.phases, self.window_s,
+                                      self.log.stream("truth_contact"), self.truth_nm, retract)
+        return self._truth
 
     def events(self, policy: str, threshold_nm: float, kinds: Sequence[str]) -> Events:
         """The events of one policy at one threshold."""
-        has_truth = self.log.stream("truth_contact") is not None
         return find_events(self.t, self.tau[policy], self.joints, self.legs, self.phases,
                            threshold_nm=threshold_nm, kinds=kinds, window_s=self.window_s,
-                           source=f"{self.source}:{policy}",
-                           truth=self.log if has_truth else None,
-                           truth_tau=None if self.truth_tau is None else self.truth_tau[policy])
+                           source=f"{self.source}:{policy}", truth=self.swing_truth())
 
 
 def prepare(log: JointLog, *, estimates: str = "replayed", policies: Sequence[str] = ("swing",),
-            **replay_options: Any) -> Prepared:
+            truth_nm: float = TRUTH_NM, **replay_options: Any) -> Prepared:
     """Replay (or read the logged estimate) once, for events at any threshold and policy."""
     from mboreplay.replay import replay
 
     res = replay(log, policies=list(policies), **replay_options)
-    return prepared_from(log, res, estimates=estimates, policies=policies)
+    return prepared_from(log, res, estimates=estimates, policies=policies, truth_nm=truth_nm)
 
 
 def prepared_from(log: JointLog, res: ReplayResult, *, estimates: str = "replayed",
-                  policies: Sequence[str] = ("swing",)) -> Prepared:
+                  policies: Sequence[str] = ("swing",),
+                  truth_nm: float = TRUTH_NM) -> Prepared:
     """`prepare` on a replay already made (`res`, of `log`, with every policy of `policies`)."""
     from mboreplay.errors import ReplayError
     from mboreplay.metrics import filtered_truth, held_truth
@@ -327,11 +547,11 @@ def prepared_from(log: JointLog, res: ReplayResult, *, estimates: str = "replaye
         raise ReplayError(f"{log.meta.path or 'the log'}: events need gait phases (legs)")
     truth_stream = log.stream("truth_tau_ext")
     truth_tau: dict[str, np.ndarray] | None = None
+    raw: np.ndarray | None = None
     if truth_stream is not None and len(truth_stream):
-        held, _ = held_truth(est, truth_stream, "truth_tau_ext")
-        # the obstacle torque as each policy would ideally see it (its resets included): a
-        # contact still pressing at lift-off is not charged to the swing after the reset
-        truth_tau = {pol: filtered_truth(est, held, phases, pol) for pol in policies}
+        raw, _ = held_truth(est, truth_stream, "truth_tau_ext")
+        # the obstacle torque as each policy would ideally see it (its resets included)
+        truth_tau = {pol: filtered_truth(est, raw, phases, pol) for pol in policies}
     if estimates == "logged":
         logged = log.stream("observer_logged")
         if logged is None or len(logged) == 0:
@@ -340,10 +560,11 @@ def prepared_from(log: JointLog, res: ReplayResult, *, estimates: str = "replaye
         t = np.asarray(logged.t, dtype=float)
         cols = [logged.columns.index(j) for j in est.joints]
         tau = {"logged": np.asarray(logged.fields["tau"], dtype=float)[:, cols]}
-        if truth_tau is not None:  # the robot re-zeroes at swing start: its policy's truth
+        if truth_tau is not None and raw is not None:
             idx = np.clip(np.searchsorted(est.t, t + TOL_S, side="right") - 1, 0, len(est.t) - 1)
-            robot = truth_tau.get("swing", next(iter(truth_tau.values())))
+            robot = truth_tau.get("swing", next(iter(truth_tau.values())))  # the robot's rule
             truth_tau = {"logged": robot[idx]}
+            raw = raw[idx]
         source = "logged"
     elif estimates == "replayed":
         t, tau = est.t, {pol: est.tau_ext[pol] for pol in policies}
@@ -351,24 +572,32 @@ def prepared_from(log: JointLog, res: ReplayResult, *, estimates: str = "replaye
     else:
         raise ReplayError(f"estimates {estimates!r}: choose logged or replayed")
     return Prepared(log, t, est.joints, {k: tuple(v) for k, v in est.legs.items()}, phases,
-                    tau, truth_tau, est.config.window_s, source)
+                    tau, truth_tau, est.config.window_s, source, raw, truth_nm)
 
 
 def sweep(prepared: Sequence[Prepared], thresholds: Sequence[float],
           kinds: Sequence[str] = ("hip", "knee")) -> list[dict[str, Any]]:
-    """Per threshold and policy, over all logs with truth: `truth_summary` of their events.
+    """Per threshold and policy, over all logs with truth: `detection_summary`.
 
-    Fig. 6's argument as a table: how much re-zeroing buys at each threshold.
+    One pass per log and policy covers every threshold (`detection`); the truth, and so
+    `entanglements`, is the same in every row.
     """
+    with_truth = [p for p in prepared if p.swing_truth() is not None]
+    policies = sorted({pol for p in with_truth for pol in p.tau})
+    per_policy: dict[str, tuple[np.ndarray, SwingTruth, Detection]] = {}
+    for pol in policies:
+        parts = []
+        for p in with_truth:
+            truth = p.swing_truth()
+            if pol in p.tau and truth is not None:
+                cols = {leg: js for leg, js in p.legs.items() if leg in p.phases.legs}
+                parts.append((p.t, truth, detection(p.t, p.tau[pol], p.joints, cols, truth,
+                                                    thresholds, kinds)))
+        if parts:
+            per_policy[pol] = _merge(parts)
     rows = []
-    policies = sorted({pol for p in prepared for pol in p.tau})
-    for thr in thresholds:
-        for pol in policies:
-            events: list[Event] = []
-            for p in prepared:
-                if pol in p.tau and p.log.stream("truth_contact") is not None:
-                    events += p.events(pol, float(thr), kinds).events
-            if events:
-                rows.append({"threshold_nm": round(float(thr), 6), "policy": pol,
-                             **truth_summary(events, float(thr))})
+    for k, thr in enumerate(thresholds):
+        for pol, (t, truth, det) in per_policy.items():
+            rows.append({"threshold_nm": round(float(thr), 6), "policy": pol,
+                         **detection_summary(t, truth, det, k)})
     return rows

@@ -27,7 +27,8 @@ from mboreplay.errors import ConfigError
 
 EVENT_COLUMNS = ("leg", "swing", "t_liftoff", "t_touchdown", "obstructed", "t_onset", "t_trigger",
                  "joint", "peak_nm", "duration_s", "cleared", "class", "confidence",
-                 "truth_contact", "t_truth_contact", "truth_peak_nm", "latency_s")
+                 "truth_contact", "t_truth_contact", "truth_peak_nm", "latency_s", "truth_kind",
+                 "early")
 
 
 def parse_sweep(text: str) -> list[float]:
@@ -64,18 +65,23 @@ def _events_table(rec: dict[str, Any]) -> None:
     if "truth" in rec:
         tr = rec["truth"]
         err_console.print(f"truth: {tr['detected']} of {tr['entanglements']} entanglements "
-                          f"detected, {tr['false_triggers']} false triggers in "
-                          f"{tr['contact_free_swings']} contact-free swings, "
-                          f"{tr['weak_contacts']} weak contacts under the threshold")
+                          f"(raw truth > {tr['truth_nm']} Nm) detected, "
+                          f"{tr['early_triggers']} early triggers, {tr['false_triggers']} "
+                          f"false triggers in {tr['contact_free_swings']} contact-free swings, "
+                          f"{tr['weak_contacts']} weak contacts")
 
 
 def _sweep_table(rows: list[dict[str, Any]]) -> None:
+    truth_nm = rows[0]["truth_nm"] if rows else None
     t = Table("threshold Nm", "policy", "detected", "missed", "false /100 free swings",
-              "latency median s", "latency p95 s", title="threshold sweep (logs with truth)",
+              "early", "precision", "recall", "latency median s", "latency p95 s",
+              title=f"threshold sweep (logs with truth; entangled: raw truth > {truth_nm} Nm)",
               title_justify="left")
     for r in rows:
-        t.add_row(_cell(r["threshold_nm"]), r["policy"], str(r["detected"]), str(r["missed"]),
-                  _cell(r["false_per_100"]), _cell(r["latency_s"]["median"]),
+        t.add_row(_cell(r["threshold_nm"]), r["policy"],
+                  f"{r['detected']}/{r['entanglements']}", str(r["missed"]),
+                  _cell(r["false_per_100"]), str(r["early_triggers"]), _cell(r["precision"]),
+                  _cell(r["recall"]), _cell(r["latency_s"]["median"]),
                   _cell(r["latency_s"]["p95"]))
     err_console.print(t)
 
@@ -94,7 +100,8 @@ def events(
                                   "robot's logged one."),
     preset: str = typer.Option(None, "--preset", metavar="exact|quad-sdk"),
     reset: str = typer.Option(None, "--reset", metavar="POLICY[,POLICY]",
-                              help="Reset policies (default swing; the sweep: none,swing)."),
+                              help="Reset policies (default swing; the sweep: none,swing,"
+                              "match)."),
     params: str = typer.Option(None, "--params", metavar="FILE|truth"),
     sweep: str = typer.Option(None, "--sweep", metavar="START:STOP:STEP",
                               help="Detections and false triggers per threshold and policy."),
@@ -130,7 +137,7 @@ def events(
                      "tau_contact_start"))
     thresholds = parse_sweep(sweep) if sweep else None
     policies = ([p.strip() for p in reset.split(",") if p.strip()] if reset
-                else (["none", "swing"] if thresholds else ["swing"]))
+                else (["none", "swing", "match"] if thresholds else ["swing"]))
     if out is not None and out.suffix.lower() not in (".csv", ".json"):
         raise ConfigError(f"{out}: --out takes a .csv or .json file")
     ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock)
@@ -138,7 +145,8 @@ def events(
     options: dict[str, Any] = {
         "estimates": estimates, "policies": policies, "model": ch.model, "lock": ch.locks,
         "params": pick(params, cfg, "replay", "params"),
-        "preset": pick(preset, cfg, "replay", "preset")}
+        "preset": pick(preset, cfg, "replay", "preset"),
+        "truth_nm": float(cfg["events"]["truth_nm"])}
     records: list[dict[str, Any]] = []
     with steps("labelling", len(expand(logs))) as step:
 

@@ -59,6 +59,7 @@ def report(
         title=title,
         formats=tuple(f.strip().lower() for f in fmt.split(",") if f.strip()),
         threshold_nm=reaction.tau_contact_start,
+        truth_nm=float(cfg["events"]["truth_nm"]),
         reaction=reaction,
         report=ReportOptions.from_config(cfg["report"]),
         replay={"model": ch.model, "lock": ch.locks,

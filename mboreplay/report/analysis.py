@@ -1,10 +1,10 @@
 """One log, analysed once for everything the report shows.
 
-Each log is replayed once (`mboreplay.events.prepare`: the `none` and `swing` policies
-together), its events found at the reaction's threshold for both, the reaction checked against
-the controller's logged decisions (`mboreplay.check`, on the robot's logged estimates), and its
-power, speed, split and outcome measured (`mboreplay.performance`, `mboreplay.outcome`). The
-figures and tables read these; nothing is replayed twice.
+Each log is replayed once (`mboreplay.events.prepare`: the `none`, `swing` and `match`
+policies together), its events found at the reaction's threshold for each, the reaction
+checked against the controller's logged decisions (`mboreplay.check`, on the robot's logged
+estimates), and its power, speed, split and outcome measured (`mboreplay.performance`,
+`mboreplay.outcome`). The figures and tables read these; nothing is replayed twice.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ if TYPE_CHECKING:
     from mboreplay.performance import Interval, Margins, Performance
     from mboreplay.reaction import ReactionParams
 
-POLICIES = ("none", "swing")
+POLICIES = ("none", "swing", "match")
 KINDS = ("hip", "knee")
 
 
@@ -78,17 +78,19 @@ def event_intervals(events: Events, end_s: float) -> list[Interval]:
 
 def analyse(path: Path, name: str, log: JointLog, *, threshold_nm: float,
             reaction: ReactionParams, margins: Margins, replay_options: Mapping[str, Any],
-            fit_against: Mapping[str, Any] | None = None) -> LogAnalysis:
+            fit_against: Mapping[str, Any] | None = None,
+            truth_nm: float | None = None) -> LogAnalysis:
     """Analyse one log (see the module docstring).
 
     `replay_options` go to the replay (model, params, preset, lock); `fit_against`, when
     given, are the options of a second replay (the model's own parameters) that the
     free-swing residual of `replay_options`' parameters is compared with.
     """
-    from mboreplay.events import prepare
+    from mboreplay.events import TRUTH_NM, prepare
     from mboreplay.robot import model_for_log
 
-    prepared = prepare(log, policies=POLICIES, **replay_options)
+    prepared = prepare(log, policies=POLICIES, truth_nm=TRUTH_NM if truth_nm is None
+                       else truth_nm, **replay_options)
     walking = is_walking(prepared.phases)
     out = LogAnalysis(path, name, log, walking, prepared)
     if not walking:

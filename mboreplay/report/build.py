@@ -51,6 +51,7 @@ class BuildOptions:
     title: str = "mboreplay report"
     formats: tuple[str, ...] = ("png",)
     threshold_nm: float = 2.0
+    truth_nm: float = 1.0  # [events] truth_nm (mboreplay.events.TRUTH_NM)
     reaction: Any = None  # ReactionParams (None: the defaults)
     report: ReportOptions = field(default_factory=ReportOptions)
     replay: dict[str, Any] = field(default_factory=dict)  # model, lock, params, preset
@@ -131,7 +132,8 @@ def build_report(args: Sequence[str | Path], out: str | Path, read: Callable[[Pa
             log = read(path)
             analyses.append(analyse(path, names[path], log, threshold_nm=opts.threshold_nm,
                                     reaction=reaction, margins=opts.report.margins,
-                                    replay_options=opts.replay, fit_against=fit_against))
+                                    replay_options=opts.replay, fit_against=fit_against,
+                                    truth_nm=opts.truth_nm))
         except MboreplayError as err:
             message = " ".join(str(err).split())
             raw.append(message)
@@ -262,7 +264,7 @@ def _write(tmp: Path, analyses: list[LogAnalysis], errors: list[dict[str, str]],
     subtitle = (f"{len(analyses)} logs ({len(walking)} walking)"
                 + (f", {len(errors)} unusable" if errors else "")
                 + f"; τ̂ replayed with the {options['preset']} preset, policies "
-                f"{' and '.join(POLICIES)}; threshold {thr:g} Nm; {tool}.")
+                f"{', '.join(POLICIES)}; threshold {thr:g} Nm; {tool}.")
     html = render(opts.title, subtitle, sections, intro=_INTRO)
     (tmp / "index.html").write_text(html, encoding="utf-8")
     files = sorted([*(p.relative_to(tmp).as_posix() for p in tmp.rglob("*") if p.is_file()),
@@ -287,7 +289,8 @@ def _options(opts: BuildOptions, params_name: str | None) -> dict[str, Any]:
     return {"preset": replay.get("preset", "exact"), "policies": list(POLICIES),
             "params": params_name or "the model's own",
             "model": str(replay.get("model") or "detected from the log"),
-            "threshold_nm": opts.threshold_nm, "formats": list(opts.formats),
+            "threshold_nm": opts.threshold_nm, "truth_nm": opts.truth_nm,
+            "formats": list(opts.formats),
             "report": opts.report.to_dict(),
             "reaction": opts.reaction.to_dict() if opts.reaction is not None else None}
 

@@ -1,4 +1,4 @@
-"""Fig. 6: one leg's τ̂ over gait cycles, without and with re-zeroing, and a weak obstacle.
+"""Fig. 6: one leg's τ̂ over gait cycles under the three reset rules, and a weak obstacle.
 
 What is drawn, chosen deterministically:
 - the free-walking log: the first (by name) whose bench scenario is `free`; else the walking
@@ -8,12 +8,14 @@ What is drawn, chosen deterministically:
   shows most; ties go to the first leg in the log's order);
 - the window: from 0.15 s before that leg's first lift-off after the start-up, `cycles` gait
   periods long (the period is the median time between its lift-offs);
-- panel (c): the first log (by name) whose truth has a `wire` obstacle (a weak one, that breaks
+- panels (a), (b), (c): that leg and window with the rules none, swing and match;
+- panel (d): the first log (by name) whose truth has a `wire` obstacle (a weak one, that breaks
   at 3 N), its first obstacle contact's leg, and the window of the same length that starts
   0.15 s before the lift-off one period before that contact; swing policy.
 Each panel shades the planned stance, draws the threshold, marks the offline triggers (the
 events' threshold crossings) and the retractions the controller logged, and overlays the truth
-(the obstacle torque through the observer's filter with the panel's resets) dashed.
+(the obstacle torque through the observer's filter with the panel's resets) dashed. The
+caption's numbers are `panel_claims` of the samples drawn (data/fig6.csv).
 """
 
 from __future__ import annotations
@@ -199,22 +201,73 @@ def _draw(ax: Axes, samples: DataTable, markers: DataTable, threshold: float, ti
     ax.set_title(title, loc="left")
 
 
+CAPTION = ("Hip and knee τ̂ of one leg (observer convention: an obstacle ahead pushes "
+           "positive) under the three reset rules, and a weak obstacle. Grey: planned stance. "
+           "The axes stop below at −4 Nm (−1.5 Nm in the weak-obstacle panel): the stance "
+           "torques continue beyond. Dashed: the obstacle truth through the observer's filter "
+           "with the panel's resets; black band at the bottom: the truth's obstacle contact on "
+           "that leg; red band at the top: a retraction the controller logged. Chosen: the "
+           "first log of the bench's free scenario (else the walking log with the fewest "
+           "obstructed swings); the leg whose τ̂ without re-zeroing is largest in the first "
+           "30 ms of swing; the window from 0.15 s before its first lift-off after the "
+           "start-up, for whole gait periods; the weak panel around the first contact with a "
+           "wire.")
+EARLY_S = 0.030  # the reset window: what a rule does there is what the panels compare
+
+
+def panel_claims(samples: DataTable, threshold: float) -> dict[str, dict[str, Any]]:
+    """What the caption says of each panel, from the samples drawn.
+
+    Over the swings that start in the panel: their count; the median of each swing's largest
+    |τ̂| (hip, knee) in its first 30 ms; after that, how many swings have τ̂ above the
+    threshold and the largest τ̂ (Nm); and the largest filtered truth.
+    """
+    out: dict[str, dict[str, Any]] = {}
+    rows = samples.records()
+    for label in sorted({r["panel"] for r in rows}):
+        mine = [r for r in rows if r["panel"] == label]
+        t = np.array([r["t_s"] for r in mine])
+        stance = np.array([r["stance"] for r in mine], dtype=bool)
+        tau = np.array([[r["hip_nm"], r["knee_nm"]] for r in mine])
+        truth = np.array([[r["truth_hip_nm"] or 0.0, r["truth_knee_nm"] or 0.0] for r in mine])
+        lifts = np.flatnonzero(stance[:-1] & ~stance[1:]) + 1
+        early, late, crossed = [], [], 0
+        for k in lifts:
+            stop = k + int(np.argmax(stance[k:])) if stance[k:].any() else len(t)
+            head = (t >= t[k]) & (t < t[k] + EARLY_S) & ~stance
+            tail = (np.arange(len(t)) >= k) & (np.arange(len(t)) < stop) & ~head
+            early.append(float(np.max(np.abs(tau[head]))))
+            if tail.any():
+                late.append(float(np.max(tau[tail])))
+                crossed += bool(np.max(tau[tail]) > threshold)
+        out[label] = {"swings": len(lifts),
+                      "early_median_nm": round(float(np.median(early)), 2) if early else None,
+                      "crossed": crossed,
+                      "late_max_nm": round(max(late), 2) if late else None,
+                      "truth_max_nm": round(float(truth.max()), 2) if len(truth) else None}
+    return out
+
+
+def _claims_text(claims: dict[str, dict[str, Any]], threshold: float) -> str:
+    names = {"a": "(a) none", "b": "(b) swing", "c": "(c) match", "d": "(d) the weak obstacle"}
+    parts = []
+    for label, c in claims.items():
+        if label == "d":
+            parts.append(f"{names[label]}: the filtered truth peaks at "
+                         f"{c['truth_max_nm']:.2f} Nm and τ̂ crosses {threshold:g} Nm after "
+                         f"the first 30 ms in {c['crossed']} of {c['swings']} swings")
+            continue
+        parts.append(f"{names[label]}: over its {c['swings']} swings, the largest |τ̂| in the "
+                     f"first 30 ms has a median of {c['early_median_nm']:.2f} Nm; after them "
+                     f"τ̂ rises to at most {c['late_max_nm']:.2f} Nm and crosses "
+                     f"{threshold:g} Nm in {c['crossed']} of {c['swings']} swings")
+    return "Measured on the panels: " + "; ".join(parts) + "." if parts else ""
+
+
 def draw_fig6(analyses: Sequence[LogAnalysis], threshold: float, cycles: float) -> Drawn:
     """Fig. 6 (see the module docstring)."""
-    drawn = Drawn("fig6", "Fig. 6 — τ̂ over gait cycles, without and with re-zeroing",
-                  "Hip and knee τ̂ of one leg (observer convention: an obstacle ahead pushes "
-                  "positive). Grey: planned stance. Without re-zeroing the stance torque "
-                  "decays into early swing (1/K_O = 40 ms) and can cross the threshold with "
-                  "nothing there; re-zeroed for 30 ms after lift-off, swing starts near zero. "
-                  "The axes stop below at −4 Nm (−1.5 Nm in the weak-obstacle panel): the "
-                  "stance torques continue beyond. Dashed: the obstacle truth through the "
-                  "observer's filter with the panel's resets; black band at the bottom: the "
-                  "truth's obstacle contact on that leg; red band at the top: a retraction the "
-                  "controller logged. Chosen: the first log of the bench's free scenario (else "
-                  "the walking log with the fewest obstructed swings); the leg whose τ̂ without "
-                  "re-zeroing is largest in the first 30 ms of swing; the window from 0.15 s "
-                  "before its first lift-off after the start-up, for whole gait periods; the "
-                  "weak panel around the first contact with a wire.")
+    drawn = Drawn("fig6", "Fig. 6 — τ̂ over gait cycles under the reset rules none, swing, "
+                  "match", CAPTION)
     free = pick_free_log(analyses)
     if free is None:
         drawn.missing = "no walking log to draw"
@@ -227,13 +280,15 @@ def draw_fig6(analyses: Sequence[LogAnalysis], threshold: float, cycles: float) 
     panels = [("a", free, leg, "none", start, FLOOR_NM,
                f"(a) no re-zeroing (reset none): {free.name}, leg {leg}"),
               ("b", free, leg, "swing", start, FLOOR_NM,
-               f"(b) re-zeroed for 30 ms after lift-off (reset swing): {free.name}, leg {leg}")]
+               f"(b) re-zeroed for 30 ms after lift-off (reset swing): {free.name}, leg {leg}"),
+              ("c", free, leg, "match", start, FLOOR_NM,
+               f"(c) p̂ = p at lift-off (reset match): {free.name}, leg {leg}")]
     weak = pick_weak(analyses)
     if weak is not None:
         wa, wleg, t_c = weak
         w_start = _first_lift_after(wa, wleg, t_c - period_s(wa, wleg)) - LEAD_S
-        panels.append(("c", wa, wleg, "swing", w_start, WEAK_FLOOR_NM,
-                       f"(c) weak obstacle (a wire that breaks at 3 N): {wa.name}, leg {wleg}, "
+        panels.append(("d", wa, wleg, "swing", w_start, WEAK_FLOOR_NM,
+                       f"(d) weak obstacle (a wire that breaks at 3 N): {wa.name}, leg {wleg}, "
                        "reset swing"))
     samples = DataTable([])
     markers = DataTable([])
@@ -262,6 +317,9 @@ def draw_fig6(analyses: Sequence[LogAnalysis], threshold: float, cycles: float) 
     if weak is not None:
         info["weak"] = {"log": weak[0].name, "leg": weak[1], "first_contact_s": weak[2]}
     else:
-        drawn.panels.append("(c) no log with a weak obstacle (a bench `wire` scenario)")
+        drawn.panels.append("(d) no log with a weak obstacle (a bench `wire` scenario)")
+    claims = panel_claims(samples, threshold)
+    info["claims"] = claims
+    drawn.caption = f"{CAPTION} {_claims_text(claims, threshold)}"
     drawn.info = info
     return drawn

@@ -194,6 +194,7 @@ def figure_section(drawn: Drawn, anchor: str, files: Sequence[str]) -> Section:
     else:
         sec.parts.append(figure(f"figures/{drawn.name}.png", drawn.title, drawn.caption,
                                 drawn.panels))
+        sec.parts += drawn.parts
     links = [(f"figures/{f}", f) for f in files] + [_csv_link(n) for n in drawn.data]
     if links:
         sec.parts.append(files_line(links))
@@ -214,9 +215,10 @@ def events_section(rows: Sequence[Sequence[Any]], threshold: float, policy: str)
         f"Every planned swing of every leg, after the 30 ms reset window: obstructed when the "
         f"hip or knee τ̂ crosses {threshold:g} Nm upwards (the reaction's tau_contact_start), "
         "with a class from the rise (rigid, rope, soft; mboreplay/events.py). With truth: "
-        "entanglements (swings whose filtered obstacle torque exceeds the threshold) detected "
-        "and missed, and false triggers in contact-free swings. The table shows the "
-        f"{policy} policy; events.csv has every swing of both policies."))
+        "entanglements (swings whose raw hip or knee obstacle torque exceeds [events] "
+        "truth_nm, the same for every policy) detected and missed, and false triggers in "
+        "contact-free swings. The table shows the "
+        f"{policy} policy; events.csv has every swing of every policy."))
     shown = [r for r in data.rows if r[1] == policy]
     sec.parts.append(table(["log", "policy", "swings", "obstructed", "rigid", "rope", "soft",
                             "entanglements", "detected", "missed", "false triggers",

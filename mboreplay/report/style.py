@@ -54,6 +54,7 @@ class Drawn:
     info: dict[str, Any] = field(default_factory=dict)  # what was chosen, for report.json
     missing: str | None = None
     panels: list[str] = field(default_factory=list)  # sub-captions, one per panel
+    parts: list[str] = field(default_factory=list)  # HTML shown under the figure (page.py)
 
 
 @contextmanager
