@@ -289,8 +289,9 @@ def detection_summary(t: np.ndarray, truth: SwingTruth, det: Detection,
 
     entanglements: the entangled swings (fixed by the truth); detected/missed; early_triggers:
     entangled swings whose first trigger came before the onset; false triggers in free swings,
-    also per 100 free swings and, with logged commands, split by whether the swing started in
-    a carry-over retraction (`by_start`); precision: of the triggering entangled and free
+    also per 100 free swings; with logged commands, `by_start` splits the free swings, false
+    triggers, entanglements, detections and early triggers by whether the swing started in a
+    carry-over retraction; precision: of the triggering entangled and free
     swings, the share whose first trigger came at or after the onset; recall: detected /
     entanglements; latency: onset → first point above the threshold after it (s).
     """
@@ -325,7 +326,10 @@ def detection_summary(t: np.ndarray, truth: SwingTruth, det: Detection,
     if truth.starts_retracting is not None:
         out["by_start"] = {
             name: {"swings": int((free & flag).sum()),
-                   "false_triggers": int((false & flag).sum())}
+                   "false_triggers": int((false & flag).sum()),
+                   "entanglements": int((ent & flag).sum()),
+                   "detected": int((detected & flag).sum()),
+                   "early_triggers": int((early & flag).sum())}
             for name, flag in (("retracting", truth.starts_retracting),
                                ("normal", ~truth.starts_retracting))}
     return out
@@ -583,7 +587,9 @@ def sweep(prepared: Sequence[Prepared], thresholds: Sequence[float],
     `entanglements`, is the same in every row.
     """
     with_truth = [p for p in prepared if p.swing_truth() is not None]
-    policies = sorted({pol for p in with_truth for pol in p.tau})
+    order = {pol: k for k, pol in enumerate(("none", "swing", "match"))}
+    policies = sorted({pol for p in with_truth for pol in p.tau},
+                      key=lambda pol: (order.get(pol, len(order)), pol))
     per_policy: dict[str, tuple[np.ndarray, SwingTruth, Detection]] = {}
     for pol in policies:
         parts = []

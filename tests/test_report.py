@@ -148,10 +148,110 @@ def test_fig6_stance_torque_leaks_into_swing_only_without_reset(generated: Path)
     record = json.loads((generated / "report.json").read_text(encoding="utf-8"))
     info = record["figures"]["fig6"]["info"]
     assert info["log"] == "logs/free.bag" and info["weak"]["log"] == "logs/wire.bag"
-    weak = [r for r in rows if r["panel"] == "c"]
+    match = _panel_swings(rows, "c")
+    assert [lo for lo, _t, _m in match] == [lo for lo, _t, _m in swing]
+    for lo, t, mag in match:
+        # p̂ = p at lift-off: no stance torque carried in, no forced zero either
+        assert mag[(t >= lo) & (t < lo + 0.060)].max() < 0.5 * THRESHOLD_NM
+    weak = [r for r in rows if r["panel"] == "d"]
     truth = np.array([float(r["truth_hip_nm"]) for r in weak])
     # the weak obstacle registers as a small force: a truth bump well under the threshold
     assert 0.0 < truth.max() < 0.5 * THRESHOLD_NM
+
+
+def _caption(generated: Path, name: str) -> str:
+    import html5lib
+
+    doc = html5lib.parse((generated / "index.html").read_text(encoding="utf-8"),
+                         namespaceHTMLElements=False)
+    for fig in doc.iter("figure"):
+        img = fig.find("img")
+        if img is not None and img.get("src") == f"figures/{name}.png":
+            cap = fig.find("figcaption")
+            assert cap is not None
+            return " ".join(" ".join(cap.itertext()).split())
+    raise AssertionError(f"no figure {name}")
+
+
+def test_fig6_caption_states_what_its_samples_show(generated: Path) -> None:
+    """Each number of Fig. 6's caption, recomputed here from data/fig6.csv."""
+    rows = list(csv.DictReader((generated / "data" / "fig6.csv").open(encoding="utf-8")))
+    text = _caption(generated, "fig6")
+    names = {"a": "(a) none", "b": "(b) swing", "c": "(c) match"}
+    for panel, name in names.items():
+        swings = _panel_swings(rows, panel)
+        mine = [r for r in rows if r["panel"] == panel]
+        t = np.array([float(r["t_s"]) for r in mine])
+        stance = np.array([r["stance"] == "true" for r in mine])
+        tau = np.array([[float(r["hip_nm"]), float(r["knee_nm"])] for r in mine])
+        early, late = [], []
+        for lo, _t, mag in swings:
+            k = int(np.searchsorted(t, lo))
+            stop = k + int(np.argmax(stance[k:])) if stance[k:].any() else len(t)
+            early.append(mag[(t >= lo) & (t < lo + 0.030)].max())
+            late.append(tau[k:stop][t[k:stop] >= lo + 0.030].max())
+        crossed = sum(v > THRESHOLD_NM for v in late)
+        claim = (f"{name}: over its {len(swings)} swings, the largest |τ̂| in the first 30 ms "
+                 f"has a median of {np.median(early):.2f} Nm; after them τ̂ rises to at most "
+                 f"{max(late):.2f} Nm and crosses {THRESHOLD_NM:g} Nm in {crossed} of "
+                 f"{len(swings)} swings")
+        assert claim in text, (claim, text)
+    weak = [r for r in rows if r["panel"] == "d"]
+    peak = max(max(float(r["truth_hip_nm"]), float(r["truth_knee_nm"])) for r in weak)
+    assert f"the filtered truth peaks at {peak:.2f} Nm" in text
+
+
+def _sweep_csv(generated: Path) -> list[dict[str, str]]:
+    return list(csv.DictReader((generated / "data" / "sweep.csv").open(encoding="utf-8")))
+
+
+def test_roc_caption_and_paragraph_state_the_sweeps_numbers(generated: Path) -> None:
+    """The ROC's caption and the rules' paragraph, number by number from data/sweep.csv."""
+    rows = _sweep_csv(generated)
+    assert {r["policy"] for r in rows} == {"none", "swing", "match"}
+    # one truth: the same entanglements in every row
+    assert len({r["entanglements"] for r in rows}) == 1 and int(rows[0]["entanglements"]) > 50
+    at = {r["policy"]: r for r in rows if float(r["threshold_nm"]) == THRESHOLD_NM}
+    text = _caption(generated, "sweep")
+    for pol, r in at.items():
+        f100 = float(r["false_per_100"])
+        assert (f"{pol} {r['detected']}/{r['entanglements']} with {f100:.1f} false per 100 "
+                f"and {r['early_triggers']} early") in text
+    page = " ".join(_page_text((generated / "index.html").read_text(encoding="utf-8")))
+    for pol, r in at.items():
+        assert (f"{pol} (" in page and f"detects {r['detected']} of {r['entanglements']} "
+                f"(recall {100 * float(r['recall']):.0f} %") in page, pol
+        assert f"with {r['false_triggers']} false triggers" in page
+    sw, ma, no = at["swing"], at["match"], at["none"]
+    assert (f"{sw['retracting_start_false']} in the {sw['retracting_start_swings']} "
+            "contact-free swings that start in a carry-over retraction") in page
+    assert f"{sw['normal_start_false']} in the {sw['normal_start_swings']} that start" in page
+    assert (f"(match: {ma['retracting_start_false']} and {ma['normal_start_false']}; none: "
+            f"{no['retracting_start_false']} and {no['normal_start_false']})") in page
+    assert (f"of the {sw['retracting_start_entanglements']} that start retracting, swing "
+            f"detects {sw['retracting_start_detected']} (with {sw['retracting_start_early']} "
+            f"early triggers), match {ma['retracting_start_detected']} and none "
+            f"{no['retracting_start_detected']}; of the {sw['normal_start_entanglements']} "
+            f"that start normally, swing detects {sw['normal_start_detected']}, match "
+            f"{ma['normal_start_detected']} and none {no['normal_start_detected']}") in page
+    # the split adds up to the whole
+    for r in at.values():
+        assert (int(r["retracting_start_false"]) + int(r["normal_start_false"])
+                == int(r["false_triggers"]))
+        assert (int(r["retracting_start_detected"]) + int(r["normal_start_detected"])
+                == int(r["detected"]))
+    assert "closed-loop question" in page and "recommends no rule" in page
+
+
+def test_roc_recall_never_rises_with_the_threshold(generated: Path) -> None:
+    rows = _sweep_csv(generated)
+    for pol in ("none", "swing", "match"):
+        mine = sorted((r for r in rows if r["policy"] == pol),
+                      key=lambda r: float(r["threshold_nm"]))
+        recall = [int(r["detected"]) for r in mine]
+        assert recall == sorted(recall, reverse=True), (pol, recall)
+        assert all(r["latency_median_s"] == "" or float(r["latency_median_s"]) >= 0
+                   for r in mine)
 
 
 def test_fig8_traces_start_at_contact_and_differ_by_obstacle(generated: Path) -> None:

@@ -25,7 +25,9 @@ COLUMNS = ["threshold_nm", "policy", "truth_nm", "entanglements", "detected", "m
            "early_triggers", "contact_free_swings", "false_triggers", "false_per_100",
            "precision", "recall", "latency_median_s", "latency_p95_s", "weak_contacts",
            "weak_triggers", "retracting_start_swings", "retracting_start_false",
-           "normal_start_swings", "normal_start_false"]
+           "retracting_start_entanglements", "retracting_start_detected",
+           "retracting_start_early", "normal_start_swings", "normal_start_false",
+           "normal_start_entanglements", "normal_start_detected", "normal_start_early"]
 RULES = ("none", "swing", "match")
 #: What each rule does at lift-off (DOMAIN §3, mboreplay/observer/resets.py).
 RULE_TEXT = {"none": "no reset", "swing": "the robot's rule: p̂ = r = 0 for the 30 ms window "
@@ -51,8 +53,10 @@ def _record(r: dict[str, Any]) -> list[Any]:
     return [r["threshold_nm"], r["policy"], r["truth_nm"], r["entanglements"], r["detected"],
             r["missed"], r["early_triggers"], r["contact_free_swings"], r["false_triggers"],
             r["false_per_100"], r["precision"], r["recall"], r["latency_s"]["median"],
-            r["latency_s"]["p95"], r["weak_contacts"], r["weak_triggers"], ret.get("swings"),
-            ret.get("false_triggers"), nor.get("swings"), nor.get("false_triggers")]
+            r["latency_s"]["p95"], r["weak_contacts"], r["weak_triggers"],
+            *(part.get(k) for part in (ret, nor)
+              for k in ("swings", "false_triggers", "entanglements", "detected",
+                        "early_triggers"))]
 
 
 def _pct(x: float | None) -> str:
@@ -114,27 +118,37 @@ def rules_paragraph(rows: Sequence[dict[str, Any]], threshold: float) -> str | N
             f"(recall {_pct(r['recall'])}, latency median {_ms(r['latency_s']['median'])}, "
             f"p95 {_ms(r['latency_s']['p95'])}), with {r['false_triggers']} false triggers "
             f"({_per100(r['false_per_100'])} per 100 contact-free swings), "
-            f"{r['early_triggers']} early triggers and a precision of "
+            f"{r['early_triggers']} early trigger{'' if r['early_triggers'] == 1 else 's'} "
+            f"and a precision of "
             f"{_pct(r['precision'])}.")
-    split = mine["swing"].get("by_start")
-    if split:
-        ret, nor = split["retracting"], split["normal"]
+    split = {pol: mine[pol].get("by_start") for pol in RULES}
+    if all(split.values()):
+        ret = {pol: split[pol]["retracting"] for pol in RULES}  # type: ignore[index]
+        nor = {pol: split[pol]["normal"] for pol in RULES}  # type: ignore[index]
         text.append(
-            f"swing's false triggers by how the swing starts: {ret['false_triggers']} in the "
-            f"{ret['swings']} contact-free swings that start in a carry-over retraction (the "
-            f"leg commanded to retract in the reset window after a stuck touchdown), "
-            f"{nor['false_triggers']} in the {nor['swings']} that start normally. A leg that "
+            f"Where swing's false triggers come from, by how the swing starts: "
+            f"{ret['swing']['false_triggers']} in the {ret['swing']['swings']} contact-free "
+            "swings that start in a carry-over retraction (the leg commanded to retract in "
+            f"the reset window after a stuck touchdown), {nor['swing']['false_triggers']} in "
+            f"the {nor['swing']['swings']} that start normally (match: "
+            f"{ret['match']['false_triggers']} and {nor['match']['false_triggers']}; none: "
+            f"{ret['none']['false_triggers']} and {nor['none']['false_triggers']}). A leg that "
             "starts its swing retracting is fast when the window ends, and swing restarts "
-            "there from p̂ = 0, so its output starts at K_O·p, a transient that match, "
-            f"starting from p̂ = p at lift-off, does not have (match: "
-            f"{mine['match']['by_start']['retracting']['false_triggers']} and "
-            f"{mine['match']['by_start']['normal']['false_triggers']}; none: "
-            f"{mine['none']['by_start']['retracting']['false_triggers']} and "
-            f"{mine['none']['by_start']['normal']['false_triggers']}).")
-    text.append("These are offline numbers: each rule is replayed on logs the robot recorded "
-                "while it ran its own rule. What a rule would do to the robot, once the "
-                "reaction acts on its triggers, is a closed-loop question, answered by "
-                "running the bench with that estimator variant, not by this page; the page "
+            "there from p̂ = 0, so its output starts at K_O·p (DOMAIN §3); match starts from "
+            "p̂ = p at lift-off instead.")
+        text.append(
+            f"The same split for the entanglements: of the {ret['swing']['entanglements']} "
+            f"that start retracting, swing detects {ret['swing']['detected']} (with "
+            f"{ret['swing']['early_triggers']} early triggers), match "
+            f"{ret['match']['detected']} and none {ret['none']['detected']}; of the "
+            f"{nor['swing']['entanglements']} that start normally, swing detects "
+            f"{nor['swing']['detected']}, match {nor['match']['detected']} and none "
+            f"{nor['none']['detected']}.")
+    text.append("These are offline numbers: every rule is replayed on the same recorded "
+                "motion, which the robot's own controller produced. What a rule would do to "
+                "the robot, once the reaction acts on its triggers, is a closed-loop "
+                "question, answered by running the bench with that estimator variant, not "
+                "by this page; the page "
                 "recommends no rule.")
     return " ".join(text)
 
