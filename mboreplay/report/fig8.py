@@ -1,17 +1,18 @@
 """Fig. 8: front-leg τ̂ aligned at the first contact with each type of obstacle.
 
 One trace per obstacle type, of the front leg (FL or FR) that touched. With the bench's truth,
-the contact is the first front-leg swing that the truth calls an entanglement (a truth
-obstacle contact in the swing whose filtered obstacle torque exceeds the threshold, as the
-events count it), t = 0 is its first truth contact, and the type is the kind of the obstacle
-nearest that leg's hip along the aisle then (`mboreplay.outcome.nearest_obstacle`). Of the
-logs that hold a type, the one drawn is the first (by name) run by the underbrush controller
-in a scenario of that type alone, else the first run by it, else the first. A log without
-truth contributes its detected event classes instead (the first front-leg event of each
-class, t = 0 at its onset), labelled as detected. The swing policy's τ̂ (re-zeroed at swing
-start) of that leg's hip and knee is drawn from 0.05 s before to 0.35 s after, within the
-swing (from its lift-off to its planned touchdown), with the threshold and the offline
-triggers (the events' crossings).
+the contact is the first front-leg swing that the truth calls an entanglement (its raw obstacle
+torque exceeds `[events] truth_nm`, as the events count it) and whose obstacle torque through
+the observer's filter (the swing policy's ideal output, after the reset window) exceeds the
+threshold, so that the trace can show a crossing; t = 0 is its truth onset, and the type is
+the kind of the obstacle nearest that leg's hip along the aisle then
+(`mboreplay.outcome.nearest_obstacle`). Of the logs that hold a type, the one drawn is the
+first (by name) run by the underbrush controller in a scenario of that type alone, else the
+first run by it, else the first. A log without truth contributes its detected event classes
+instead (the first front-leg event of each class, t = 0 at its onset), labelled as detected.
+The swing policy's τ̂ (re-zeroed at swing start) of that leg's hip and knee is drawn from
+0.05 s before to 0.35 s after, within the swing (from its lift-off to its planned touchdown),
+with the threshold and the offline triggers (the events' crossings).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from mboreplay.report.style import KIND_COLORS, THRESHOLD_STYLE, Drawn, new_figu
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
+    from mboreplay.events import Event
     from mboreplay.report.analysis import LogAnalysis
 
 FRONT = ("FL", "FR")
@@ -46,8 +48,8 @@ def first_entanglements(a: LogAnalysis, threshold: float) -> dict[str, Contact]:
     if not obstacles:
         return out
     for e in a.events["swing"].events:
-        if (e.leg not in FRONT or e.leg not in a.hips or not e.truth_contact
-                or e.t_truth_contact is None or (e.truth_peak_nm or 0.0) <= threshold):
+        if (e.leg not in FRONT or e.leg not in a.hips or e.truth_kind != "entangled"
+                or e.t_truth_contact is None or _filtered_peak(a, e) <= threshold):
             continue
         x = leg_along_travel(a.log, a.hips[e.leg], np.array([e.t_truth_contact]))[0]
         k = nearest_obstacle(obstacles, float(x))
@@ -57,6 +59,17 @@ def first_entanglements(a: LogAnalysis, threshold: float) -> dict[str, Contact]:
         if kind not in out or e.t_truth_contact < out[kind][0]:
             out[kind] = (e.t_truth_contact, e.leg, e.t_liftoff, _end(e.t_touchdown))
     return out
+
+
+def _filtered_peak(a: LogAnalysis, e: Event) -> float:
+    """The swing policy's filtered truth's peak on the swing's hip/knee after the window (Nm)."""
+    p = a.prepared
+    if p is None or p.truth_tau is None:
+        return 0.0
+    joints = p.legs[e.leg]
+    cols = [p.joints.index(joints[1]), p.joints.index(joints[2])]
+    i, j = np.searchsorted(p.t, [e.t_liftoff + p.window_s, _end(e.t_touchdown)])
+    return float(p.truth_tau["swing"][i:j][:, cols].max()) if j > i else 0.0
 
 
 def _end(t_touchdown: float | None) -> float:
