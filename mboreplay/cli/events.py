@@ -68,7 +68,8 @@ def _events_table(rec: dict[str, Any]) -> None:
                           f"(raw truth > {tr['truth_nm']} Nm) detected, "
                           f"{tr['early_triggers']} early triggers, {tr['false_triggers']} "
                           f"false triggers in {tr['contact_free_swings']} contact-free swings, "
-                          f"{tr['weak_contacts']} weak contacts")
+                          f"{tr['weak_contacts']} weak contact"
+                          f"{'' if tr['weak_contacts'] == 1 else 's'}")
 
 
 def _sweep_table(rows: list[dict[str, Any]]) -> None:

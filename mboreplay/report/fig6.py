@@ -252,6 +252,8 @@ def _claims_text(claims: dict[str, dict[str, Any]], threshold: float) -> str:
     names = {"a": "(a) none", "b": "(b) swing", "c": "(c) match", "d": "(d) the weak obstacle"}
     parts = []
     for label, c in claims.items():
+        if not c["swings"] or c["late_max_nm"] is None:
+            continue  # nothing measured: nothing claimed
         if label == "d":
             parts.append(f"{names[label]}: the filtered truth peaks at "
                          f"{c['truth_max_nm']:.2f} Nm and τ̂ crosses {threshold:g} Nm after "
