@@ -143,7 +143,7 @@ class SwingTruth:
     kind (ENTANGLED, WEAK, FREE), the raw truth's peak on hip/knee (positive, Nm), the onset
     (grid index and s; −1 and NaN unless entangled), the first obstacle contact (s, NaN if
     none) and whether the leg was commanded to retract in the reset window (the carry-over of a
-    stuck touchdown; None without logged commands).
+    stuck touchdown): 1 it was, 0 it was not, −1 unknown (no logged commands for it).
     """
 
     truth_nm: float
@@ -157,7 +157,7 @@ class SwingTruth:
     onset: np.ndarray
     onset_s: np.ndarray
     first_contact_s: np.ndarray
-    starts_retracting: np.ndarray | None
+    starts_retracting: np.ndarray
 
     def __len__(self) -> int:
         return len(self.leg)
@@ -195,7 +195,7 @@ def swing_truth(t: np.ndarray, truth_raw: np.ndarray, joint_names: Sequence[str]
     onset = np.full(n, -1, dtype=np.int64)
     onset_s = np.full(n, np.nan)
     first_s = np.full(n, np.nan)
-    starts = np.zeros(n, dtype=bool) if retract is not None else None
+    starts = np.full(n, -1, dtype=np.int8)
     flags = np.asarray(contact.fields["contact"], dtype=bool) if contact is not None else None
     names = list(joint_names)
     for k, (leg, _si, s0, _a, b, lo, td) in enumerate(spans):
@@ -221,11 +221,10 @@ def swing_truth(t: np.ndarray, truth_raw: np.ndarray, joint_names: Sequence[str]
             onset_s[k] = float(t[s0 + m])
         elif touched:
             kind[k] = WEAK
-        if starts is not None and retract is not None:
+        if retract is not None and leg in retract[1]:
             ticks, by_leg = retract
-            if leg in by_leg:
-                i, j = np.searchsorted(ticks, [lo - TOL_S, lo + window_s - TOL_S])
-                starts[k] = bool(by_leg[leg][i:j].any())
+            i, j = np.searchsorted(ticks, [lo - TOL_S, lo + window_s - TOL_S])
+            starts[k] = int(by_leg[leg][i:j].any())
     return SwingTruth(truth_nm, [s[0] for s in spans], np.array([s[1] for s in spans]),
                       np.array([s[2] for s in spans], dtype=np.int64),
                       np.array([s[3] for s in spans], dtype=np.int64),
@@ -289,11 +288,12 @@ def detection_summary(t: np.ndarray, truth: SwingTruth, det: Detection,
 
     entanglements: the entangled swings (fixed by the truth); detected/missed; early_triggers:
     entangled swings whose first trigger came before the onset; false triggers in free swings,
-    also per 100 free swings; with logged commands, `by_start` splits the free swings, false
-    triggers, entanglements, detections and early triggers by whether the swing started in a
-    carry-over retraction; precision: of the triggering entangled and free
-    swings, the share whose first trigger came at or after the onset; recall: detected /
-    entanglements; latency: onset → first point above the threshold after it (s).
+    also per 100 free swings; precision: of the triggering entangled and free swings, the share
+    whose first trigger came at or after the onset; recall: detected / entanglements; latency:
+    onset → first point above the threshold after it (s). With logged commands, `by_start`
+    splits the free swings, false triggers, entanglements, detections and early triggers by
+    whether the swing started in a carry-over retraction (`retracting`, `normal`, and
+    `unknown` for swings without commands).
     """
     first, hit = det.first[:, column], det.hit[:, column]
     ent, free, weak = truth.kind == ENTANGLED, truth.kind == FREE, truth.kind == WEAK
@@ -323,15 +323,18 @@ def detection_summary(t: np.ndarray, truth: SwingTruth, det: Detection,
         "weak_contacts": int(weak.sum()),
         "weak_triggers": int((weak & trig).sum()),
     }
-    if truth.starts_retracting is not None:
+    start = truth.starts_retracting
+    if (start >= 0).any():
+        groups = [("retracting", start == 1), ("normal", start == 0)]
+        if (start < 0).any():  # swings of logs (or legs) without logged commands
+            groups.append(("unknown", start < 0))
         out["by_start"] = {
             name: {"swings": int((free & flag).sum()),
                    "false_triggers": int((false & flag).sum()),
                    "entanglements": int((ent & flag).sum()),
                    "detected": int((detected & flag).sum()),
                    "early_triggers": int((early & flag).sum())}
-            for name, flag in (("retracting", truth.starts_retracting),
-                               ("normal", ~truth.starts_retracting))}
+            for name, flag in groups}
     return out
 
 
@@ -340,7 +343,6 @@ def _merge(parts: Sequence[tuple[np.ndarray, SwingTruth, Detection]]) -> tuple[
     """Several logs' truths and detections as one (grid indices offset into one time axis)."""
     ts, legs, arrays, dets = [], [], [], []
     offset = 0
-    with_starts = all(tr.starts_retracting is not None for _, tr, _ in parts)
     for t, tr, det in parts:
         ts.append(t)
         legs += tr.leg
@@ -349,15 +351,14 @@ def _merge(parts: Sequence[tuple[np.ndarray, SwingTruth, Detection]]) -> tuple[
                        "kind": tr.kind, "peak_nm": tr.peak_nm,
                        "onset": np.where(tr.onset >= 0, tr.onset + offset, -1),
                        "onset_s": tr.onset_s, "first_contact_s": tr.first_contact_s,
-                       "starts": tr.starts_retracting if with_starts
-                       else np.zeros(len(tr), dtype=bool)})
+                       "starts": tr.starts_retracting})
         dets.append((np.where(det.first >= 0, det.first + offset, -1),
                      np.where(det.hit >= 0, det.hit + offset, -1)))
         offset += len(t)
     cat = {k: np.concatenate([a[k] for a in arrays]) for k in arrays[0]}
     truth = SwingTruth(parts[0][1].truth_nm, legs, cat["swing"], cat["start"], cat["after"],
                        cat["stop"], cat["kind"], cat["peak_nm"], cat["onset"], cat["onset_s"],
-                       cat["first_contact_s"], cat["starts"] if with_starts else None)
+                       cat["first_contact_s"], cat["starts"])
     det = Detection(parts[0][2].thresholds, np.concatenate([d[0] for d in dets]),
                     np.concatenate([d[1] for d in dets]))
     return np.concatenate(ts), truth, det

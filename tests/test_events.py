@@ -219,3 +219,28 @@ def test_one_truth_on_fresh_underbrush_runs(underbrush_runs) -> None:
             for e in p.events(policy, THRESHOLD_NM, ("hip", "knee")).events:
                 assert e.latency_s is None or e.latency_s >= 0.0, (path.name, policy, e)
     assert total > 20
+
+
+def test_by_start_splits_every_swing(bench) -> None:
+    """by_start's groups add up to the whole; swings of a log without commands are `unknown`."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    with_cmd = bench["bungee.bag"]
+    truth = with_cmd.swing_truth()
+    assert truth is not None and (truth.starts_retracting == 1).any()  # carry-overs there
+    other = bench["bungee_default.bag"]
+    t2 = other.swing_truth()
+    assert t2 is not None
+    without = replace(other, _truth=replace(t2, starts_retracting=np.full(len(t2), -1)))
+    for rows in (sweep([with_cmd], [THRESHOLD_NM]), sweep([with_cmd, without], [THRESHOLD_NM])):
+        for r in rows:
+            groups = r["by_start"].values()
+            for key, total in (("swings", "contact_free_swings"), ("detected", "detected"),
+                               ("false_triggers", "false_triggers"),
+                               ("entanglements", "entanglements"),
+                               ("early_triggers", "early_triggers")):
+                assert sum(g[key] for g in groups) == r[total], (key, r)
+    assert set(rows[0]["by_start"]) == {"retracting", "normal", "unknown"}
+    assert rows[0]["by_start"]["unknown"]["swings"] == int((t2.kind == "free").sum())

@@ -136,6 +136,11 @@ def rules_paragraph(rows: Sequence[dict[str, Any]], threshold: float) -> str | N
             "starts its swing retracting is fast when the window ends, and swing restarts "
             "there from p̂ = 0, so its output starts at K_O·p (DOMAIN §3); match starts from "
             "p̂ = p at lift-off instead.")
+        unknown = split["swing"].get("unknown")  # type: ignore[union-attr]
+        if unknown:
+            text.append(f"({unknown['swings']} contact-free swings and "
+                        f"{unknown['entanglements']} entanglements are of logs without logged "
+                        "commands, in neither group.)")
         text.append(
             f"The same split for the entanglements: of the {ret['swing']['entanglements']} "
             f"that start retracting, swing detects {ret['swing']['detected']} (with "
