@@ -273,6 +273,10 @@ def test_fig8_traces_start_at_contact_and_differ_by_obstacle(generated: Path) ->
         assert len(after), kind
         crossing[kind] = float(t[after[0]])
         traces[kind] = (t, peak)
+    # the caption states these crossings, to the ms
+    text = _caption(generated, "fig8")
+    for kind, t_s in crossing.items():
+        assert f"{1000 * t_s:.0f} ms ({kind})" in text, (kind, text)
     # the paper's Fig. 8: the rigid beam crosses at once, the soft bungee late
     assert crossing["rigid"] < 0.02 < crossing["soft"]
     assert crossing["rigid"] < crossing["bungee"]

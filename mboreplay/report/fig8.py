@@ -105,17 +105,32 @@ def choose(analyses: Sequence[LogAnalysis],
             for best in [min(items, key=lambda item: item[0])]}
 
 
+def crossings_ms(samples: DataTable, threshold: float) -> dict[str, float | None]:
+    """Per trace, when max(hip, knee) τ̂ first exceeds the threshold at t ≥ 0 (ms), or None."""
+    out: dict[str, float | None] = {}
+    rows = samples.records()
+    for kind in dict.fromkeys(r["kind"] for r in rows):
+        peak: dict[float, float] = {}
+        for r in rows:
+            if r["kind"] == kind and r["t_rel_s"] >= 0:
+                peak[r["t_rel_s"]] = max(peak.get(r["t_rel_s"], -np.inf), r["tau_nm"])
+        above = [t for t in sorted(peak) if peak[t] > threshold]
+        out[kind] = 1000.0 * above[0] if above else None
+    return out
+
+
 def draw_fig8(analyses: Sequence[LogAnalysis], threshold: float) -> Drawn:
     """Fig. 8 (see the module docstring)."""
     drawn = Drawn("fig8", "Fig. 8 — a front leg at first contact, by obstacle type",
                   "Hip and knee τ̂ (re-zeroed at swing start) of the front leg that touched, "
-                  "aligned at its first contact with each type of obstacle (t = 0), up to its "
-                  "touchdown. The paper's: a rigid beam triggers at once; a soft bungee rises "
-                  "slowly and triggers late; a rope stays flat while slack, then rises "
-                  "sharply. Each trace is the first front-leg swing the truth calls an "
-                  "entanglement with that type (a log of the underbrush reaction on that type "
-                  "alone first); without truth, the first front-leg event of each detected "
-                  "class.")
+                  "aligned at its first entanglement with each type of obstacle (t = 0: the "
+                  "truth onset), up to its touchdown. The paper's: a rigid beam triggers at "
+                  "once; a soft bungee rises slowly and triggers late; a rope stays flat "
+                  "while slack, then rises sharply. Each trace is the first front-leg swing "
+                  "the truth calls an entanglement with that type (raw obstacle torque above "
+                  "truth_nm) whose filtered truth crosses the threshold (a log of the "
+                  "underbrush reaction on that type alone first); without truth, the first "
+                  "front-leg event of each detected class.")
     chosen = choose(analyses, threshold)
     if not chosen:
         drawn.missing = ("no log has a front-leg entanglement (truth) or a detected "
@@ -168,6 +183,11 @@ def draw_fig8(analyses: Sequence[LogAnalysis], threshold: float) -> Drawn:
         fig.legend(handles, labels, loc="outside lower center", ncols=3)
     drawn.figure = fig
     drawn.data = {"fig8": samples, "fig8_markers": markers}
+    crossing = crossings_ms(samples, threshold)
+    drawn.caption += " Measured on these traces, τ̂ (hip or knee) first exceeds " + (
+        f"{threshold:g} Nm after t = 0 at " + ", ".join(
+            f"{'never' if ms is None else f'{ms:.0f} ms'} ({kind})"
+            for kind, ms in crossing.items()) + ".")
     drawn.info = {kind: {"log": a.name, "t0_s": round(t0, 6), "leg": leg}
                   for kind, (a, (t0, leg, _lo, _td)) in chosen.items()}
     return drawn
