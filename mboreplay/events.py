@@ -47,10 +47,12 @@ if TYPE_CHECKING:
 #: `[events] truth_nm`, the default (Nm): a swing is entangled when its raw hip or knee obstacle
 #: torque exceeds this. A contact below the estimate's own noise cannot be told from it at any
 #: threshold: on the contact-free swings of logs/free.bag the 99th percentile of |τ̂| is 0.42 Nm
-#: (hip) and 0.71 Nm (knee) re-zeroed, 0.63 and 0.72 Nm with `match`. Over logs/ the swings'
-#: raw truth peaks run continuously from brushes of 0.5–0.7 Nm (a toe grazing a cord, the wire)
-#: to 40 Nm, while a cord pressed 8 cm (250 N/m, a ~0.2 m lever) gives ~4 Nm. 1 Nm lies above
-#: the noise and the brushes, and below every obstacle the reaction must answer.
+#: (hip) and 0.71 Nm (knee) re-zeroed, 0.63 and 0.72 Nm with `match`; 1 Nm is above both. The
+#: obstacles give no gap to choose from: over logs/ the touched swings' raw peaks run on from
+#: 0.5 Nm (the wire: 0.52, 0.67 and 1.17 Nm) to 40 Nm, while a cord pressed 8 cm (250 N/m on a
+#: ~0.2 m lever) gives ~4 Nm, so 1 Nm keeps every contact the reaction should answer. Measured
+#: on logs/ at the 2 Nm threshold, truth_nm 0.5, 1, 2 and 3 Nm give 137, 117, 98 and 87
+#: entanglements and a recall of 0.60–0.89, with the three reset rules in the same order.
 TRUTH_NM = 1.0
 #: The joints whose truth torque makes an entanglement (DOMAIN §4: the reaction watches these).
 TRUTH_KINDS = ("hip", "knee")
