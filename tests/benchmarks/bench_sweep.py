@@ -19,13 +19,16 @@ from __future__ import annotations
 
 import argparse
 import resource
+import sys
 import time
+from pathlib import Path
 
-from bench_check import LOG, best, tile
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from mboreplay.events import ENTANGLED, prepared_from, sweep
 from mboreplay.ingest import ingest
 from mboreplay.replay import replay
+from tests.benchmarks.bench_check import LOG, best, tile
 
 THRESHOLDS = [0.5 + 0.25 * k for k in range(15)]
 POLICIES = ("none", "swing", "match")
@@ -69,7 +72,7 @@ def main() -> int:
           f"{len(POLICIES)} policies; replay (once, not in the figures) {t_replay:.2f} s")
     t_old, old = best(repeats, lambda: old_path(prepared, THRESHOLDS))
     t_new, rows = best(repeats, lambda: sweep([prepared], THRESHOLDS))
-    new = [r["detected"] for r in rows]  # type: ignore[attr-defined]
+    new = [r["detected"] for r in rows]
     if new != old:
         print(f"MISMATCH: old {old} new {new}")
         return 1
