@@ -41,7 +41,8 @@ def run_each(paths: Iterable[str | Path], named: Iterable[str | Path],
     """`work` on every log of `paths`, with the logs it had to skip.
 
     A log found in a directory that fails with a project error is skipped and listed (path and
-    reason); a log named on its own fails the run.
+    reason); a log named on its own fails the run, and so does a corpus where every log was
+    skipped (nothing usable is bad input, exit 2, as for `report` and `regress`).
     """
     given = {Path(p) for p in named}
     done: list[T] = []
@@ -53,6 +54,10 @@ def run_each(paths: Iterable[str | Path], named: Iterable[str | Path],
             if path in given:
                 raise
             skipped.append({"path": str(path), "reason": str(err)})
+    if not done and skipped:
+        first = " ".join(skipped[0]["reason"].split())
+        more = f" (and {len(skipped) - 1} more)" if len(skipped) > 1 else ""
+        raise LogFormatError(f"no usable log among {len(skipped)}: {first}{more}")
     return done, skipped
 
 

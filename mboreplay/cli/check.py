@@ -17,6 +17,7 @@ from mboreplay.cli.common import (
     NO_CACHE,
     PROFILE,
     STATE,
+    STRICT,
     err_console,
     print_json,
     read_choices,
@@ -35,8 +36,9 @@ def _ms(value: float | None) -> str:
 
 def _table(rec: dict[str, Any]) -> None:
     err_console.print(
-        f"[bold]{rec['path']}[/]  estimates {rec['estimates']}  {rec['swings']} swings  "
-        f"agreement {rec['agreement'] if rec['agreement'] is not None else '-'}  "
+        f"[bold]{rec['path']}[/]  {rec['swings']} swings  "
+        f"agreement {rec['agreement'] if rec['agreement'] is not None else '-'} on τ̂ "
+        f"{rec['agreement_estimates']}  "
         f"entry Δ median {_ms(rec['entry_dt_ms']['median'])}  exit Δ median "
         f"{_ms(rec['exit_dt_ms']['median'])}"
     )
@@ -57,8 +59,11 @@ def _table(rec: dict[str, Any]) -> None:
             err_console.print(f"… {len(rec['mismatches']) - 20} more in the JSON")
     ex = rec["explained"]
     if ex is not None:
+        gate = ("not gated: exit 1 only with --max-unexplained N"
+                if rec["max_unexplained"] is None
+                else f"exit 1 above --max-unexplained {rec['max_unexplained']}")
         err_console.print(f"logged retractions: {ex['explained']} explained by a truth contact "
-                          f"(or its carry-over), {ex['unexplained']} unexplained")
+                          f"(or its carry-over), {ex['unexplained']} unexplained ({gate})")
 
 
 def check(
@@ -80,13 +85,28 @@ def check(
     max_unexplained: int = typer.Option(None, "--max-unexplained", metavar="N",
                                         help="Exit 1 when more logged retractions than this "
                                         "have no truth contact behind them."),
-    retract_vel: float = typer.Option(None, "--retract-vel", metavar="RAD_S"),
-    tau_push: float = typer.Option(None, "--tau-push", metavar="NM"),
-    tau_contact_start: float = typer.Option(None, "--tau-contact-start", metavar="NM"),
-    tau_contact_end: float = typer.Option(None, "--tau-contact-end", metavar="NM"),
-    min_switch: float = typer.Option(None, "--min-switch", metavar="S"),
-    t_down: float = typer.Option(None, "--t-down", metavar="S"),
-    t_up: float = typer.Option(None, "--t-up", metavar="S"),
+    retract_vel: float = typer.Option(None, "--retract-vel", metavar="RAD_S",
+                                      help="Hip velocity set-point of a retraction, rad/s "
+                                      "(default: [reaction] retract_vel, 15)."),
+    tau_push: float = typer.Option(None, "--tau-push", metavar="NM",
+                                   help="Knee feed-forward torque of a retraction, Nm "
+                                   "(default: [reaction] tau_push, 2)."),
+    tau_contact_start: float = typer.Option(None, "--tau-contact-start", metavar="NM",
+                                            help="Enter retraction above this knee (or hip) "
+                                            "τ̂, Nm (default: [reaction] tau_contact_start, 2)."),
+    tau_contact_end: float = typer.Option(None, "--tau-contact-end", metavar="NM",
+                                          help="Leave retraction below this knee τ̂, Nm "
+                                          "(default: [reaction] tau_contact_end, 2)."),
+    min_switch: float = typer.Option(None, "--min-switch", metavar="S",
+                                     help="Least time between two switches, s (default: "
+                                     "[reaction] min_switch, 0.1)."),
+    t_down: float = typer.Option(None, "--t-down", metavar="S",
+                                 help="Extend again when touchdown is nearer than this, s "
+                                 "(default: [reaction] t_down, 0.135)."),
+    t_up: float = typer.Option(None, "--t-up", metavar="S",
+                               help="After lift-off, the hip τ̂ is ignored and a stuck leg "
+                               "retracts again for this long, s (default: [reaction] t_up, "
+                               "0.04)."),
     out: Path = typer.Option(None, "--out", metavar="FILE.json",
                              help="Write the JSON record (all logs) to a file."),
     save: Path = typer.Option(None, "--save", metavar="FILE.npz|DIR",
@@ -97,6 +117,7 @@ def check(
     msg_dir: list[Path] = MSG_DIR,
     distro: str = DISTRO,
     allow_partial: bool = ALLOW_PARTIAL,
+    strict: bool = STRICT,
     no_cache: bool = NO_CACHE,
     as_json: bool = AS_JSON,
 ) -> None:
@@ -117,11 +138,15 @@ def check(
                                       min_switch, t_down, t_up), strict=True))
     cfg = STATE.config
     params = ReactionParams.from_config(cfg["reaction"], flags)
-    ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock)
+    ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock,
+                      strict=strict)
     targets = save_targets(save, expand(logs), "check")
     options = {"estimates": estimates, "preset": preset, "viscous": viscous,
                "tolerance_ms": tolerance_ms, "model": ch.model, "lock": ch.locks,
                "reaction": params.to_dict()}
+    uses = ("logged body_force/joint_torques (the robot's own estimates)" if estimates == "logged"
+            else f"replayed with preset {preset} (policy swing"
+            f"{'' if viscous else ', no viscous friction term'})")
     with steps("checking", len(expand(logs))) as step:
 
         def one(path: Path) -> dict[str, Any]:
@@ -134,7 +159,8 @@ def check(
             res = check_result(log, legs, est, params, tolerance_ms)
             save_result(res, targets.get(path), log, "check", cfg, options)
             step()
-            return {"path": str(path), **res.to_dict()}
+            return {"path": str(path), **res.to_dict(), "agreement_estimates": uses,
+                    "max_unexplained": max_unexplained}
 
         records, skipped = run_each(logs, logs, one)
     single = len(records) == 1 and not skipped

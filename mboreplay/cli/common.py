@@ -184,6 +184,24 @@ def read_choices(
     )
 
 
+def with_flags(cfg: dict[str, Any], ch: ReadChoices,
+               replay: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The effective configuration: `cfg` with the read flags (and replay keys) applied.
+
+    What a page or result records as "the configuration" must be what ran, flags included
+    (`report --params FILE` shows that FILE under [replay] params, not the default None).
+    """
+    import copy
+
+    out = copy.deepcopy(cfg)
+    out["ingest"].update(profile=ch.profile, msg_dirs=[str(d) for d in ch.msg_dirs],
+                         distro=ch.distro, allow_partial=ch.allow_partial, strict=ch.strict,
+                         cache=ch.use_cache)
+    out["model"].update(name=ch.model, lock=dict(ch.locks))
+    out["replay"].update({k: v for k, v in (replay or {}).items() if k in out["replay"]})
+    return out
+
+
 def parse_locks(values: list[str]) -> dict[str, float]:
     """`name=value` pairs from repeated --lock options."""
     from mboreplay.errors import ConfigError

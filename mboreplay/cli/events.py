@@ -17,6 +17,7 @@ from mboreplay.cli.common import (
     NO_CACHE,
     PROFILE,
     STATE,
+    STRICT,
     err_console,
     print_json,
     read_choices,
@@ -92,10 +93,15 @@ def events(
     estimates: str = typer.Option("replayed", "--estimates", metavar="replayed|logged",
                                   help="A replayed policy's τ̂ (see --preset, --reset) or the "
                                   "robot's logged one."),
-    preset: str = typer.Option(None, "--preset", metavar="exact|quad-sdk"),
+    preset: str = typer.Option(None, "--preset", metavar="exact|quad-sdk",
+                               help="The replay's preset, with --estimates replayed (default: "
+                               "[replay] preset, exact)."),
     reset: str = typer.Option(None, "--reset", metavar="POLICY[,POLICY]",
                               help="Reset policies (default swing; the sweep: none,swing)."),
-    params: str = typer.Option(None, "--params", metavar="FILE|truth"),
+    params: str = typer.Option(None, "--params", metavar="FILE|truth",
+                               help="Parameter YAML for the replay, or 'truth' for the true "
+                               "parameters a bench log records (logs without them are "
+                               "skipped)."),
     sweep: str = typer.Option(None, "--sweep", metavar="START:STOP:STEP",
                               help="Detections and false triggers per threshold and policy."),
     out: Path = typer.Option(None, "--out", metavar="FILE.csv|FILE.json",
@@ -108,6 +114,7 @@ def events(
     msg_dir: list[Path] = MSG_DIR,
     distro: str = DISTRO,
     allow_partial: bool = ALLOW_PARTIAL,
+    strict: bool = STRICT,
     no_cache: bool = NO_CACHE,
     as_json: bool = AS_JSON,
 ) -> None:
@@ -133,7 +140,8 @@ def events(
                 else (["none", "swing"] if thresholds else ["swing"]))
     if out is not None and out.suffix.lower() not in (".csv", ".json"):
         raise ConfigError(f"{out}: --out takes a .csv or .json file")
-    ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock)
+    ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock,
+                      strict=strict)
     targets = save_targets(save, expand(logs), "events")
     options: dict[str, Any] = {
         "estimates": estimates, "policies": policies, "model": ch.model, "lock": ch.locks,
@@ -171,6 +179,11 @@ def events(
                                                                    for k in EVENT_COLUMNS)])
             text = buf.getvalue()
         write_atomically(out, lambda tmp: tmp.write_text(text, encoding="utf-8"))
+        count = sum(len(rec["events"]) for rec in records)
+        what = ("every log's events and the sweep" if rows is not None else "every log's events"
+                ) if out.suffix.lower() == ".json" else f"{count} swings (one row per swing)"
+        err_console.print(f"wrote {out}: {what}, {len(records)} log and policy pairs",
+                          markup=False)
     if as_json:
         print_json(result)
         return

@@ -232,3 +232,10 @@ def identify(
         print_json(rec)
     else:
         _tables(rec)
+    if out is not None:
+        err_console.print(f"wrote {rec['out']} ({len(params.bodies)} bodies' inertias, "
+                          f"{len(params.joints)} joints' friction and armature)", markup=False)
+    if urdf_out is not None:
+        err_console.print(f"wrote {rec['urdf_out']['path']} (URDF with "
+                          f"{len(rec['urdf_out']['bodies'])} bodies' identified inertias)",
+                          markup=False)

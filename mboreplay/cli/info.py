@@ -43,10 +43,14 @@ def _table(rec: dict[str, Any]) -> None:
         f"[bold]{rec['path']}[/]  {rec['format']}  profile {rec['profile']}  "
         f"{rec['duration_s']:.3f} s  time base {rec['time_base']}"
     )
-    topics = Table("topic", "type", "count", "rate (Hz)", title="topics", title_justify="left")
-    for t in rec["topics"]:
-        topics.add_row(t["name"], t["type"], str(t["count"]), f"{t['rate_hz']:.1f}")
-    err_console.print(topics)
+    if rec["topics"]:
+        topics = Table("topic", "type", "count", "rate (Hz)", title="topics",
+                       title_justify="left")
+        for t in rec["topics"]:
+            topics.add_row(t["name"], t["type"], str(t["count"]), f"{t['rate_hz']:.1f}")
+        err_console.print(topics)
+    else:  # a table (CSV, text files) has columns, not topics
+        err_console.print(f"no topics: a {rec['format']} log is read by its columns")
     streams = Table("stream", "samples", "rate (Hz)", title="streams", title_justify="left")
     for name, s in rec["streams"].items():
         streams.add_row(name, str(s["count"]), f"{s['rate_hz']:.1f}")

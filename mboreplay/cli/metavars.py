@@ -1,8 +1,9 @@
 """Metavars for the help: what a value looks like (`NAME|FILE.toml`), not its Python type.
 
 typer shows `<list[Path]>` and `{logs}...` where no metavar is given; `Group` fills every
-parameter's metavar from `OPTION_METAVARS` (or the parameter's name) before it runs, so a new
-option gets a readable one too.
+parameter without one from `OPTION_METAVARS` (or the parameter's name) before it runs, so a new
+option gets a readable one too. A metavar the command declares wins (`report --out DIR`,
+`check --out FILE.json`): it says what that command takes.
 """
 
 from __future__ import annotations
@@ -82,17 +83,30 @@ def fill_metavars(command: Any) -> None:
     for param in command.params:
         if getattr(param, "is_flag", False) or not isinstance(param, (TyperOption, TyperArgument)):
             continue
-        known = isinstance(param, TyperOption) and max(param.opts, key=len) in OPTION_METAVARS
-        if param.metavar is None or known:
+        if param.metavar is None:
             param.metavar = _metavar(param)
         if type(param) is TyperArgument:
             param.__class__ = ReadableArgument
 
 
+def fill_short_help(command: Any) -> None:
+    """Give every sub-command its whole first sentence as the command list's line.
+
+    click cuts a command's help to 45 characters and "..." in its parent's list; a short help
+    of its own is shown whole (and wrapped).
+    """
+    for sub in getattr(command, "commands", {}).values():
+        fill_short_help(sub)
+        if not sub.short_help and sub.help:
+            first = sub.help.strip().split("\n\n")[0]
+            sub.short_help = " ".join(first.split())
+
+
 class Group(TyperGroup):
-    """The app's click group: fills the metavars of its commands before it runs."""
+    """The app's click group: fills the metavars and command-list lines before it runs."""
 
     def main(self, *args: Any, **kwargs: Any) -> Any:
-        """Fill the metavars (every command is registered by now), then run."""
+        """Fill the metavars and short helps (every command is registered by now), then run."""
         fill_metavars(self)
+        fill_short_help(self)
         return super().main(*args, **kwargs)

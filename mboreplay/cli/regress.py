@@ -64,6 +64,14 @@ def _cell(value: Any) -> str:
     return str(value)
 
 
+def _setting(setting: dict[str, Any], side: str) -> str:
+    """A changed setting's effective value on one side, and what was recorded when unset."""
+    recorded, used = setting[side], setting.get(f"{side}_effective", setting[side])
+    if recorded == used:
+        return repr(used)
+    return f"{used!r} (unset: the default)"
+
+
 def _delta(value: Any) -> str:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         return str(value)
@@ -101,8 +109,11 @@ def print_report(report: RegressReport) -> None:
             failed.add_row(e["log"], e["error"])
         err_console.print(failed)
     for setting in report.config_changes:
-        err_console.print(f"config: {setting['key']} {setting['baseline']!r} → "
-                          f"{setting['now']!r} (baseline → now)", markup=False)
+        err_console.print(f"config: {setting['key']} {_setting(setting, 'baseline')} → "
+                          f"{_setting(setting, 'now')} (baseline → now)", markup=False)
+    if report.estimates:
+        err_console.print(f"check.agreement: the reaction on τ̂ {report.estimates}",
+                          markup=False)
     for note in report.notes:
         err_console.print(f"note: {note}", markup=False)
     if report.updated:

@@ -15,9 +15,11 @@ from mboreplay.cli.common import (
     NO_CACHE,
     PROFILE,
     STATE,
+    STRICT,
     err_console,
     print_json,
     read_choices,
+    with_flags,
 )
 from mboreplay.cli.progress import steps
 from mboreplay.report.options import ReportOptions
@@ -32,16 +34,19 @@ def report(
     params: str = typer.Option(None, "--params", metavar="FILE|truth",
                                help="Parameters for the replays; a FILE adds the "
                                "identification summary."),
-    title: str = typer.Option("mboreplay report", "--title", metavar="T"),
+    title: str = typer.Option("mboreplay report", "--title", metavar="T",
+                              help="The page's title."),
     fmt: str = typer.Option("png", "--format", metavar="png|svg|pdf",
                             help="Figure formats besides the page's PNG (comma-separated)."),
-    preset: str = typer.Option(None, "--preset", metavar="exact|quad-sdk"),
+    preset: str = typer.Option(None, "--preset", metavar="exact|quad-sdk",
+                               help="The replays' preset (default: [replay] preset, exact)."),
     model: str = typer.Option(None, "--model", help="Robot model name or URDF."),
     profile: str = PROFILE,
     lock: list[str] = LOCK,
     msg_dir: list[Path] = MSG_DIR,
     distro: str = DISTRO,
     allow_partial: bool = ALLOW_PARTIAL,
+    strict: bool = STRICT,
     no_cache: bool = NO_CACHE,
     as_json: bool = AS_JSON,
 ) -> None:
@@ -53,18 +58,20 @@ def report(
 
     check_out(out)
     cfg = STATE.config
-    ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock)
+    ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock,
+                      strict=strict)
     reaction = ReactionParams.from_config(cfg["reaction"])
+    replay = {"model": ch.model, "lock": ch.locks,
+              "params": pick(params, cfg, "replay", "params"),
+              "preset": pick(preset, cfg, "replay", "preset")}
     options = BuildOptions(
         title=title,
         formats=tuple(f.strip().lower() for f in fmt.split(",") if f.strip()),
         threshold_nm=reaction.tau_contact_start,
         reaction=reaction,
         report=ReportOptions.from_config(cfg["report"]),
-        replay={"model": ch.model, "lock": ch.locks,
-                "params": pick(params, cfg, "replay", "params"),
-                "preset": pick(preset, cfg, "replay", "preset")},
-        config=dict(cfg),
+        replay=replay,
+        config=with_flags(cfg, ch, replay),
     )
     with steps("reporting", len(expand(logs))) as step:
         record = build_report(logs, out, ch.read, options, step=lambda _name: step())

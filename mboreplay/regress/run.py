@@ -47,6 +47,7 @@ class RegressReport:
     tolerances: Tolerances
     updated: bool = False
     notes: list[str] = field(default_factory=list)
+    estimates: str | None = None  # the τ̂ the check's agreement uses (agreement_estimates)
 
     @property
     def exit_code(self) -> int:
@@ -72,19 +73,63 @@ class RegressReport:
             "changes": [c.to_dict() for c in self.changes], "errors": list(self.errors),
             "config_changes": list(self.config_changes),
             "tolerances": asdict(self.tolerances), "updated": self.updated,
-            "notes": list(self.notes),
+            "notes": list(self.notes), "agreement_estimates": self.estimates,
         }
 
 
+def effective(cfg: Mapping[str, Any], section: str, key: str) -> Any:
+    """The value a recorded setting takes effect as: its default where it is unset (None).
+
+    `replay.window_ms = None` runs with 30 ms, `events.threshold_nm = None` with the reaction's
+    `tau_contact_start`; a setting without a single default (phases, model, profile) says
+    what is used instead.
+    """
+    from mboreplay.observer.config import DEFAULT_GAIN, DEFAULT_WINDOW_S
+    from mboreplay.regress.stages import DEFAULT_POLICIES
+
+    value = (cfg.get(section) or {}).get(key)
+    if value is not None and value != []:
+        return value
+    defaults: dict[tuple[str, str], Any] = {
+        ("replay", "window_ms"): DEFAULT_WINDOW_S * 1e3,
+        ("replay", "gain"): DEFAULT_GAIN,
+        ("replay", "reset"): list(DEFAULT_POLICIES),
+        ("replay", "phases"): "the best the log has",
+        ("replay", "params"): "the model's own",
+        ("model", "name"): "detected from the log",
+        ("ingest", "profile"): "detected from the log",
+        ("events", "threshold_nm"): (cfg.get("reaction") or {}).get("tau_contact_start"),
+    }
+    return defaults.get((section, key), value)
+
+
 def config_changes(base: Mapping[str, Any], now: Mapping[str, Any]) -> list[dict[str, Any]]:
-    """The `section.key` settings that differ between two recorded configurations."""
+    """The `section.key` settings that differ between two recorded configurations.
+
+    Each with its recorded value and its effective one on both sides (`baseline_effective`,
+    `now_effective`): an unset value shows the default it ran with.
+    """
     out = []
     for section in sorted(set(base) | set(now)):
         b, n = base.get(section) or {}, now.get(section) or {}
         for key in sorted(set(b) | set(n)):
             if b.get(key) != n.get(key):
-                out.append({"key": f"{section}.{key}", "baseline": b.get(key), "now": n.get(key)})
+                out.append({"key": f"{section}.{key}", "baseline": b.get(key), "now": n.get(key),
+                            "baseline_effective": effective(base, section, key),
+                            "now_effective": effective(now, section, key)})
     return out
+
+
+def agreement_estimates(cfg: Mapping[str, Any]) -> str:
+    """Which τ̂ a run's `check.agreement` comes from (as recorded in its configuration).
+
+    regress replays the observer on every log (the configured preset, policy swing) and
+    checks the reaction on that replay; `mboreplay check` uses the robot's logged estimates by
+    default, so the two agreements differ where the replay differs from the robot's estimator.
+    """
+    preset = (cfg.get("replay") or {}).get("preset") or "exact"
+    return (f"replayed with preset {preset} (policy swing), not the logged "
+            "body_force/joint_torques that `mboreplay check` uses by default")
 
 
 def log_key(log: Path, baseline: Path) -> str:
@@ -134,7 +179,7 @@ def regress(logs: Sequence[Path], stages: Stages, baseline: Path, config: Mappin
     report = RegressReport(str(baseline), old.version if old else None, "this run",
                            [o.log for o in outcomes], changes, errors,
                            config_changes(old.config, config) if old else [], tolerances,
-                           notes=notes)
+                           notes=notes, estimates=agreement_estimates(config))
     if update and not errors:
         Baseline(now, dict(config)).write(baseline)
         report.updated = True
@@ -148,4 +193,5 @@ def compare_baselines(a: Path, b: Path, tolerances: Tolerances) -> RegressReport
     first, second = Baseline.read(a), Baseline.read(b)
     changes = compare_logs(first.logs, second.logs, tolerances)
     return RegressReport(str(a), first.version, str(b), sorted(set(first.logs) | set(second.logs)),
-                         changes, [], config_changes(first.config, second.config), tolerances)
+                         changes, [], config_changes(first.config, second.config), tolerances,
+                         estimates=agreement_estimates(second.config))

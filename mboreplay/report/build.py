@@ -293,10 +293,21 @@ def _options(opts: BuildOptions, params_name: str | None) -> dict[str, Any]:
 
 
 def _config(cfg: Mapping[str, Any]) -> dict[str, Any]:
-    """The configuration without machine-specific paths (the file is named, not located)."""
-    out = {k: v for k, v in cfg.items() if k != "source"}
+    """The configuration without machine-specific paths (files are named, not located).
+
+    The configuration file, and the files flags name (a parameter YAML, a profile TOML, a
+    URDF, message directories), by their file names, as the provenance names the parameters.
+    """
+    out = {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in cfg.items()
+           if k != "source"}
     source = cfg.get("source")
     out["source"] = None if source is None else Path(str(source)).name
+    for section, key in (("replay", "params"), ("ingest", "profile"), ("model", "name")):
+        value = out.get(section, {}).get(key)
+        if isinstance(value, (str, Path)) and ("/" in str(value) or "\\" in str(value)):
+            out[section][key] = Path(str(value)).name
+    if "msg_dirs" in out.get("ingest", {}):
+        out["ingest"]["msg_dirs"] = [Path(str(d)).name for d in out["ingest"]["msg_dirs"]]
     return out
 
 
