@@ -34,6 +34,7 @@ if TYPE_CHECKING:
     from collections.abc import Mapping, Sequence
 
     from mboreplay.log import JointLog
+    from mboreplay.observer.config import ObserverConfig
     from mboreplay.params import Params
     from mboreplay.robot import RobotModel
 
@@ -196,6 +197,39 @@ def _model(
     return model_for_log(spec, log, lock=lock)
 
 
+#: The observer's output is a first-order lag of the true torque, time constant 1/K_O: it
+#: reaches 95 % of a step after 3/K_O (e^-3 = 0.05), 120 ms at the default K_O = 25 1/s.
+SETTLE_TIME_CONSTANTS = 3.0
+
+
+def coverage_warnings(log: JointLog, cfg: ObserverConfig, phases: Phases | None) -> list[str]:
+    """What makes a replay's figures meaningless though it ran: too short, or never in stance.
+
+    A log shorter than the observer's settling time 3/K_O (slowest joint) holds only its
+    start-up transient; phases with no stance on any leg (a robot held in the air, a wrong
+    contact threshold) make every sample swing, so the stance figures are empty and the swing
+    resets never happen after the first.
+    """
+    name = log.meta.path or "the log"
+    out = []
+    duration_s = float(log.t[-1] - log.t[0]) if len(log.t) > 1 else 0.0
+    k_min = float(np.min(cfg.gain)) if len(cfg.gain) else 0.0
+    settle_s = SETTLE_TIME_CONSTANTS / k_min if k_min > 0 else 0.0
+    if duration_s < settle_s:
+        out.append(f"{name}: {duration_s * 1e3:.0f} ms of log, shorter than the observer's "
+                   f"settling time 3/K_O = {settle_s * 1e3:.0f} ms (K_O = {k_min:g} 1/s): the "
+                   "estimates are still rising from their start at 0, so the figures describe "
+                   "that transient, not the torque")
+    if phases is not None and phases.legs and len(log.t):
+        stance = phases.stance(np.asarray(log.t))
+        if not any(bool(np.any(v)) for v in stance.values()):
+            out.append(f"{name}: no leg is ever in stance in the {phases.source} phases "
+                       f"({', '.join(phases.legs)} swing throughout): there are no stance "
+                       "figures and no lift-off to reset at; check the contact source "
+                       "(--phases, a CSV profile's contact threshold)")
+    return out
+
+
 def replay(
     log: JointLog,
     model: str | Path | RobotModel | None = None,
@@ -302,6 +336,7 @@ def replay(
                     "replayed (its model, plan timing or rules differ)"
                 )
     est = observe(log, robot, cfg, ph, ticks=ticks)
+    warnings.extend(coverage_warnings(log, cfg, ph))
     toes = estimator_toe_forces(est, log) if cfg.dynamics == "quad-sdk-estimator" else None
     if est.restarts.size > 1:
         warnings.append(

@@ -8,7 +8,7 @@ options module does, on import), so that every command, `config show` too, knows
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import typer
@@ -31,13 +31,39 @@ from mboreplay.cli.common import (
 )
 from mboreplay.cli.progress import status
 
+if TYPE_CHECKING:
+    from mboreplay.params import Params
+
 
 def _fmt(v: float | None, spec: str = ".4g") -> str:
     return "-" if v is None or not np.isfinite(v) else format(v, spec)
 
 
-def _tables(rec: dict[str, Any]) -> None:
-    """Human-readable summary on stderr."""
+def leg_order(names: list[str], legs: dict[str, list[str]]) -> list[str]:
+    """`names` in leg order (FL, BL, FR, BR) and joint order (abad, hip, knee), the rest after.
+
+    The identification runs in the model's tree order (`10, 4, 5, 11, …` on Spirit); its
+    tables and parameter file follow the replay's order and names instead.
+    """
+    by_leg = [j for joints in legs.values() for j in joints if j in names]
+    return by_leg + [j for j in names if j not in by_leg]
+
+
+def _ordered_params(params: Params, order: list[str]) -> Params:
+    """The same parameters with bodies and joints in `order` (for the YAML file)."""
+    from mboreplay.params import Params
+
+    def sort(d: dict[str, Any]) -> dict[str, Any]:
+        return {k: d[k] for k in [*[j for j in order if j in d], *[j for j in d if j not in order]]}
+
+    return Params(sort(params.bodies), sort(params.joints), sort(params.links),
+                  params.provenance)
+
+
+def _tables(rec: dict[str, Any], legs: dict[str, list[str]]) -> None:
+    """Human-readable summary on stderr, joints and bodies in leg order, named as replay does."""
+    from mboreplay.cli.replay import joint_labels
+
     solver = rec["solver"]
     err_console.print(
         f"[bold]{rec['method']}[/]  model {rec['model']}  samples {rec['samples']['train']} train"
@@ -60,10 +86,12 @@ def _tables(rec: dict[str, Any]) -> None:
         title_justify="left",
     )
     test = rec["test"] or {"rmse_nm": {}, "nrmse": {}}
-    for j, sigma in rec["noise_nm"].items():
+    labels = joint_labels([*rec["noise_nm"], *rec["bodies"]], legs)
+    for j in leg_order(list(rec["noise_nm"]), legs):
+        sigma = rec["noise_nm"][j]
         fr = rec["friction"].get(j, {})
         joints.add_row(
-            j,
+            labels[j],
             _fmt(sigma, ".3f"),
             _fmt(rec["train"]["rmse_nm"][j], ".3f"),
             _fmt(rec["train"]["nrmse"][j], ".3f"),
@@ -84,11 +112,12 @@ def _tables(rec: dict[str, Any]) -> None:
         title="bodies (by joint; COM in the joint frame)",
         title_justify="left",
     )
-    for b, body in rec["bodies"].items():
+    for b in leg_order(list(rec["bodies"]), legs):
+        body = rec["bodies"][b]
         com = " ".join(f"{v:+.3f}" for v in body["com"])
         bad = b in rec["inconsistent_bodies"]
         bodies.add_row(
-            b,
+            labels[b],
             body["link"],
             _fmt(body["mass"], ".3f"),
             com,
@@ -215,7 +244,9 @@ def identify(
     # reading's warnings (repairs, holes) and the masked implausible samples come first
     rec["warnings"] = [w for log in [*train, *tests] for w in log.meta.warnings] + list(
         rec.get("warnings", []))
+    legs = {leg: list(joints) for leg, joints in robot.legs.items()}
     params = result.params()
+    params = _ordered_params(params, leg_order([*params.joints, *params.bodies], legs))
     if out is not None:
         rec["out"] = str(params.save(out))
     if urdf_out is not None:
@@ -231,7 +262,7 @@ def identify(
     if as_json:
         print_json(rec)
     else:
-        _tables(rec)
+        _tables(rec, legs)
     if out is not None:
         err_console.print(f"wrote {rec['out']} ({len(params.bodies)} bodies' inertias, "
                           f"{len(params.joints)} joints' friction and armature)", markup=False)

@@ -43,12 +43,28 @@ def parse_values(text: str | None, what: str) -> float | list[float] | None:
 
 #: Joint types of a leg, in the order a leg lists its joints (Spirit: abad, hip, knee).
 LEG_JOINT_TYPES = ("abad", "hip", "knee")
-#: One line per policy, for the legend.
+#: One line per policy, for the legend; {lift_off} names where lift-off came from.
 POLICY_LEGEND = {
     "none": "never reset (only started at the first sample and after gaps)",
-    "swing": "p̂ = r = 0 for the window after each planned lift-off (the paper's re-zeroing)",
-    "match": "p̂ = p at each lift-off (r = 0 at once)",
+    "swing": "p̂ = r = 0 for the window after each {lift_off} (the paper's re-zeroing)",
+    "match": "p̂ = p at each {lift_off} (r = 0 at once)",
 }
+#: Phase source → where its stance and swing came from, in the header's words.
+PHASE_WORDS = {
+    "plan": "phases from the plan (planned contact)",
+    "measured": "phases from the measured contact",
+    "inferred": "phases inferred from the feet's height and speed (the log has no plan and no "
+                "measured contact)",
+}
+#: Phase source → what a lift-off is, in the policy legend.
+LIFT_OFF_WORDS = {"plan": "planned lift-off", "measured": "measured lift-off",
+                  "inferred": "inferred lift-off"}
+
+
+def policy_legend(policy: str, phase_source: str | None) -> str:
+    """The legend line of a policy, in words that fit where the phases came from."""
+    return POLICY_LEGEND.get(policy, "").format(
+        lift_off=LIFT_OFF_WORDS.get(phase_source or "", "lift-off"))
 
 
 def _fmt(x: Any) -> str:
@@ -67,8 +83,8 @@ def joint_labels(joints: list[str], legs: dict[str, list[str]]) -> dict[str, str
 
 
 def _header(rec: dict[str, Any]) -> str:
-    phases = (f"phases from {rec['phase_source']}" if rec["phase_source"]
-              else "no gait phases (no reset at lift-off)")
+    phases = (PHASE_WORDS.get(rec["phase_source"], f"phases from {rec['phase_source']}")
+              if rec["phase_source"] else "no gait phases (no reset at lift-off)")
     restarts = rec["restarts"]
     parts = [f"[bold]{rec['path']}[/]", f"model {rec['model']}",
              f"params {rec['params']}" if rec["params"] else "the model's own parameters",
@@ -118,7 +134,7 @@ def _table(rec: dict[str, Any]) -> None:
                     "vs truth stance RMS"] + (["early-swing bias"] if bias else [])
         else:
             cols = ["joint", "τ̂ RMS", "peak |τ̂|", "peak at (s)"]
-        table = Table(*cols, title=f"policy {pol}: {POLICY_LEGEND.get(pol, '')}",
+        table = Table(*cols, title=f"policy {pol}: {policy_legend(pol, rec['phase_source'])}",
                       title_justify="left")
         for j in rec["joints"]:
             if not compared:
@@ -156,9 +172,17 @@ def _legend(rec: dict[str, Any], compared: bool) -> None:
                      "policy's resets (raw comparisons: --json)" if truth else
                      "vs truth: '-', the log records no ground truth (a bench log does)")
     if bias:
+        lift_off = LIFT_OFF_WORDS.get(rec["phase_source"] or "", "lift-off")
+        basis = str(bias["basis"])
+        if not bias["swings"]:
+            scored = "no swing to score in this log"
+        elif basis.startswith("all swings"):  # no truth to pick the contact-free ones
+            scored = (f"over all {bias['swings']} swings (ideal 0 on a contact-free swing; the "
+                      "log has no truth to tell which are)")
+        else:
+            scored = f"where the true torque is zero (ideal 0), over {bias['swings']} {basis}"
         lines.append(f"early-swing bias: mean |τ̂| {bias['window_ms'][0]:g}–"
-                     f"{bias['window_ms'][1]:g} ms after lift-off, where the true torque is "
-                     f"zero (ideal 0), over {bias['swings']} {bias['basis']}")
+                     f"{bias['window_ms'][1]:g} ms after {lift_off}, {scored}")
         parts = "  ".join(f"{p} {_fmt(v)}" for p, v in bias["policies"].items())
         lines.append(f"  all joints: {parts}")
         for kind, part in (bias.get("by_start") or {}).items():

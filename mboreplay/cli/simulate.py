@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import typer
 
@@ -56,12 +57,37 @@ def simulate(
     if as_json:
         print_json(summary)
         return
-    obstacles = summary["obstacles"]
+    err_console.print(f"{out}: {summary_line(summary)} (wall {summary['wall_s']:.1f} s)",
+                      markup=False)
+
+
+#: Obstacle states that do not judge a run: the log ended before the robot got past.
+UNJUDGED = ("not reached", "reached, not yet passed")
+
+
+def summary_line(summary: dict[str, Any]) -> str:
+    """What a person needs from a run, for its kind of scenario, in one line.
+
+    A stand (excitation) has no travel and no obstacle: only what was run. A walk without
+    obstacles: how far, and whether the robot kept moving. With obstacles: how many were
+    cleared, and success, failure, or "not judged" when the log ends before one is reached.
+    """
+    head = f"{summary['scenario']} / {summary['controller']}"
+    duration = summary["duration_s"]
+    if summary["scenario"] == "excitation":
+        return (f"{summary['scenario']}, torso on a stand, feet in the air: {duration:g} s of multi-sine joint "
+                "trajectories (for identification)")
     stuck = summary["stuck_at_s"]
-    err_console.print(
-        f"{out}: {scenario} / {controller}, {summary['distance_m']:.2f} m in {duration:g} s, "
-        f"cleared {obstacles['cleared']}/{obstacles['total']}, "
-        + ("kept moving" if stuck is None else f"stuck from {stuck:g} s")
-        + f", {'success' if summary['success'] else 'no success'}: {summary['why']}"
-        f" (wall {summary['wall_s']:.1f} s)", markup=False
-    )
+    moving = "kept moving" if stuck is None else f"stopped for good at {stuck:g} s"
+    travel = f"{head}, {round(summary['distance_m'], 2) + 0.0:.2f} m in {duration:g} s"
+    obstacles = summary["obstacles"]
+    if not obstacles["total"]:
+        return f"{travel}, no obstacle, {moving}"
+    status = summary["obstacle_status"]
+    cleared = f"cleared {obstacles['cleared']}/{obstacles['total']}"
+    if summary["success"]:
+        return f"{travel}, {cleared}: success"
+    why = str(summary["why"])
+    if stuck is None and all(s in UNJUDGED for s in status if s != "cleared"):
+        return f"{travel}, {moving}, {cleared}: not judged ({why})"
+    return f"{travel}, {moving}, {cleared}: failed ({why})"

@@ -5,7 +5,8 @@ A table holds no serialized messages and no type definitions, so it does not ope
 bags and MCAP files go through `containers` and `assemble`.
 
 The default layout: a `time` column in seconds, `<joint>.position`, `<joint>.velocity` and
-`<joint>.effort` columns, and optional `<leg>.contact` columns. A TOML profile maps other
+`<joint>.effort` columns, and optional `<leg>.contact` columns (a leg by any common name,
+with a threshold per profile: mboreplay.ingest.csvcontact). A TOML profile maps other
 layouts:
 
     [csv]
@@ -39,9 +40,9 @@ import numpy as np
 
 from mboreplay.errors import LogFormatError, ProfileError
 from mboreplay.ingest import timing
+from mboreplay.ingest.csvcontact import contact_flags
 from mboreplay.ingest.profiles import Profile, shipped_profiles
 from mboreplay.log import JointLog, LogMeta, Stream
-from mboreplay.quadsdk import LEGS
 from mboreplay.timegrid import find_gaps
 
 QUANTITIES = ("position", "velocity", "effort")
@@ -160,11 +161,7 @@ def read_csv(path: Path, profile: Profile) -> JointLog:
             scale = float(spec.get(f"{quantity}_scale", 1.0))
             block[:, j] = _column(names, data, spec[quantity], path) * scale
         cols[quantity] = block
-    contact = {}
-    for leg in LEGS:
-        key = opts.get("contact", {}).get(leg, f"{leg}.contact")
-        if key in names:
-            contact[leg] = _column(names, data, key, path) > 0.5
+    contact = contact_flags(names, data, opts, path, profile.path)  # legs by any common name
     return _assemble(path, profile, t_s, joints, cols, contact, absent, "csv")
 
 
