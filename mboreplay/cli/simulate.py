@@ -75,8 +75,8 @@ def summary_line(summary: dict[str, Any]) -> str:
     head = f"{summary['scenario']} / {summary['controller']}"
     duration = summary["duration_s"]
     if summary["scenario"] == "excitation":
-        return (f"{summary['scenario']}, torso on a stand, feet in the air: {duration:g} s of multi-sine joint "
-                "trajectories (for identification)")
+        return (f"{summary['scenario']}, torso on a stand, feet in the air: {duration:g} s of "
+                "multi-sine joint trajectories (for identification)")
     stuck = summary["stuck_at_s"]
     moving = "kept moving" if stuck is None else f"stopped for good at {stuck:g} s"
     travel = f"{head}, {round(summary['distance_m'], 2) + 0.0:.2f} m in {duration:g} s"
