@@ -179,17 +179,21 @@ def events(
                                                                    for k in EVENT_COLUMNS)])
             text = buf.getvalue()
         write_atomically(out, lambda tmp: tmp.write_text(text, encoding="utf-8"))
-        count = sum(len(rec["events"]) for rec in records)
-        what = ("every log's events and the sweep" if rows is not None else "every log's events"
-                ) if out.suffix.lower() == ".json" else f"{count} swings (one row per swing)"
-        err_console.print(f"wrote {out}: {what}, {len(records)} log and policy pairs",
-                          markup=False)
     if as_json:
         print_json(result)
-        return
-    for rec in records:
-        _events_table(rec)
-    if rows:
-        _sweep_table(rows)
-    for s in skipped:
-        err_console.print(f"[yellow]skipped:[/] {s['reason']}")
+    else:
+        for rec in records:
+            _events_table(rec)
+        if rows:
+            _sweep_table(rows)
+        for s in skipped:
+            err_console.print(f"[yellow]skipped:[/] {s['reason']}")
+    if out is not None:
+        count = sum(len(rec["events"]) for rec in records)
+        n_logs = len({rec["path"] for rec in records})
+        runs = (f"{n_logs} log{'s' if n_logs != 1 else ''}, "
+                f"polic{'ies' if len(policies) != 1 else 'y'} {', '.join(policies)}")
+        what = (f"events of {runs}" + (" and the sweep" if rows is not None else "")
+                if out.suffix.lower() == ".json"
+                else f"{count} rows, one per swing and policy: {runs}")
+        err_console.print(f"wrote {out} ({what})", markup=False)
