@@ -91,7 +91,7 @@ def test_report_effective_configuration_names_the_params_file(
     assert record["configuration"]["replay"]["params"] == "params.yaml"  # was null
     assert record["configuration"]["replay"]["preset"] == "exact"
     page = (tmp_path / "r" / "index.html").read_text(encoding="utf-8")
-    assert '&quot;params&quot;: &quot;params.yaml&quot;' in page or '"params": "params.yaml"' in page
+    assert "&quot;params&quot;: &quot;params.yaml&quot;" in page  # the configuration block
     assert str(tmp_path) not in page  # named, not located
 
 
@@ -166,24 +166,24 @@ def test_simulate_summaries_fit_the_scenario(tmp_path: Path) -> None:
 # 5 -------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("command", ["check", "events", "report", "regress", "replay", "info",
-                                     "identify"])
-def test_no_usable_input_exits_2(tmp_path: Path, command: str) -> None:
+def test_no_usable_input_exits_2_in_every_command(tmp_path: Path) -> None:
+    """check and events printed `skipped:` and exited 0; the others already exited 2."""
     folder = tmp_path / "runs"
     folder.mkdir()
     (folder / "a.bag").write_bytes(b"#ROSBAG V2.0\n" + b"\0" * 64)  # a cut header
     (folder / "b.csv").write_text("time,x\n", encoding="utf-8")  # a header, no rows
-    one_log = [folder / "a.bag"] if command in ("replay", "info", "identify") else [folder]
-    extra = {"report": ["--out", tmp_path / "r"],
-             "regress": ["--baseline", tmp_path / "b.json", "--update"]}.get(command, [])
-    result = run_cli([command, *one_log, *extra, "--json"], tmp_path)
-    if command == "regress":  # its table of failed logs is on stderr, its report on stdout
-        assert result.returncode == 2, result.stderr
-        assert json.loads(result.stdout)["status"] == "error"
-        return
-    line = one_line_error(result, one_log[0])
-    if command in ("check", "events"):
-        assert "no usable log among 2" in line, line
+    for command in ("check", "events", "report", "regress", "replay", "info", "identify"):
+        one_log = [folder / "a.bag"] if command in ("replay", "info", "identify") else [folder]
+        extra = {"report": ["--out", tmp_path / "r"],
+                 "regress": ["--baseline", tmp_path / "b.json", "--update"]}.get(command, [])
+        result = run_cli([command, *one_log, *extra, "--json"], tmp_path)
+        if command == "regress":  # its table of failed logs is on stderr, its report on stdout
+            assert result.returncode == 2, result.stderr
+            assert json.loads(result.stdout)["status"] == "error"
+            continue
+        line = one_line_error(result, one_log[0])
+        if command in ("check", "events"):
+            assert "no usable log among 2" in line, line
 
 
 # 6 -------------------------------------------------------------------------------------------
@@ -335,18 +335,15 @@ LOG_COMMANDS = ("info", "identify", "replay", "check", "events", "report", "regr
 def test_help_is_whole_and_every_option_says_what_it_does(tmp_path: Path) -> None:
     import typer
 
-    from mboreplay.cli import app
-    from mboreplay.cli.metavars import fill_metavars, fill_short_help
-
     top = run_cli(["--help"], tmp_path).stdout
     commands = top.split("Commands:")[1]
     assert "..." not in commands and "…" not in commands, commands
     assert "check, provenance." in " ".join(commands.split())  # report's line, whole
     report = run_cli(["report", "--help"], tmp_path).stdout
     assert "--out DIR" in report and "--out FILE" not in report
-    group = typer.main.get_command(app)
-    fill_metavars(group)
-    fill_short_help(group)
+    from mboreplay.cli import app
+
+    group = typer.main.get_command(app)  # every command's options, as the parser has them
     bare = [f"{name} {max(p.opts, key=len)}"
             for name, command in group.commands.items()  # type: ignore[attr-defined]
             for p in getattr(command, "params", []) if p.param_type_name == "option"
