@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -343,10 +344,17 @@ def test_help_is_whole_and_every_option_says_what_it_does(tmp_path: Path) -> Non
     assert "--out DIR" in report and "--out FILE" not in report
     from mboreplay.cli import app
 
-    group = typer.main.get_command(app)  # every command's options, as the parser has them
-    bare = [f"{name} {max(p.opts, key=len)}"
-            for name, command in group.commands.items()  # type: ignore[attr-defined]
-            for p in getattr(command, "params", []) if p.param_type_name == "option"
+    def commands(group: Any, prefix: str = "") -> list[tuple[str, Any]]:
+        """Every command under `group`, sub-groups' too (`config show`)."""
+        out = []
+        for name, command in getattr(group, "commands", {}).items():
+            out += [(f"{prefix}{name}", command), *commands(command, f"{prefix}{name} ")]
+        return out
+
+    every = commands(typer.main.get_command(app))  # the options as the parser has them
+    assert {"info", "simulate", "report", "regress", "config show"} <= {n for n, _ in every}
+    bare = [f"{name} {max(p.opts, key=len)}" for name, command in every
+            for p in command.params if p.param_type_name == "option"
             and not (p.help or "").strip()]
     assert bare == [], bare
     for command in LOG_COMMANDS:

@@ -84,7 +84,8 @@ def check(
                                         help="Exit 1 below this fraction of agreeing swings."),
     max_unexplained: int = typer.Option(None, "--max-unexplained", metavar="N",
                                         help="Exit 1 when more logged retractions than this "
-                                        "have no truth contact behind them."),
+                                        "have no truth contact behind them (default: the count "
+                                        "is reported, not gated)."),
     retract_vel: float = typer.Option(None, "--retract-vel", metavar="RAD_S",
                                       help="Hip velocity set-point of a retraction, rad/s "
                                       "(default: [reaction] retract_vel, 15)."),
