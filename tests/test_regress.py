@@ -251,7 +251,8 @@ def test_compare_two_saved_baselines(baseline: Path, cache: Path, tmp_path: Path
     rec = report(done)
     assert rec["baseline"] == str(baseline) and rec["now"] == str(other)
     assert {"decisions", "check"} <= set(rec["counts"])
-    assert rec["config_changes"] == [{"key": "reaction.t_down", "baseline": 0.135, "now": 0.2}]
+    assert rec["config_changes"] == [{"key": "reaction.t_down", "baseline": 0.135, "now": 0.2,
+                                      "baseline_effective": 0.135, "now_effective": 0.2}]
     # the same changes as running the new configuration against the old baseline
     direct = regress(*CORPUS, "--baseline", baseline, "--json", cwd=tmp_path, cache=cache)
     assert report(direct)["changes"] == rec["changes"]
