@@ -17,6 +17,7 @@ from mboreplay.cli.common import (
     NO_CACHE,
     PROFILE,
     STATE,
+    STRICT,
     err_console,
     print_json,
     read_choices,
@@ -99,11 +100,16 @@ def events(
     estimates: str = typer.Option("replayed", "--estimates", metavar="replayed|logged",
                                   help="A replayed policy's τ̂ (see --preset, --reset) or the "
                                   "robot's logged one."),
-    preset: str = typer.Option(None, "--preset", metavar="exact|quad-sdk"),
+    preset: str = typer.Option(None, "--preset", metavar="exact|quad-sdk",
+                               help="The replay's preset, with --estimates replayed (default: "
+                               "[replay] preset, exact)."),
     reset: str = typer.Option(None, "--reset", metavar="POLICY[,POLICY]",
                               help="Reset policies (default swing; the sweep: none,swing,"
                               "match)."),
-    params: str = typer.Option(None, "--params", metavar="FILE|truth"),
+    params: str = typer.Option(None, "--params", metavar="FILE|truth",
+                               help="Parameter YAML for the replay, or 'truth' for the true "
+                               "parameters a bench log records (logs without them are "
+                               "skipped)."),
     sweep: str = typer.Option(None, "--sweep", metavar="START:STOP:STEP",
                               help="Detections and false triggers per threshold and policy."),
     out: Path = typer.Option(None, "--out", metavar="FILE.csv|FILE.json",
@@ -116,6 +122,7 @@ def events(
     msg_dir: list[Path] = MSG_DIR,
     distro: str = DISTRO,
     allow_partial: bool = ALLOW_PARTIAL,
+    strict: bool = STRICT,
     no_cache: bool = NO_CACHE,
     as_json: bool = AS_JSON,
 ) -> None:
@@ -141,7 +148,8 @@ def events(
                 else (["none", "swing", "match"] if thresholds else ["swing"]))
     if out is not None and out.suffix.lower() not in (".csv", ".json"):
         raise ConfigError(f"{out}: --out takes a .csv or .json file")
-    ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock)
+    ch = read_choices(profile, msg_dir, distro, allow_partial, no_cache, model, lock,
+                      strict=strict)
     targets = save_targets(save, expand(logs), "events")
     options: dict[str, Any] = {
         "estimates": estimates, "policies": policies, "model": ch.model, "lock": ch.locks,
@@ -182,10 +190,19 @@ def events(
         write_atomically(out, lambda tmp: tmp.write_text(text, encoding="utf-8"))
     if as_json:
         print_json(result)
-        return
-    for rec in records:
-        _events_table(rec)
-    if rows:
-        _sweep_table(rows)
-    for s in skipped:
-        err_console.print(f"[yellow]skipped:[/] {s['reason']}")
+    else:
+        for rec in records:
+            _events_table(rec)
+        if rows:
+            _sweep_table(rows)
+        for s in skipped:
+            err_console.print(f"[yellow]skipped:[/] {s['reason']}")
+    if out is not None:
+        count = sum(len(rec["events"]) for rec in records)
+        n_logs = len({rec["path"] for rec in records})
+        runs = (f"{n_logs} log{'s' if n_logs != 1 else ''}, "
+                f"polic{'ies' if len(policies) != 1 else 'y'} {', '.join(policies)}")
+        what = (f"events of {runs}" + (" and the sweep" if rows is not None else "")
+                if out.suffix.lower() == ".json"
+                else f"{count} rows, one per swing and policy: {runs}")
+        err_console.print(f"wrote {out} ({what})", markup=False)
