@@ -23,13 +23,16 @@ SAMPLES: dict[str, tuple[str, str, float, str]] = {
     "mixed_rosbag2": ("mixed", "underbrush", 10.0, "rosbag2-mcap"),
     "wire.bag": ("wire", "underbrush", 6.0, "bag"),
     "excitation.bag": ("excitation", "default", 12.0, "bag"),
-    # one short log per remaining Table I strategy (bungee cords A-D) and Table II obstacle
-    # type (the underbrush controller); short to keep logs/ under 40 MB (see logs/README.md)
-    "always_retract.bag": ("bungee", "always-retract", 6.0, "bag"),
-    "high_step.bag": ("bungee", "high-step", 5.0, "bag"),
-    "knee_forward.bag": ("bungee", "knee-forward", 5.0, "bag"),
+    # one log per remaining Table I strategy on bungee cords A-D, each long enough to be
+    # judged: past the last cord (d > 3.0 + reach 0.30 + pass 0.03 m: always-retract at
+    # 8.35 s, high-step at 7.93 s with these seeds), or stopped in front of one for longer
+    # than the stall window (knee-forward stops at cord B at 5.64 s; 1 s stall window)
+    "always_retract.bag": ("bungee", "always-retract", 8.8, "bag"),
+    "high_step.bag": ("bungee", "high-step", 8.5, "bag"),
+    "knee_forward.bag": ("bungee", "knee-forward", 7.5, "bag"),
+    # and one per Table II obstacle type (the underbrush controller)
     "soft.bag": ("soft", "underbrush", 7.5, "bag"),
-    "rope.bag": ("rope", "underbrush", 5.5, "bag"),
+    "rope.bag": ("rope", "underbrush", 9.0, "bag"),  # past the second rope at 8.48 s
     "rigid.bag": ("rigid", "underbrush", 6.3, "bag"),
 }
 

@@ -64,7 +64,7 @@ class Run:
         """Table II's row key: the scenario, else the detected events' class (None: none)."""
         if self.scenario is not None:
             return self.scenario
-        kinds = sorted(c for c, n in self.classes.items() if n)
+        kinds = sorted(c for c, n in self.classes.items() if n and c != "unclassified")
         return None if not kinds else kinds[0] if len(kinds) == 1 else "mixed"
 
 
@@ -125,8 +125,9 @@ def table_i(runs: Sequence[Run]) -> list[dict[str, Any]]:
 def table_ii(runs: Sequence[Run]) -> list[dict[str, Any]]:
     """Table II's rows: the reaction's success per obstacle type, the paper's beside it.
 
-    The last row, "total", sums the paper's five types only (so that it compares with the
-    paper's 14/16); the other types follow the paper's, marked `in_paper` False.
+    The row "total" sums the paper's five types (so that it compares with the paper's 14/16);
+    the other types follow the paper's, marked `in_paper` False, and when there are any a last
+    row, "total, every type", sums every row. Totals are sums of the rows (`total_row`).
     """
     chosen = [r for r in runs if r.controller == REACTION_CONTROLLER or r.scenario is None]
     groups: dict[str, list[Run]] = {}
@@ -137,7 +138,7 @@ def table_ii(runs: Sequence[Run]) -> list[dict[str, Any]]:
     rows = []
     for key in [*TABLE_II, *sorted(k for k in groups if k not in TABLE_II)]:
         members = groups.get(key, [])
-        rows.append({"obstacle": key, "in_paper": key in TABLE_II,
+        rows.append({"obstacle": key, "in_paper": key in TABLE_II, "total": False,
                      "logs": [r.name for r in members],
                      **(_success(members) if members else
                         {"success": None, "judged": 0, "not_judged": 0, "cleared": None,
@@ -146,14 +147,36 @@ def table_ii(runs: Sequence[Run]) -> list[dict[str, Any]]:
                                                else "")]}),
                      "paper": TABLE_II.get(key)})
     paper_rows = [r for r in rows if r["in_paper"]]
-    wins = sum(int(r["success"].split("/")[0]) for r in paper_rows if r["success"])
-    judged = sum(r["judged"] for r in paper_rows)
-    rows.append({"obstacle": "total", "in_paper": True,
-                 "logs": [n for r in paper_rows for n in r["logs"]],
-                 "success": f"{wins}/{judged}" if judged else None, "judged": judged,
-                 "not_judged": sum(r["not_judged"] for r in paper_rows), "cleared": None,
-                 "not_reached": None, "notes": [], "paper": TABLE_II_TOTAL})
+    rows.append(total_row(paper_rows, "total", TABLE_II_TOTAL))
+    if len(paper_rows) < len(rows) - 1:  # types the paper's table has not: a total of all
+        rows.append(total_row(rows[:-1], "total, every type", None))
     return rows
+
+
+def _fraction_sum(cells: Sequence[str | None]) -> str | None:
+    """"k/n" cells summed ("3/4" + "2/2" → "5/6"); None when no cell has a value."""
+    given = [c for c in cells if c]
+    if not given:
+        return None
+    k = sum(int(c.split("/")[0]) for c in given)
+    n = sum(int(c.split("/")[1]) for c in given)
+    return f"{k}/{n}"
+
+
+def total_row(rows: Sequence[dict[str, Any]], name: str, paper: str | None) -> dict[str, Any]:
+    """A total of Table II rows: every count and "k/n" the sum of the rows' own values.
+
+    `success` sums the judged logs' wins and counts, `cleared` the obstacles cleared and met,
+    `not_reached` the obstacles the logs never reached; so the total adds up to its rows.
+    """
+    reached = [r["not_reached"] for r in rows if r["not_reached"] is not None]
+    return {"obstacle": name, "in_paper": paper is not None, "total": True,
+            "logs": [n for r in rows for n in r["logs"]],
+            "success": _fraction_sum([r["success"] for r in rows]),
+            "judged": sum(r["judged"] for r in rows),
+            "not_judged": sum(r["not_judged"] for r in rows),
+            "cleared": _fraction_sum([r["cleared"] for r in rows]),
+            "not_reached": sum(reached) if reached else None, "notes": [], "paper": paper}
 
 
 def runs_table(runs: Sequence[Run]) -> list[dict[str, Any]]:
