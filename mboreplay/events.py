@@ -8,15 +8,10 @@ of |τ̂| per joint there); peak, time above the threshold and whether it fell b
 touchdown (`cleared`) follow. With the simulator's truth, each swing's obstacle contact is
 matched: the onset latency of a detected one, and the truth contacts that produced no event.
 
-The class (Fig. 8) comes from the rise profile between onset and trigger:
-    rigid  the estimate rises at once: onset to trigger within RIGID_RISE_S;
-    soft   a slow rise: onset to trigger longer than SOFT_RISE_S;
-    rope   in between: flat (under the floor) while slack, then a sharp rise: the slope at the
-           trigger is at least ROPE_SLOPE_RATIO times the mean slope from onset.
-with a confidence from how far the rise time sits from the class boundaries (0.5 at a boundary,
-1 far from both). What separates the classes is stated with the confusion matrix in the notes
-of issue 11; a rope's slack phase carries no force, so from τ̂ alone it can only show as a late
-onset after lift-off and a steep final rise.
+The class (Fig. 8) is mboreplay.obstacle_class's: rigid, rope or soft from the torque
+recovered from τ̂ (τ̂ + τ̂′/K_O) where it crosses the threshold, or `unclassified` with the
+reason when the features do not tell or the class's measured precision is under 0.8; the
+confidence is that measured precision.
 """
 
 from __future__ import annotations
@@ -26,6 +21,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from mboreplay.observer.config import DEFAULT_GAIN
+from mboreplay.obstacle_class import CLASSES, UNCLASSIFIED, classify
+from mboreplay.obstacle_class import features as class_features
 from mboreplay.results import Provenance, SavedResult
 from mboreplay.timegrid import TOL_S
 
@@ -36,9 +34,6 @@ if TYPE_CHECKING:
     from mboreplay.phases import Phases
     from mboreplay.replay import ReplayResult
 
-RIGID_RISE_S = 0.012
-SOFT_RISE_S = 0.060
-ROPE_SLOPE_RATIO = 2.0
 FLOOR_QUANTILE = 0.99
 JOINT_KINDS = ("abad", "hip", "knee")
 
@@ -58,12 +53,15 @@ class Event:
     peak_nm: float
     duration_s: float
     cleared: bool | None
-    cls: str | None  # rigid, rope, soft
-    confidence: float | None
+    cls: str | None  # rigid, rope, soft or unclassified (mboreplay.obstacle_class)
+    confidence: float | None  # the class's measured precision
     truth_contact: bool | None = None  # the truth had an obstacle contact in this swing
     t_truth_contact: float | None = None
     truth_peak_nm: float | None = None  # the filtered truth's peak (hip/knee, positive)
     latency_s: float | None = None  # trigger − first truth contact
+    class_reason: str | None = None  # why the class is unclassified
+    class_slope_nm_s: float | None = None  # the recovered torque's rise at its crossing
+    class_peak_nm: float | None = None  # τ̂'s peak just after that crossing
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data (JSON and CSV rows); `class` for the class."""
@@ -89,7 +87,8 @@ class Events:
             "source": self.source, "threshold_nm": self.threshold_nm, "joints": list(self.joints),
             "noise_floor_nm": self.floor_nm, "swings": len(self.events),
             "obstructed": len(obstructed),
-            "classes": {c: sum(e.cls == c for e in obstructed) for c in ("rigid", "rope", "soft")},
+            "classes": {c: sum(e.cls == c for e in obstructed)
+                        for c in (*CLASSES, UNCLASSIFIED)},
             "events": [e.to_dict() for e in self.events],
         }
         truth = [e for e in self.events if e.truth_contact is not None]
@@ -137,40 +136,21 @@ def truth_summary(events: Sequence[Event], threshold_nm: float) -> dict[str, Any
     }
 
 
-def classify(t: np.ndarray, x: np.ndarray, onset: int, trigger: int) -> tuple[str, float]:
-    """Rigid, rope or soft from the rise between `onset` and `trigger` (see the docstring)."""
-    rise = float(t[trigger] - t[onset])
-    if rise <= RIGID_RISE_S:
-        return "rigid", _confidence(rise, RIGID_RISE_S, None)
-    if rise > SOFT_RISE_S:
-        return "soft", _confidence(rise, SOFT_RISE_S, None)
-    mean_slope = (x[trigger] - x[onset]) / max(rise, 1e-9)
-    k = max(trigger - 1, onset)
-    end_slope = (x[trigger] - x[k]) / max(float(t[trigger] - t[k]), 1e-9)
-    steep = end_slope >= ROPE_SLOPE_RATIO * mean_slope
-    cls = "rope" if steep else ("rigid" if rise < (RIGID_RISE_S + SOFT_RISE_S) / 2 else "soft")
-    return cls, _confidence(rise, RIGID_RISE_S, SOFT_RISE_S)
-
-
-def _confidence(rise: float, low: float, high: float | None) -> float:
-    """0.5 at a class boundary, towards 1 as the rise time moves away from the boundaries."""
-    edges = [low] if high is None else [low, high]
-    distance = min(abs(rise - e) / e for e in edges)
-    return round(0.5 + 0.5 * min(1.0, distance), 3)
-
-
 def find_events(
     t: np.ndarray, tau: np.ndarray, joint_names: Sequence[str], legs: Mapping[str, Sequence[str]],
     phases: Phases, *, threshold_nm: float = 2.0, kinds: Sequence[str] = ("hip", "knee"),
     window_s: float = 0.030, source: str = "", truth: JointLog | None = None,
-    truth_tau: np.ndarray | None = None,
+    truth_tau: np.ndarray | None = None, gain: np.ndarray | None = None,
 ) -> Events:
     """Events of every leg's swings from τ̂ (M × J on times `t`, observer convention).
 
     `kinds` picks the leg joints (abad, hip, knee by position in each leg). With `truth` (a log
     with `truth_contact`) and `truth_tau` (M × J: the obstacle torque through the observer's
-    filter, same convention), each swing is matched to the truth.
+    filter, same convention), each swing is matched to the truth. `gain` (J: K_O, 1/s) is
+    the observer's, for the class (mboreplay.obstacle_class); None: the exact preset's.
     """
+    gains = np.broadcast_to(np.asarray(DEFAULT_GAIN if gain is None else gain, dtype=float),
+                            (tau.shape[1],))
     cols = {leg: [list(joint_names).index(js[JOINT_KINDS.index(k)]) for k in kinds]
             for leg, js in legs.items() if leg in phases.legs}
     contact = truth.stream("truth_contact") if truth is not None else None
@@ -200,7 +180,7 @@ def find_events(
     for leg, spans in windows.items():
         for si, (a, b, lo, td) in enumerate(spans):
             events.append(_event(t, tau, leg, si, a, b, lo, td, cols[leg], kinds, floors,
-                                 threshold_nm, contact, truth_tau, touched))
+                                 threshold_nm, contact, truth_tau, touched, gains))
     return Events(events, threshold_nm, tuple(kinds),
                   {k: round(v, 6) for k, v in floor_by_kind.items()}, source)
 
@@ -227,7 +207,7 @@ def _truth_touched(windows: Mapping[str, list[tuple[int, int, float, float]]],
 def _event(t: np.ndarray, tau: np.ndarray, leg: str, si: int, a: int, b: int, lo: float,
            td: float, cols: list[int], kinds: Sequence[str], floors: np.ndarray,
            threshold: float, contact: Any, truth_tau: np.ndarray | None,
-           touched: Mapping[str, list[bool]]) -> Event:
+           touched: Mapping[str, list[bool]], gains: np.ndarray) -> Event:
     seg = tau[a:b][:, cols] if b > a else np.zeros((0, len(cols)))
     above = seg > threshold
     peak = float(seg.max()) if seg.size else 0.0
@@ -249,7 +229,10 @@ def _event(t: np.ndarray, tau: np.ndarray, leg: str, si: int, a: int, b: int, lo
         ev.joint = kinds[j]
         ev.duration_s = round(float(np.sum(dt[above.any(axis=1)])), 6)
         ev.cleared = bool(not above[-1].any())
-        ev.cls, ev.confidence = classify(t[a:b], x, onset, k)
+        f = class_features(t[a:b], seg, tuple(kinds), gains[cols], threshold)
+        ev.cls, ev.confidence, ev.class_reason = classify(f)
+        ev.class_slope_nm_s = None if f.slope_nm_s is None else round(f.slope_nm_s, 3)
+        ev.class_peak_nm = None if f.peak_nm is None else round(f.peak_nm, 6)
     if touched:
         ev.truth_contact = touched[leg][si]
         if truth_tau is not None and b > a:
@@ -296,6 +279,7 @@ class Prepared:
     truth_tau: dict[str, np.ndarray] | None
     window_s: float
     source: str
+    gain: np.ndarray | None = None  # K_O per joint (1/s): the replay's
 
     def events(self, policy: str, threshold_nm: float, kinds: Sequence[str]) -> Events:
         """The events of one policy at one threshold."""
@@ -304,7 +288,8 @@ class Prepared:
                            threshold_nm=threshold_nm, kinds=kinds, window_s=self.window_s,
                            source=f"{self.source}:{policy}",
                            truth=self.log if has_truth else None,
-                           truth_tau=None if self.truth_tau is None else self.truth_tau[policy])
+                           truth_tau=None if self.truth_tau is None else self.truth_tau[policy],
+                           gain=self.gain)
 
 
 def prepare(log: JointLog, *, estimates: str = "replayed", policies: Sequence[str] = ("swing",),
@@ -351,7 +336,7 @@ def prepared_from(log: JointLog, res: ReplayResult, *, estimates: str = "replaye
     else:
         raise ReplayError(f"estimates {estimates!r}: choose logged or replayed")
     return Prepared(log, t, est.joints, {k: tuple(v) for k, v in est.legs.items()}, phases,
-                    tau, truth_tau, est.config.window_s, source)
+                    tau, truth_tau, est.config.window_s, source, est.config.gain)
 
 
 def sweep(prepared: Sequence[Prepared], thresholds: Sequence[float],

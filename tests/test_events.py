@@ -71,17 +71,25 @@ def rigid_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
-def test_a_rigid_obstacle_is_classed_rigid(rigid_log: Path) -> None:
-    """A rigid beam's torque steps up at once; the class rule puts ≥ 90 % of its events rigid.
+def test_a_rigid_obstacle_is_rigid_or_unclassified(rigid_log: Path) -> None:
+    """A rigid beam's detected entanglements are never given another class, and those whose
+    recovered torque rises fast enough are classed rigid (the report's replay: the model's
+    own parameters, which the class rule was measured with, mboreplay.obstacle_class).
 
-    (Rope and soft rise alike through the observer's 40 ms filter on this bench: see the
-    events module's docstring and the issue's closing note for the confusion matrix.)
+    Measured: 3 of 9 rigid, 6 unclassified (rises of 144–558 Nm/s against the rule's 425 Nm/s,
+    or a peak under 6.5 Nm), where the old rise-time rule gave 9 of 9 rigid; it also gave
+    rigid to nearly every rope and bungee event (the confusion matrix in the report).
     """
-    ev = prepare(ingest(rigid_log), policies=("swing",), params="truth").events(
+    ev = prepare(ingest(rigid_log), policies=("swing",)).events(
         "swing", THRESHOLD_NM, ("hip", "knee"))
-    hits = [e for e in ev.events if e.obstructed and e.truth_contact]
+    hits = [e for e in ev.events if e.obstructed and e.truth_contact
+            and e.latency_s is not None and e.latency_s >= 0]
     assert len(hits) >= 5
-    assert sum(e.cls == "rigid" for e in hits) >= 0.9 * len(hits)
+    assert {e.cls for e in hits} <= {"rigid", "unclassified"}
+    rigid = [e for e in hits if e.cls == "rigid"]
+    assert len(rigid) >= 3
+    assert all(e.class_slope_nm_s is not None and e.class_slope_nm_s >= 425.0 for e in rigid)
+    assert all(e.confidence == 0.905 for e in rigid)  # MEASURED: 57 of 63
 
 
 def test_cli_writes_events_and_the_sweep(tmp_path: Path) -> None:

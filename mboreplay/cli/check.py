@@ -24,19 +24,20 @@ from mboreplay.cli.common import (
 from mboreplay.cli.progress import steps
 from mboreplay.cli.saving import SAVE_HELP, save_result, save_targets
 from mboreplay.errors import ConfigError
+from mboreplay.numbers import cell
 
 _REACTION_KEYS = ("retract_vel", "tau_push", "tau_contact_start", "tau_contact_end",
                   "min_switch", "t_down", "t_up")
 
 
 def _ms(value: float | None) -> str:
-    return "-" if value is None else f"{value:g} ms"
+    return "-" if value is None else f"{cell(value, 'ms')} ms"
 
 
 def _table(rec: dict[str, Any]) -> None:
     err_console.print(
         f"[bold]{rec['path']}[/]  estimates {rec['estimates']}  {rec['swings']} swings  "
-        f"agreement {rec['agreement'] if rec['agreement'] is not None else '-'}  "
+        f"agreement {cell(rec['agreement'], 'ratio')}  "
         f"entry Δ median {_ms(rec['entry_dt_ms']['median'])}  exit Δ median "
         f"{_ms(rec['exit_dt_ms']['median'])}"
     )
@@ -50,8 +51,8 @@ def _table(rec: dict[str, Any]) -> None:
                   "hip τ̂ (Nm)", "knee τ̂ (Nm)", title="mismatches", title_justify="left")
         for m in rec["mismatches"][:20]:
             w = m["why"]
-            t.add_row(m["leg"], str(m["swing"]), m["kind"], f"{w['tick_s']:.3f}",
-                      w["offline_rule"], f"{w['hip_nm']:.2f}", f"{w['knee_nm']:.2f}")
+            t.add_row(m["leg"], str(m["swing"]), m["kind"], cell(w["tick_s"], "s"),
+                      w["offline_rule"], cell(w["hip_nm"], "nm"), cell(w["knee_nm"], "nm"))
         err_console.print(t)
         if len(rec["mismatches"]) > 20:
             err_console.print(f"… {len(rec['mismatches']) - 20} more in the JSON")

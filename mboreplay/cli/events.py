@@ -24,10 +24,12 @@ from mboreplay.cli.common import (
 from mboreplay.cli.progress import steps
 from mboreplay.cli.saving import SAVE_HELP, save_result, save_targets
 from mboreplay.errors import ConfigError
+from mboreplay.numbers import cell
 
 EVENT_COLUMNS = ("leg", "swing", "t_liftoff", "t_touchdown", "obstructed", "t_onset", "t_trigger",
                  "joint", "peak_nm", "duration_s", "cleared", "class", "confidence",
-                 "truth_contact", "t_truth_contact", "truth_peak_nm", "latency_s")
+                 "class_reason", "truth_contact", "t_truth_contact", "truth_peak_nm",
+                 "latency_s")
 
 
 def parse_sweep(text: str) -> list[float]:
@@ -41,25 +43,27 @@ def parse_sweep(text: str) -> list[float]:
     return [round(lo + k * step, 9) for k in range(int((hi - lo) / step + 1e-9) + 1)]
 
 
-def _cell(x: Any) -> str:
-    if x is None:
-        return "-"
-    if isinstance(x, float):
-        return f"{x:.3f}"
-    return str(x)
+def _cell(x: Any, unit: str = "text") -> str:
+    return cell(x, unit)
+
+
+#: the events table's columns and their units (mboreplay.numbers)
+TABLE_COLUMNS = (("leg", "text"), ("swing", "count"), ("t_liftoff", "s"), ("t_trigger", "s"),
+                 ("joint", "text"), ("peak_nm", "nm"), ("duration_s", "s"), ("cleared", "text"),
+                 ("class", "text"), ("confidence", "ratio"), ("truth_contact", "text"),
+                 ("latency_s", "s"))
 
 
 def _events_table(rec: dict[str, Any]) -> None:
     err_console.print(f"[bold]{rec['path']}[/]  {rec['source']}  threshold "
-                      f"{rec['threshold_nm']} Nm  {rec['obstructed']} of {rec['swings']} swings "
-                      f"obstructed  classes {rec['classes']}")
+                      f"{_cell(rec['threshold_nm'], 'nm')} Nm  {rec['obstructed']} of "
+                      f"{rec['swings']} swings obstructed  classes "
+                      f"{_cell(rec['classes'], 'count')}")
     t = Table("leg", "swing", "lift-off s", "trigger s", "joint", "peak Nm", "above s",
-              "cleared", "class", "truth", "latency s")
+              "cleared", "class", "confidence", "truth", "latency s")
     for e in rec["events"]:
         if e["obstructed"] or e.get("truth_contact"):
-            t.add_row(*(_cell(e[k]) for k in ("leg", "swing", "t_liftoff", "t_trigger", "joint",
-                                               "peak_nm", "duration_s", "cleared", "class",
-                                               "truth_contact", "latency_s")))
+            t.add_row(*(_cell(e[k], unit) for k, unit in TABLE_COLUMNS))
     err_console.print(t)
     if "truth" in rec:
         tr = rec["truth"]
@@ -74,9 +78,9 @@ def _sweep_table(rows: list[dict[str, Any]]) -> None:
               "latency median s", "latency p95 s", title="threshold sweep (logs with truth)",
               title_justify="left")
     for r in rows:
-        t.add_row(_cell(r["threshold_nm"]), r["policy"], str(r["detected"]), str(r["missed"]),
-                  _cell(r["false_per_100"]), _cell(r["latency_s"]["median"]),
-                  _cell(r["latency_s"]["p95"]))
+        t.add_row(_cell(r["threshold_nm"], "nm"), r["policy"], str(r["detected"]),
+                  str(r["missed"]), _cell(r["false_per_100"], "per100"),
+                  _cell(r["latency_s"]["median"], "s"), _cell(r["latency_s"]["p95"], "s"))
     err_console.print(t)
 
 

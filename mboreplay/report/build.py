@@ -27,6 +27,7 @@ from mboreplay import __version__
 from mboreplay.errors import ConfigError, MboreplayError, ReportError
 from mboreplay.paper import REACTION_CONTROLLER
 from mboreplay.report.analysis import POLICIES, LogAnalysis, analyse
+from mboreplay.report.classes import classes_section
 from mboreplay.report.files import DataTable, csv_text, save_figure
 from mboreplay.report.options import FORMATS, ReportOptions
 from mboreplay.report.page import Section, bullets, para, render
@@ -230,6 +231,8 @@ def _write(tmp: Path, analyses: list[LogAnalysis], errors: list[dict[str, str]],
     data["events"] = all_events
     sections.append(sec)
     tables["events"] = data["events_summary"].records()
+    sec, data["classes"], tables["classes"] = classes_section(walking)
+    sections.append(sec)
     sec, data["check"] = check_section(_checks(walking))
     sections.append(sec)
     tables["check"] = data["check"].records()
@@ -322,6 +325,7 @@ def _events(walking: Sequence[LogAnalysis]) -> tuple[list[list[Any]], DataTable]
             tr = rec.get("truth")
             rows.append([a.name, pol, rec["swings"], rec["obstructed"],
                          rec["classes"]["rigid"], rec["classes"]["rope"], rec["classes"]["soft"],
+                         rec["classes"]["unclassified"],
                          tr and tr["entanglements"], tr and tr["detected"], tr and tr["missed"],
                          tr and tr["false_triggers"], tr and tr["contact_free_swings"],
                          tr and tr["weak_contacts"], tr and tr["latency_s"]["median"]])

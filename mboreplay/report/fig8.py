@@ -67,7 +67,8 @@ def first_events(a: LogAnalysis) -> dict[str, Contact]:
     """Detected class → the first front-leg event of that class (t = 0 at its onset)."""
     out: dict[str, Contact] = {}
     for e in a.events["swing"].events:
-        if e.leg in FRONT and e.obstructed and e.cls and e.t_onset is not None:
+        if (e.leg in FRONT and e.obstructed and e.cls not in (None, "unclassified")
+                and e.t_onset is not None):
             key = f"{e.cls} (detected)"
             if key not in out or e.t_onset < out[key][0]:
                 out[key] = (float(e.t_onset), e.leg, e.t_liftoff, _end(e.t_touchdown))

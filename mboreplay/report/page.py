@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 from html import escape
 from typing import TYPE_CHECKING, Any
 
+from mboreplay.numbers import cell
+
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
@@ -59,11 +61,12 @@ class Section:
     parts: list[str] = field(default_factory=list)
 
 
-def text(value: Any) -> str:
-    """Escaped text of a value; None is an em dash, a bool yes or no."""
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    return "—" if value is None else escape(str(value))
+def text(value: Any, unit: str = "text") -> str:
+    """Escaped text of a value at its unit's precision (mboreplay.numbers.cell).
+
+    None is an em dash, a bool yes or no.
+    """
+    return escape(cell(value, unit))
 
 
 def para(content: str, cls: str | None = None) -> str:
@@ -100,18 +103,20 @@ def files_line(links: Sequence[tuple[str, str]]) -> str:
 
 def table(columns: Sequence[str], rows: Sequence[Sequence[Any]], *, caption: str | None = None,
           numeric: Sequence[int] = (), row_classes: Sequence[str | None] | None = None,
-          mono: Sequence[int] = ()) -> str:
+          mono: Sequence[int] = (), units: Sequence[str] | None = None) -> str:
     """A table of plain values (escaped).
 
-    `numeric` columns are right-aligned, `mono` ones (hashes) small and monospaced.
+    `numeric` columns are right-aligned, `mono` ones (hashes) small and monospaced; `units`
+    (one per column, mboreplay.numbers.FORMATS) fixes each column's precision.
     """
     head = "".join(f'<th scope="col">{escape(c)}</th>' for c in columns)
     body = []
     for k, row in enumerate(rows):
         cls = row_classes[k] if row_classes else None
         cells = "".join(
-            f'<td{_cls("num" if i in numeric else "mono" if i in mono else None)}>{text(v)}'
-            "</td>" for i, v in enumerate(row))
+            f'<td{_cls("num" if i in numeric else "mono" if i in mono else None)}>'
+            f'{text(v, units[i] if units and i < len(units) else "text")}</td>'
+            for i, v in enumerate(row))
         body.append(f"<tr{_cls(cls)}>{cells}</tr>")
     cap = f"<caption>{escape(caption)}</caption>" if caption else ""
     return (f'<div class="scroll"><table>{cap}<thead><tr>{head}</tr></thead>'

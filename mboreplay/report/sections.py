@@ -9,6 +9,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 from mboreplay import outcome
+from mboreplay.numbers import cell
 from mboreplay.report.files import DataTable
 from mboreplay.report.page import (
     Section,
@@ -28,12 +29,12 @@ if TYPE_CHECKING:
     from mboreplay.report.style import Drawn
 
 
-def _w(x: float | None) -> str | None:
-    return None if x is None else f"{x:.0f}"
+def _w(x: float | None) -> str:
+    return cell(x, "w")
 
 
-def _mps(x: float | None) -> str | None:
-    return None if x is None else f"{x:.2f}"
+def _mps(x: float | None) -> str:
+    return cell(x, "mps")
 
 
 def _success_cell(row: dict[str, Any]) -> str:
@@ -114,7 +115,7 @@ def table_i_section(rows: Sequence[dict[str, Any]], margins: Margins) -> tuple[S
     return sec, data
 
 
-TABLE_II_COLUMNS = ["obstacle", "in_paper", "logs", "success", "judged", "not_judged",
+TABLE_II_COLUMNS = ["obstacle", "in_paper", "total", "logs", "success", "judged", "not_judged",
                     "cleared", "not_reached", "paper_success"]
 
 
@@ -125,20 +126,27 @@ def table_ii_section(rows: Sequence[dict[str, Any]]) -> tuple[Section, DataTable
     classes: list[str | None] = []
     notes: list[str] = []
     for r in rows:
-        data.rows.append([r["obstacle"], r["in_paper"], r["logs"], r["success"], r["judged"],
-                          r["not_judged"], r["cleared"], r["not_reached"], r["paper"]])
+        data.rows.append([r["obstacle"], r["in_paper"], r["total"], r["logs"], r["success"],
+                          r["judged"], r["not_judged"], r["cleared"], r["not_reached"],
+                          r["paper"]])
         success = _success_cell(r)
-        label = r["obstacle"] if r["in_paper"] else f"{r['obstacle']} (not in the paper's table)"
-        shown.append([label, ", ".join(r["logs"]) or "no log", success, r["cleared"],
-                      r["paper"] or "—"])
-        classes.append("total" if r["obstacle"] == "total" else None)
+        label = (r["obstacle"] if r["in_paper"] or r["total"]
+                 else f"{r['obstacle']} (not in the paper's table)")
+        logs = (f"{len(r['logs'])} log{'s' if len(r['logs']) != 1 else ''}" if r["total"]
+                else ", ".join(r["logs"]) or "no log")
+        cleared = r["cleared"]
+        if cleared and r["not_reached"]:
+            cleared += f" ({r['not_reached']} not reached)"
+        shown.append([label, logs, success, cleared, r["paper"] or "—"])
+        classes.append("total" if r["total"] else None)
         notes += r["notes"] if r["obstacle"] != "net" else []
     sec = Section("table2", "Table II — the reaction by obstacle type")
     sec.parts.append(para(
         "The underbrush reaction's runs (and walking logs without truth) by obstacle type: "
         "the bench's scenario, or, without truth, the class of the detected events (one "
-        "class, or mixed). The total counts the paper's five types only. The bench has no "
-        "net."))
+        "class, or mixed). Each total is the sum of the rows it covers: \"total\" the paper's "
+        "five types (the paper's 14/16 beside it), \"total, every type\" every row. The bench "
+        "has no net."))
     sec.parts.append(table(["obstacle", "logs", "success", "obstacles cleared",
                             "paper (Yim et al., Table II)"], shown, row_classes=classes))
     if notes:
@@ -171,7 +179,8 @@ def runs_section(rows: Sequence[dict[str, Any]], margins: Margins) -> tuple[Sect
     sec.parts.append(preformatted(_rules()))
     sec.parts.append(table(["log", "scenario", "controller", "success", "why", "cleared",
                             "distance (m)", "P_f (W)", "P_o (W)", "v_f (m/s)", "v_o (m/s)"],
-                           shown, numeric=(6, 7, 8, 9, 10)))
+                           shown, numeric=(6, 7, 8, 9, 10),
+                           units=(*["text"] * 6, "m", "w", "w", "mps", "mps")))
     sec.parts.append(para("Each obstacle's status is in runs.csv (column obstacles).", "note"))
     sec.parts.append(files_line([_csv_link("runs")]))
     return sec, data
@@ -201,7 +210,7 @@ def figure_section(drawn: Drawn, anchor: str, files: Sequence[str]) -> Section:
 
 
 EVENT_SUMMARY_COLUMNS = ["log", "policy", "swings", "obstructed", "rigid", "rope", "soft",
-                         "entanglements", "detected", "missed", "false_triggers",
+                         "unclassified", "entanglements", "detected", "missed", "false_triggers",
                          "contact_free_swings", "weak_contacts", "latency_median_s"]
 
 
@@ -213,15 +222,17 @@ def events_section(rows: Sequence[Sequence[Any]], threshold: float, policy: str)
     sec.parts.append(para(
         f"Every planned swing of every leg, after the 30 ms reset window: obstructed when the "
         f"hip or knee τ̂ crosses {threshold:g} Nm upwards (the reaction's tau_contact_start), "
-        "with a class from the rise (rigid, rope, soft; mboreplay/events.py). With truth: "
+        "with a class (rigid, rope, soft, or unclassified; see Event classes). With truth: "
         "entanglements (swings whose filtered obstacle torque exceeds the threshold) detected "
         "and missed, and false triggers in contact-free swings. The table shows the "
         f"{policy} policy; events.csv has every swing of both policies."))
     shown = [r for r in data.rows if r[1] == policy]
     sec.parts.append(table(["log", "policy", "swings", "obstructed", "rigid", "rope", "soft",
-                            "entanglements", "detected", "missed", "false triggers",
-                            "contact-free swings", "weak contacts", "latency median (s)"],
-                           shown, numeric=tuple(range(2, 14))))
+                            "unclassified", "entanglements", "detected", "missed",
+                            "false triggers", "contact-free swings", "weak contacts",
+                            "latency median (s)"],
+                           shown, numeric=tuple(range(2, 15)),
+                           units=(*["text"] * 2, *["count"] * 12, "s")))
     sec.parts.append(files_line([_csv_link("events_summary"), _csv_link("events")]))
     return sec, data
 
@@ -243,7 +254,9 @@ def check_section(rows: Sequence[Sequence[Any]]) -> tuple[Section, DataTable]:
     sec.parts.append(table(["log", "estimates", "swings", "agree", "agreement",
                             "offline only", "logged only", "entry Δ median (ms)",
                             "exit Δ median (ms)", "explained", "unexplained"],
-                           [r[:-1] for r in data.rows], numeric=tuple(range(2, 11))))
+                           [r[:-1] for r in data.rows], numeric=tuple(range(2, 11)),
+                           units=("text", "text", "count", "count", "ratio", "count", "count",
+                                  "ms", "ms", "count", "count")))
     notes = [f"{r[0]}: {r[-1]}" for r in data.rows if r[-1]]
     if notes:
         sec.parts.append(bullets(notes, "note"))
@@ -279,9 +292,11 @@ def identification_section(provenance: dict[str, Any], rows: Sequence[Sequence[A
         "noise, with these parameters and with the model's own.", "note"))
     sec.parts.append(table(["joint", "c (Nm)", "d (Nm·s/rad)", "armature (kg·m²)",
                             "free-swing τ̂ RMS, these (Nm)", "free-swing τ̂ RMS, model (Nm)"],
-                           rows, numeric=(1, 2, 3, 4, 5)))
+                           rows, numeric=(1, 2, 3, 4, 5),
+                           units=("text", "nm", "nms_rad", "kgm2", "nm", "nm")))
     if bodies:
-        sec.parts.append(table(["body (joint)", "link", "mass (kg)"], bodies, numeric=(2,)))
+        sec.parts.append(table(["body (joint)", "link", "mass (kg)"], bodies, numeric=(2,),
+                                units=("text", "text", "kg")))
     sec.parts.append(files_line([_csv_link("identification")]))
     return sec, data
 
@@ -294,7 +309,8 @@ def provenance_section(tool: str, logs: Sequence[Sequence[Any]], options: dict[s
     sec = Section("provenance", "Provenance")
     sec.parts.append(definitions([("tool", tool)] + [(k, _flat(v)) for k, v in options.items()]))
     sec.parts.append(table(["log", "format", "profile", "duration (s)", "SHA-256", "walking"],
-                           [r[:6] for r in data.rows], numeric=(3,), mono=(4,)))
+                           [r[:6] for r in data.rows], numeric=(3,), mono=(4,),
+                           units=("text", "text", "text", "s", "text", "text")))
     notes = [f"{r[0]}: {r[6]}" for r in data.rows if r[6]]
     if notes:
         sec.parts.append(bullets(notes, "note"))

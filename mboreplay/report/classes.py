@@ -1,0 +1,96 @@
+"""The page's event-class section: the confusion matrix measured on the report's own logs.
+
+Computed where the report computes, from the logs it is given that carry the bench's truth
+(a scenario of rigid, rope, soft or bungee; a bungee cord counts as soft): every detected
+entanglement of the swing policy (a swing with a truth contact, triggered at or after it) is
+counted by its obstacle type and its class. Logs without truth, and scenarios that mix
+obstacle types, do not enter it.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+from mboreplay.numbers import cell
+from mboreplay.obstacle_class import (
+    CLASSES,
+    MEASURED,
+    MIN_PRECISION,
+    SCENARIO_CLASS,
+    UNCLASSIFIED,
+    Confusion,
+    counts_in,
+    precision,
+)
+from mboreplay.report.files import DataTable
+from mboreplay.report.page import Section, bullets, para, table
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+
+    from mboreplay.report.analysis import LogAnalysis
+
+COLUMNS = ["obstacle", *CLASSES, UNCLASSIFIED, "events", "recall"]
+POLICY = "swing"
+
+
+def confusion(walking: Sequence[LogAnalysis]) -> tuple[Confusion, list[str]]:
+    """The confusion matrix over the logs with a single-type scenario; the logs it used."""
+    m = Confusion.empty()
+    used = []
+    for a in sorted(walking, key=lambda a: a.name):
+        scenario = (a.truth or {}).get("scenario")
+        events = a.events.get(POLICY)
+        if scenario not in SCENARIO_CLASS or events is None:
+            continue
+        used.append(a.name)
+        for e in events.events:
+            if counts_in(e):
+                m.add(SCENARIO_CLASS[str(scenario)], e.cls or UNCLASSIFIED)
+    return m, used
+
+
+def classes_section(walking: Sequence[LogAnalysis]) -> tuple[Section, DataTable,
+                                                              dict[str, Any]]:
+    """The section, its data table and its record (report.json)."""
+    m, used = confusion(walking)
+    data = DataTable(COLUMNS)
+    for t in CLASSES:
+        row = m.counts[t]
+        data.rows.append([t, *(row[c] for c in (*CLASSES, UNCLASSIFIED)), sum(row.values()),
+                          None if m.recall(t) is None else round(float(m.recall(t) or 0), 3)])
+    data.rows.append(["precision", *(None if m.precision(c) is None else
+                                     round(float(m.precision(c) or 0), 3) for c in CLASSES),
+                      None, None, None])
+    sec = Section("classes", "Event classes — measured against the obstacle type")
+    sec.parts.append(para(
+        "Each detected entanglement of the swing policy (a swing with a truth obstacle "
+        "contact, triggered at or after it) on the logs whose bench scenario is one obstacle "
+        "type, by that type (rows; a bungee cord counts as soft) and by the class the events "
+        "gave it (columns). The class is read from the torque recovered from τ̂ "
+        "(τ̂ + τ̂′/K_O, smoothed over 16 ms) where it crosses the threshold: its steepest rise "
+        "and the peak after it (mboreplay/obstacle_class.py). A class whose precision, "
+        f"measured on fresh bench runs, is under {MIN_PRECISION:.2f} is reported as "
+        "unclassified."))
+    if not used:
+        sec.parts.append(para("No log here has a single-type bench scenario (rigid, rope, soft "
+                              "or bungee): nothing to measure the classes against.", "note"))
+    shown = [[cell(v, "count" if i not in (0, len(COLUMNS) - 1) else
+                   "text" if i == 0 else "ratio") for i, v in enumerate(r)]
+             for r in data.rows]
+    sec.parts.append(table(["obstacle \\ class", *CLASSES, UNCLASSIFIED, "events",
+                            "recall"], shown, numeric=tuple(range(1, len(COLUMNS))),
+                           row_classes=[None] * len(CLASSES) + ["total"]))
+    notes = [f"logs: {', '.join(used)}" if used else "logs: none"]
+    for c in CLASSES:
+        right, given = MEASURED[c]
+        p = precision(c)
+        verdict = ("reported" if p is not None and p >= MIN_PRECISION
+                   else "reported as unclassified")
+        notes.append(f"{c}: {right} of {given} right on the development runs "
+                     f"(precision {cell(p, 'ratio')}): {verdict}")
+    sec.parts.append(bullets(notes, "note"))
+    record = {"policy": POLICY, "logs": used, **m.to_dict(),
+              "measured": {c: {"right": MEASURED[c][0], "given": MEASURED[c][1]}
+                           for c in CLASSES}, "min_precision": MIN_PRECISION}
+    return sec, data, record
