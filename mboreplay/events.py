@@ -61,7 +61,8 @@ class Event:
     latency_s: float | None = None  # trigger − first truth contact
     class_reason: str | None = None  # why the class is unclassified
     class_slope_nm_s: float | None = None  # the recovered torque's rise at its crossing
-    class_peak_nm: float | None = None  # τ̂'s peak just after that crossing
+    class_peak_nm: float | None = None  # τ̂'s peak from that crossing on
+    class_speed_rad_s: float | None = None  # the leg's joint speed as it met the obstacle
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data (JSON and CSV rows); `class` for the class."""
@@ -141,13 +142,15 @@ def find_events(
     phases: Phases, *, threshold_nm: float = 2.0, kinds: Sequence[str] = ("hip", "knee"),
     window_s: float = 0.030, source: str = "", truth: JointLog | None = None,
     truth_tau: np.ndarray | None = None, gain: np.ndarray | None = None,
+    qd: np.ndarray | None = None,
 ) -> Events:
     """Events of every leg's swings from τ̂ (M × J on times `t`, observer convention).
 
     `kinds` picks the leg joints (abad, hip, knee by position in each leg). With `truth` (a log
     with `truth_contact`) and `truth_tau` (M × J: the obstacle torque through the observer's
     filter, same convention), each swing is matched to the truth. `gain` (J: K_O, 1/s) is
-    the observer's, for the class (mboreplay.obstacle_class); None: the exact preset's.
+    the observer's, for the class (mboreplay.obstacle_class); None: the exact preset's. `qd`
+    (M × J, rad/s, on `t`) is the joints' velocity, for the class's stiffness.
     """
     gains = np.broadcast_to(np.asarray(DEFAULT_GAIN if gain is None else gain, dtype=float),
                             (tau.shape[1],))
@@ -180,7 +183,7 @@ def find_events(
     for leg, spans in windows.items():
         for si, (a, b, lo, td) in enumerate(spans):
             events.append(_event(t, tau, leg, si, a, b, lo, td, cols[leg], kinds, floors,
-                                 threshold_nm, contact, truth_tau, touched, gains))
+                                 threshold_nm, contact, truth_tau, touched, gains, qd))
     return Events(events, threshold_nm, tuple(kinds),
                   {k: round(v, 6) for k, v in floor_by_kind.items()}, source)
 
@@ -207,7 +210,8 @@ def _truth_touched(windows: Mapping[str, list[tuple[int, int, float, float]]],
 def _event(t: np.ndarray, tau: np.ndarray, leg: str, si: int, a: int, b: int, lo: float,
            td: float, cols: list[int], kinds: Sequence[str], floors: np.ndarray,
            threshold: float, contact: Any, truth_tau: np.ndarray | None,
-           touched: Mapping[str, list[bool]], gains: np.ndarray) -> Event:
+           touched: Mapping[str, list[bool]], gains: np.ndarray,
+           qd: np.ndarray | None) -> Event:
     seg = tau[a:b][:, cols] if b > a else np.zeros((0, len(cols)))
     above = seg > threshold
     peak = float(seg.max()) if seg.size else 0.0
@@ -229,10 +233,12 @@ def _event(t: np.ndarray, tau: np.ndarray, leg: str, si: int, a: int, b: int, lo
         ev.joint = kinds[j]
         ev.duration_s = round(float(np.sum(dt[above.any(axis=1)])), 6)
         ev.cleared = bool(not above[-1].any())
-        f = class_features(t[a:b], seg, tuple(kinds), gains[cols], threshold)
+        f = class_features(t[a:b], seg, tuple(kinds), gains[cols], threshold,
+                           None if qd is None else qd[a:b][:, cols])
         ev.cls, ev.confidence, ev.class_reason = classify(f)
         ev.class_slope_nm_s = None if f.slope_nm_s is None else round(f.slope_nm_s, 3)
         ev.class_peak_nm = None if f.peak_nm is None else round(f.peak_nm, 6)
+        ev.class_speed_rad_s = None if f.speed_rad_s is None else round(f.speed_rad_s, 6)
     if touched:
         ev.truth_contact = touched[leg][si]
         if truth_tau is not None and b > a:
@@ -280,6 +286,7 @@ class Prepared:
     window_s: float
     source: str
     gain: np.ndarray | None = None  # K_O per joint (1/s): the replay's
+    qd: np.ndarray | None = None  # M × J joint velocity (rad/s) on `t`
 
     def events(self, policy: str, threshold_nm: float, kinds: Sequence[str]) -> Events:
         """The events of one policy at one threshold."""
@@ -289,7 +296,7 @@ class Prepared:
                            source=f"{self.source}:{policy}",
                            truth=self.log if has_truth else None,
                            truth_tau=None if self.truth_tau is None else self.truth_tau[policy],
-                           gain=self.gain)
+                           gain=self.gain, qd=self.qd)
 
 
 def prepare(log: JointLog, *, estimates: str = "replayed", policies: Sequence[str] = ("swing",),
@@ -335,8 +342,12 @@ def prepared_from(log: JointLog, res: ReplayResult, *, estimates: str = "replaye
         source = f"replayed {est.config.preset}"
     else:
         raise ReplayError(f"estimates {estimates!r}: choose logged or replayed")
+    # the joints' velocity on the estimate's times: the latest sample at or before each
+    cols = [list(log.joints).index(j) for j in est.joints]
+    idx = np.clip(np.searchsorted(log.t, t + TOL_S, side="right") - 1, 0, len(log.t) - 1)
+    qd = np.asarray(log.qd, dtype=float)[idx][:, cols]
     return Prepared(log, t, est.joints, {k: tuple(v) for k, v in est.legs.items()}, phases,
-                    tau, truth_tau, est.config.window_s, source, est.config.gain)
+                    tau, truth_tau, est.config.window_s, source, est.config.gain, qd)
 
 
 def sweep(prepared: Sequence[Prepared], thresholds: Sequence[float],

@@ -6,19 +6,24 @@ quadratic Savitzky–Golay fit over SMOOTH_S (the derivative amplifies the estim
 keeps the rise of a rigid contact, which the 40 ms filter spreads over ~100 ms, and averages
 the noise of 8 samples at 500 Hz). The features are read where that recovered torque crosses
 the threshold, not where τ̂ does:
-    slope_nm_s  the steepest rise of the recovered torque, hip or knee, from the reset
-                window's end to RISE_AFTER_S after that crossing (Nm/s): the obstacle's
-                stiffness times the leg's speed into it;
-    peak_nm     τ̂'s peak (hip or knee) from that crossing to the swing's end (Nm): a rigid
-                beam stops the leg and the torque climbs, a cord gives.
+    slope_nm_s      the steepest rise of the recovered torque, hip or knee, from the reset
+                    window's end to RISE_AFTER_S after that crossing (Nm/s): the obstacle's
+                    stiffness at the joints times the leg's speed into it;
+    speed_rad_s     the leg's joint speed |(q̇_hip, q̇_knee)| SPEED_BEFORE_S before that
+                    crossing, as it meets the obstacle (rad/s);
+    stiffness_nm_rad  slope / speed (the speed at least MIN_SPEED_RAD_S): the obstacle's
+                    stiffness as the joints feel it, which a fast leg meeting a cord does
+                    not fake as a slope alone does (a high step's bungee rises at 700 Nm/s);
+    peak_nm         τ̂'s peak (hip or knee) from that crossing to the swing's end (Nm): a
+                    rigid beam stops the leg and the torque climbs, a cord gives.
 The first RESTART_SKIP_S after the reset window are skipped: the swing policy's restart
 (p̂ = 0 against p ≠ 0) makes τ̂ jump there, which the recovered torque shows as one spike.
 When the recovered torque never crosses the threshold in the swing, τ̂'s crossing came from
 the restart transient or noise, not from a rising external torque: unclassified.
 
-The candidate rule: rigid when slope ≥ RIGID_SLOPE_NM_S and peak ≥ RIGID_PEAK_NM; soft (a
-bungee cord counts as soft) when slope < SOFT_SLOPE_NM_S and peak < SOFT_PEAK_NM; rope in
-between. A candidate is reported only when its precision against the bench's obstacle type,
+The candidate rule: rigid when stiffness ≥ RIGID_STIFFNESS_NM_RAD and peak ≥ RIGID_PEAK_NM;
+soft (a bungee cord counts as soft) when slope < SOFT_SLOPE_NM_S and peak < SOFT_PEAK_NM; rope
+in between. A candidate is reported only when its precision against the bench's obstacle type,
 measured on fresh runs (MEASURED, from `tests/measure_classes.py`), is at least MIN_PRECISION;
 otherwise the event is `unclassified`, with the reason. The confidence is that measured
 precision: the fraction of the measured events given this class that were right.
@@ -45,11 +50,14 @@ SCENARIO_CLASS = {"rigid": "rigid", "rope": "rope", "soft": "soft", "bungee": "s
 SMOOTH_S = 0.016
 RESTART_SKIP_S = 0.010
 RISE_AFTER_S = 0.060
-# chosen on the measured runs (MEASURED): the highest rigid recall at a rigid precision of at
-# least 0.9 on a grid of both (25 Nm/s, 0.25 Nm steps); a taut rope (4000 N/m) and a cord
-# pressed at swing start can rise as steeply, so the bar is high and rigid recall is 0.61
-RIGID_SLOPE_NM_S = 425.0
-RIGID_PEAK_NM = 6.5
+# chosen on the measured runs (MEASURED, seeds 1-5): the highest rigid recall with a rigid
+# precision of at least 0.9 on a grid of both; a bungee's 250 N/m is ~10 Nm/rad at the joints
+# and a taut rope's 4000 N/m ~160, but noise and the 16 ms fit blur both, so the bar sits
+# where the measured cords stop (a rope's taut phase can still pass it)
+RIGID_STIFFNESS_NM_RAD = 130.0
+RIGID_PEAK_NM = 4.0
+SPEED_BEFORE_S = 0.010
+MIN_SPEED_RAD_S = 0.3  # the joint-speed noise of a leg at rest is ~0.1 rad/s
 SOFT_SLOPE_NM_S = 110.0
 SOFT_PEAK_NM = 4.0
 MIN_PRECISION = 0.8
@@ -71,6 +79,14 @@ class ClassFeatures:
     joint: str | None
     slope_nm_s: float | None
     peak_nm: float | None
+    speed_rad_s: float | None = None
+
+    @property
+    def stiffness_nm_rad(self) -> float | None:
+        """Slope over the leg's speed as it met the obstacle (Nm/rad; None: unknown)."""
+        if self.slope_nm_s is None or self.speed_rad_s is None:
+            return None
+        return self.slope_nm_s / max(self.speed_rad_s, MIN_SPEED_RAD_S)
 
 
 def precision(cls: str, measured: Mapping[str, tuple[int, int]] = MEASURED) -> float | None:
@@ -92,8 +108,11 @@ def recovered(tau: np.ndarray, dt_s: float, gain: np.ndarray) -> np.ndarray:
 
 
 def features(t: np.ndarray, tau: np.ndarray, kinds: tuple[str, ...], gain: np.ndarray,
-             threshold_nm: float) -> ClassFeatures:
-    """The class features of one swing's τ̂ (N × k: the columns `kinds`, after the window)."""
+             threshold_nm: float, qd: np.ndarray | None = None) -> ClassFeatures:
+    """The class features of one swing's τ̂ (N × k: the columns `kinds`, after the window).
+
+    `qd` (N × k, rad/s) is the same joints' velocity on the same times (None: no stiffness).
+    """
     if len(t) < 3:
         return ClassFeatures(None, None, None, None)
     dt = float(np.median(np.diff(t)))
@@ -107,14 +126,20 @@ def features(t: np.ndarray, tau: np.ndarray, kinds: tuple[str, ...], gain: np.nd
     k = skip + int(first[j])
     hi = min(len(t), k + round(RISE_AFTER_S / dt) + 1)
     rise = np.gradient(rec, dt, axis=0)[skip:hi]
-    return ClassFeatures(float(t[k]), kinds[j], float(np.max(rise)), float(np.max(tau[k:])))
+    speed = None
+    if qd is not None:
+        before = max(skip, k - round(SPEED_BEFORE_S / dt))
+        speed = float(np.linalg.norm(qd[before]))
+    return ClassFeatures(float(t[k]), kinds[j], float(np.max(rise)), float(np.max(tau[k:])),
+                         speed)
 
 
 def candidate(f: ClassFeatures) -> str | None:
     """The rule's class before its measured precision is consulted (None: no crossing)."""
     if f.slope_nm_s is None or f.peak_nm is None:
         return None
-    if f.slope_nm_s >= RIGID_SLOPE_NM_S and f.peak_nm >= RIGID_PEAK_NM:
+    stiffness = f.stiffness_nm_rad
+    if stiffness is not None and stiffness >= RIGID_STIFFNESS_NM_RAD and f.peak_nm >= RIGID_PEAK_NM:
         return "rigid"
     if f.slope_nm_s < SOFT_SLOPE_NM_S and f.peak_nm < SOFT_PEAK_NM:
         return "soft"
@@ -137,9 +162,12 @@ def classify(f: ClassFeatures, measured: Mapping[str, tuple[int, int]] = MEASURE
     right, given = measured.get(cls, (0, 0))
     if p is None or p < MIN_PRECISION:
         found = f"{right} of {given} right ({p:.2f})" if p is not None else "never measured"
-        return (UNCLASSIFIED, None, f"reads as {cls} (slope {f.slope_nm_s:.0f} Nm/s, peak "
-                f"{f.peak_nm:.1f} Nm), but {cls} is {found} on the measured bench runs, under "
-                f"the {MIN_PRECISION:.2f} this tool requires")
+        stiff = f.stiffness_nm_rad
+        seen = (f"slope {f.slope_nm_s:.0f} Nm/s, "
+                + ("" if stiff is None else f"stiffness {stiff:.0f} Nm/rad, ")
+                + f"peak {f.peak_nm:.1f} Nm")
+        return (UNCLASSIFIED, None, f"reads as {cls} ({seen}), but {cls} is {found} on the "
+                f"measured bench runs, under the {MIN_PRECISION:.2f} this tool requires")
     return cls, round(p, 3), None
 
 
@@ -194,4 +222,5 @@ def counts_in(event: Event) -> bool:
 
 def event_candidate(event: Event) -> str | None:
     """The candidate rule on an event's recorded features (what MEASURED counts)."""
-    return candidate(ClassFeatures(None, None, event.class_slope_nm_s, event.class_peak_nm))
+    return candidate(ClassFeatures(None, None, event.class_slope_nm_s, event.class_peak_nm,
+                                   event.class_speed_rad_s))

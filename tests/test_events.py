@@ -71,15 +71,16 @@ def rigid_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
-def test_a_rigid_obstacle_is_rigid_or_unclassified(rigid_log: Path) -> None:
-    """A rigid beam's detected entanglements are never given another class, and those whose
-    recovered torque rises fast enough are classed rigid (the report's replay: the model's
-    own parameters, which the class rule was measured with, mboreplay.obstacle_class).
+def test_a_rigid_obstacle_is_classed_rigid(rigid_log: Path) -> None:
+    """A rigid beam stops the leg as the torque rises: ≥ 80 % of its detected entanglements
+    are classed rigid (the issue's bound) and none is given another class, with the report's
+    replay (the model's own parameters, which the class rule was measured with).
 
-    Measured: 3 of 9 rigid, 6 unclassified (rises of 144–558 Nm/s against the rule's 425 Nm/s,
-    or a peak under 6.5 Nm), where the old rise-time rule gave 9 of 9 rigid; it also gave
-    rigid to nearly every rope and bungee event (the confusion matrix in the report).
+    Measured: 8 of 9 rigid; the ninth rises at 144 Nm/s against a leg at 1.45 rad/s
+    (99 Nm/rad, under the rule's 130).
     """
+    from mboreplay.obstacle_class import RIGID_STIFFNESS_NM_RAD, precision
+
     ev = prepare(ingest(rigid_log), policies=("swing",)).events(
         "swing", THRESHOLD_NM, ("hip", "knee"))
     hits = [e for e in ev.events if e.obstructed and e.truth_contact
@@ -87,9 +88,11 @@ def test_a_rigid_obstacle_is_rigid_or_unclassified(rigid_log: Path) -> None:
     assert len(hits) >= 5
     assert {e.cls for e in hits} <= {"rigid", "unclassified"}
     rigid = [e for e in hits if e.cls == "rigid"]
-    assert len(rigid) >= 3
-    assert all(e.class_slope_nm_s is not None and e.class_slope_nm_s >= 425.0 for e in rigid)
-    assert all(e.confidence == 0.905 for e in rigid)  # MEASURED: 57 of 63
+    assert len(rigid) >= 0.8 * len(hits)
+    for e in rigid:
+        assert e.class_slope_nm_s is not None and e.class_speed_rad_s is not None
+        assert e.class_slope_nm_s / max(e.class_speed_rad_s, 0.3) >= RIGID_STIFFNESS_NM_RAD
+        assert e.confidence == round(precision("rigid") or 0.0, 3)
 
 
 def test_cli_writes_events_and_the_sweep(tmp_path: Path) -> None:

@@ -69,8 +69,19 @@ def test_a_step_is_steep_and_a_soft_ramp_is_not() -> None:
     assert out["ramp"].t_cross_s == pytest.approx(0.3, abs=0.01)
 
 
+def test_a_fast_leg_on_a_cord_is_not_stiff() -> None:
+    """The same 600 Nm/s rise is a stiff obstacle for a leg at 1 rad/s (600 Nm/rad) and a
+    compliant one for a leg swinging at 8 rad/s (75 Nm/rad, under the rigid bar)."""
+    slow = ClassFeatures(0.1, "knee", 600.0, 8.0, 1.0)
+    fast = ClassFeatures(0.1, "knee", 600.0, 8.0, 8.0)
+    assert slow.stiffness_nm_rad == pytest.approx(600.0)
+    assert fast.stiffness_nm_rad == pytest.approx(75.0)
+    assert classify(slow)[0] == "rigid"
+    assert classify(fast)[0] == UNCLASSIFIED
+
+
 def test_a_class_under_the_measured_precision_is_unclassified() -> None:
-    rigid = ClassFeatures(0.1, "knee", 900.0, 9.0)
+    rigid = ClassFeatures(0.1, "knee", 900.0, 9.0, 1.0)  # 900 Nm/rad
     cls, conf, reason = classify(rigid, {"rigid": (9, 10)})
     assert (cls, conf, reason) == ("rigid", 0.9, None)
     cls, conf, reason = classify(rigid, {"rigid": (7, 10)})
@@ -86,9 +97,9 @@ def test_a_class_under_the_measured_precision_is_unclassified() -> None:
 
 
 def _reads_as(name: str) -> ClassFeatures:
-    return {"rigid": ClassFeatures(0.1, "knee", 900.0, 9.0),
-            "rope": ClassFeatures(0.1, "knee", 200.0, 5.0),
-            "soft": ClassFeatures(0.1, "knee", 50.0, 3.0)}[name]
+    return {"rigid": ClassFeatures(0.1, "knee", 900.0, 9.0, 1.0),
+            "rope": ClassFeatures(0.1, "knee", 200.0, 5.0, 4.0),
+            "soft": ClassFeatures(0.1, "knee", 50.0, 3.0, 4.0)}[name]
 
 
 FRESH_SEEDS = (6, 7)  # neither logs/'s seed 0 nor the seeds 1–5 that MEASURED came from

@@ -231,3 +231,41 @@ def test_page_in_headless_chromium(generated: Path) -> None:
         assert img["complete"] and img["width"] > 0 and img["height"] > 0, img
     assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert seen.size[1] > 3000  # the whole page, not one screen
+
+
+def test_the_classes_section_counts_the_events_it_shows(generated: Path) -> None:
+    """The confusion matrix is the swing policy's detected entanglements of the single-type
+    bench logs (events.csv), by scenario and class, and the page shows it."""
+    record = json.loads((generated / "report.json").read_text(encoding="utf-8"))
+    scenario = {r["name"]: r["scenario"] for r in record["logs"]}
+    truth_of = {"rigid": "rigid", "rope": "rope", "soft": "soft", "bungee": "soft"}
+    expected: dict[str, dict[str, int]] = {}
+    with (generated / "data" / "events.csv").open(encoding="utf-8") as f:
+        for r in csv.DictReader(f):
+            kind = scenario.get(r["log"])
+            if (r["policy"] != "swing" or kind not in truth_of or r["obstructed"] != "true"
+                    or r["truth_contact"] != "true" or not r["latency_s"]
+                    or float(r["latency_s"]) < 0):
+                continue
+            row = expected.setdefault(truth_of[kind], {})
+            row[r["class"]] = row.get(r["class"], 0) + 1
+    counts = record["tables"]["classes"]["counts"]
+    assert {t: {c: n for c, n in row.items() if n} for t, row in counts.items()
+            if any(row.values())} == expected
+    assert sum(sum(row.values()) for row in expected.values()) > 20
+    html = (generated / "index.html").read_text(encoding="utf-8")
+    assert 'id="classes"' in html and "Event classes" in html
+    # every class the events give is one measured at 0.8 or better (the rest: unclassified)
+    given = {c for row in expected.values() for c in row}
+    for c in given - {"unclassified"}:
+        m = record["tables"]["classes"]["measured"][c]
+        assert m["right"] / m["given"] >= 0.8, c
+
+
+def test_the_page_prints_no_long_floats_and_no_reprs(generated: Path) -> None:
+    """Numbers at one precision per unit (mboreplay.numbers): no float with more than 6
+    decimals and no Python repr of a dict or list anywhere on the page."""
+    html = (generated / "index.html").read_text(encoding="utf-8")
+    text = " ".join(_page_text(html))
+    assert not re.search(r"\d\.\d{7,}", text), re.search(r".{40}\d\.\d{7,}.{10}", text)
+    assert "{'" not in text and "['" not in text and "&#x27;" not in html

@@ -69,7 +69,8 @@ def classes_section(walking: Sequence[LogAnalysis]) -> tuple[Section, DataTable,
         "type, by that type (rows; a bungee cord counts as soft) and by the class the events "
         "gave it (columns). The class is read from the torque recovered from τ̂ "
         "(τ̂ + τ̂′/K_O, smoothed over 16 ms) where it crosses the threshold: its steepest rise "
-        "and the peak after it (mboreplay/obstacle_class.py). A class whose precision, "
+        "over the leg's joint speed as it met the obstacle (a stiffness, Nm/rad) and the peak "
+        "after it (mboreplay/obstacle_class.py). A class whose precision, "
         f"measured on fresh bench runs, is under {MIN_PRECISION:.2f} is reported as "
         "unclassified."))
     if not used:
