@@ -76,9 +76,12 @@ def classes_section(walking: Sequence[LogAnalysis]) -> tuple[Section, DataTable,
     if not used:
         sec.parts.append(para("No log here has a single-type bench scenario (rigid, rope, soft "
                               "or bungee): nothing to measure the classes against.", "note"))
-    shown = [[cell(v, "count" if i not in (0, len(COLUMNS) - 1) else
-                   "text" if i == 0 else "ratio") for i, v in enumerate(r)]
-             for r in data.rows]
+    def unit(row: int, col: int) -> str:
+        if col == 0:
+            return "text"
+        return "ratio" if row == len(CLASSES) or col == len(COLUMNS) - 1 else "count"
+
+    shown = [[cell(v, unit(i, j)) for j, v in enumerate(r)] for i, r in enumerate(data.rows)]
     sec.parts.append(table(["obstacle \\ class", *CLASSES, UNCLASSIFIED, "events",
                             "recall"], shown, numeric=tuple(range(1, len(COLUMNS))),
                            row_classes=[None] * len(CLASSES) + ["total"]))
@@ -88,8 +91,8 @@ def classes_section(walking: Sequence[LogAnalysis]) -> tuple[Section, DataTable,
         p = precision(c)
         verdict = ("reported" if p is not None and p >= MIN_PRECISION
                    else "reported as unclassified")
-        notes.append(f"{c}: {right} of {given} right on the development runs "
-                     f"(precision {cell(p, 'ratio')}): {verdict}")
+        notes.append(f"{c}: {right} of {given} right on the measured bench runs (precision "
+                     f"{cell(p, 'ratio')}; mboreplay.obstacle_class.MEASURED): {verdict}")
     sec.parts.append(bullets(notes, "note"))
     record = {"policy": POLICY, "logs": used, **m.to_dict(),
               "measured": {c: {"right": MEASURED[c][0], "given": MEASURED[c][1]}
