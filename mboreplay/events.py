@@ -16,15 +16,10 @@ swing's end; its latency runs from the onset to the first such point, so it is n
 A swing's first trigger before the onset is an early trigger, counted on its own; a trigger in a
 free swing is a false trigger. `detection` gives all of this for every threshold in one pass.
 
-The class (Fig. 8) comes from the rise profile between onset and trigger:
-    rigid  the estimate rises at once: onset to trigger within RIGID_RISE_S;
-    soft   a slow rise: onset to trigger longer than SOFT_RISE_S;
-    rope   in between: flat (under the floor) while slack, then a sharp rise: the slope at the
-           trigger is at least ROPE_SLOPE_RATIO times the mean slope from onset.
-with a confidence from how far the rise time sits from the class boundaries (0.5 at a boundary,
-1 far from both). What separates the classes is stated with the confusion matrix in the notes
-of issue 11; a rope's slack phase carries no force, so from τ̂ alone it can only show as a late
-onset after lift-off and a steep final rise.
+The class (Fig. 8) is mboreplay.obstacle_class's: rigid, rope or soft from the torque
+recovered from τ̂ (τ̂ + τ̂′/K_O) where it crosses the threshold, or `unclassified` with the
+reason when the features do not tell or the class's measured precision is under 0.8; the
+confidence is that measured precision.
 """
 
 from __future__ import annotations
@@ -34,6 +29,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from mboreplay.observer.config import DEFAULT_GAIN
+from mboreplay.obstacle_class import CLASSES, UNCLASSIFIED, classify
+from mboreplay.obstacle_class import features as class_features
 from mboreplay.results import Provenance, SavedResult
 from mboreplay.timegrid import TOL_S
 
@@ -59,9 +57,6 @@ TRUTH_NM = 1.0
 TRUTH_KINDS = ("hip", "knee")
 #: Kinds of swing truth.
 ENTANGLED, WEAK, FREE = "entangled", "weak", "free"
-RIGID_RISE_S = 0.012
-SOFT_RISE_S = 0.060
-ROPE_SLOPE_RATIO = 2.0
 FLOOR_QUANTILE = 0.99
 JOINT_KINDS = ("abad", "hip", "knee")
 
@@ -81,14 +76,18 @@ class Event:
     peak_nm: float
     duration_s: float
     cleared: bool | None
-    cls: str | None  # rigid, rope, soft
-    confidence: float | None
+    cls: str | None  # rigid, rope, soft or unclassified (mboreplay.obstacle_class)
+    confidence: float | None  # the class's measured precision
     truth_contact: bool | None = None  # the truth had an obstacle contact in this swing
     t_truth_contact: float | None = None  # entangled: the truth onset; else the first contact
     truth_peak_nm: float | None = None  # the raw truth's peak (hip/knee, positive)
     latency_s: float | None = None  # truth onset → the first point above the threshold after it
     truth_kind: str | None = None  # entangled, weak or free (SwingTruth)
     early: bool | None = None  # entangled, and the first trigger came before the truth onset
+    class_reason: str | None = None  # why the class is unclassified
+    class_slope_nm_s: float | None = None  # the recovered torque's rise at its crossing
+    class_peak_nm: float | None = None  # τ̂'s peak from that crossing on
+    class_speed_rad_s: float | None = None  # the leg's joint speed as it met the obstacle
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data (JSON and CSV rows); `class` for the class."""
@@ -115,7 +114,8 @@ class Events:
             "source": self.source, "threshold_nm": self.threshold_nm, "joints": list(self.joints),
             "noise_floor_nm": self.floor_nm, "swings": len(self.events),
             "obstructed": len(obstructed),
-            "classes": {c: sum(e.cls == c for e in obstructed) for c in ("rigid", "rope", "soft")},
+            "classes": {c: sum(e.cls == c for e in obstructed)
+                        for c in (*CLASSES, UNCLASSIFIED)},
             "events": [e.to_dict() for e in self.events],
         }
         if self.truth is not None:
@@ -367,39 +367,22 @@ def _merge(parts: Sequence[tuple[np.ndarray, SwingTruth, Detection]]) -> tuple[
     return np.concatenate(ts), truth, det
 
 
-def classify(t: np.ndarray, x: np.ndarray, onset: int, trigger: int) -> tuple[str, float]:
-    """Rigid, rope or soft from the rise between `onset` and `trigger` (see the docstring)."""
-    rise = float(t[trigger] - t[onset])
-    if rise <= RIGID_RISE_S:
-        return "rigid", _confidence(rise, RIGID_RISE_S, None)
-    if rise > SOFT_RISE_S:
-        return "soft", _confidence(rise, SOFT_RISE_S, None)
-    mean_slope = (x[trigger] - x[onset]) / max(rise, 1e-9)
-    k = max(trigger - 1, onset)
-    end_slope = (x[trigger] - x[k]) / max(float(t[trigger] - t[k]), 1e-9)
-    steep = end_slope >= ROPE_SLOPE_RATIO * mean_slope
-    cls = "rope" if steep else ("rigid" if rise < (RIGID_RISE_S + SOFT_RISE_S) / 2 else "soft")
-    return cls, _confidence(rise, RIGID_RISE_S, SOFT_RISE_S)
-
-
-def _confidence(rise: float, low: float, high: float | None) -> float:
-    """0.5 at a class boundary, towards 1 as the rise time moves away from the boundaries."""
-    edges = [low] if high is None else [low, high]
-    distance = min(abs(rise - e) / e for e in edges)
-    return round(0.5 + 0.5 * min(1.0, distance), 3)
-
-
 def find_events(
     t: np.ndarray, tau: np.ndarray, joint_names: Sequence[str], legs: Mapping[str, Sequence[str]],
     phases: Phases, *, threshold_nm: float = 2.0, kinds: Sequence[str] = ("hip", "knee"),
     window_s: float = 0.030, source: str = "", truth: SwingTruth | None = None,
+    gain: np.ndarray | None = None, qd: np.ndarray | None = None,
 ) -> Events:
     """Events of every leg's swings from τ̂ (M × J on times `t`, observer convention).
 
     `kinds` picks the leg joints (abad, hip, knee by position in each leg). With `truth` (the
     log's SwingTruth on the same grid), each swing is matched to it and the events carry
-    `detection_summary` at this threshold.
+    `detection_summary` at this threshold. `gain` (J: K_O, 1/s) is the observer's, for the
+    class (mboreplay.obstacle_class); None: the exact preset's. `qd` (M × J, rad/s, on `t`) is
+    the joints' velocity, for the class's stiffness.
     """
+    gains = np.broadcast_to(np.asarray(DEFAULT_GAIN if gain is None else gain, dtype=float),
+                            (tau.shape[1],))
     cols = {leg: [list(joint_names).index(js[JOINT_KINDS.index(k)]) for k in kinds]
             for leg, js in legs.items() if leg in phases.legs}
     spans = _spans(t, {leg: legs[leg] for leg in cols}, phases, window_s)
@@ -418,7 +401,8 @@ def find_events(
         pooled = np.concatenate(samples) if samples else np.zeros(1)
         floor_by_kind[kind] = float(np.quantile(pooled, FLOOR_QUANTILE))
     floors = np.array([floor_by_kind[k] for k in kinds])
-    events = [_event(t, tau, leg, si, a, b, lo, td, cols[leg], kinds, floors, threshold_nm)
+    events = [_event(t, tau, leg, si, a, b, lo, td, cols[leg], kinds, floors, threshold_nm,
+                     gains, qd)
               for leg, si, _s0, a, b, lo, td in spans]
     summary = None
     if truth is not None:
@@ -449,7 +433,7 @@ def _match(ev: Event, t: np.ndarray, truth: SwingTruth, det: Detection, s: int) 
 
 def _event(t: np.ndarray, tau: np.ndarray, leg: str, si: int, a: int, b: int, lo: float,
            td: float, cols: list[int], kinds: Sequence[str], floors: np.ndarray,
-           threshold: float) -> Event:
+           threshold: float, gains: np.ndarray, qd: np.ndarray | None) -> Event:
     seg = tau[a:b][:, cols] if b > a else np.zeros((0, len(cols)))
     above = seg > threshold
     peak = float(seg.max()) if seg.size else 0.0
@@ -471,7 +455,12 @@ def _event(t: np.ndarray, tau: np.ndarray, leg: str, si: int, a: int, b: int, lo
         ev.joint = kinds[j]
         ev.duration_s = round(float(np.sum(dt[above.any(axis=1)])), 6)
         ev.cleared = bool(not above[-1].any())
-        ev.cls, ev.confidence = classify(t[a:b], x, onset, k)
+        f = class_features(t[a:b], seg, tuple(kinds), gains[cols], threshold,
+                           None if qd is None else qd[a:b][:, cols])
+        ev.cls, ev.confidence, ev.class_reason = classify(f)
+        ev.class_slope_nm_s = None if f.slope_nm_s is None else round(f.slope_nm_s, 3)
+        ev.class_peak_nm = None if f.peak_nm is None else round(f.peak_nm, 6)
+        ev.class_speed_rad_s = None if f.speed_rad_s is None else round(f.speed_rad_s, 6)
     return ev
 
 
@@ -511,6 +500,8 @@ class Prepared:
     source: str
     truth_raw: np.ndarray | None = None  # M × J: the raw obstacle truth on `t`, observer conv.
     truth_nm: float = TRUTH_NM
+    gain: np.ndarray | None = None  # K_O per joint (1/s): the replay's
+    qd: np.ndarray | None = None  # M × J joint velocity (rad/s) on `t`
     _truth: SwingTruth | None = field(default=None, repr=False, compare=False)
 
     def swing_truth(self) -> SwingTruth | None:
@@ -531,7 +522,8 @@ class Prepared:
         """The events of one policy at one threshold."""
         return find_events(self.t, self.tau[policy], self.joints, self.legs, self.phases,
                            threshold_nm=threshold_nm, kinds=kinds, window_s=self.window_s,
-                           source=f"{self.source}:{policy}", truth=self.swing_truth())
+                           source=f"{self.source}:{policy}", truth=self.swing_truth(),
+                           gain=self.gain, qd=self.qd)
 
 
 def prepare(log: JointLog, *, estimates: str = "replayed", policies: Sequence[str] = ("swing",),
@@ -579,8 +571,13 @@ def prepared_from(log: JointLog, res: ReplayResult, *, estimates: str = "replaye
         source = f"replayed {est.config.preset}"
     else:
         raise ReplayError(f"estimates {estimates!r}: choose logged or replayed")
+    # the joints' velocity on the estimate's times: the latest sample at or before each
+    cols = [list(log.joints).index(j) for j in est.joints]
+    idx = np.clip(np.searchsorted(log.t, t + TOL_S, side="right") - 1, 0, len(log.t) - 1)
+    qd = np.asarray(log.qd, dtype=float)[idx][:, cols]
     return Prepared(log, t, est.joints, {k: tuple(v) for k, v in est.legs.items()}, phases,
-                    tau, truth_tau, est.config.window_s, source, raw, truth_nm)
+                    tau, truth_tau, est.config.window_s, source, raw, truth_nm,
+                    gain=est.config.gain, qd=qd)
 
 
 def sweep(prepared: Sequence[Prepared], thresholds: Sequence[float],
