@@ -73,16 +73,21 @@ def logged_estimates(log: JointLog, legs: Mapping[str, Sequence[str]]) -> Estima
 def replayed_estimates(log: JointLog, legs: Mapping[str, Sequence[str]], *,
                        preset: str = "quad-sdk", viscous: bool = True,
                        **options: Any) -> Estimates:
-    """τ̂ of the robot's own policy (`swing`) replayed on the log (mboreplay.replay).
+    """τ̂ of the robot's own policy replayed on the log (mboreplay.replay).
 
-    `viscous=False` drops the viscous friction term of the quad-sdk preset (a what-if);
-    `options` go to replay (model, params, gain, torque_factor, ...).
+    The policy is `swing` (the source's rule), or `match` on a bench log whose robot ran that
+    estimator variant (mboreplay.logged_estimator). `viscous=False` drops the viscous friction
+    term of the quad-sdk preset (a what-if); `options` go to replay (model, params, gain,
+    torque_factor, ...).
     """
+    from mboreplay.logged_estimator import logged_estimator
     from mboreplay.replay import replay
 
-    res = replay(log, preset=preset, policies=["swing"], friction_viscous=viscous, **options)
+    variant = logged_estimator(log, legs) if preset == "quad-sdk" else None
+    policy = variant.policy if variant is not None else "swing"
+    res = replay(log, preset=preset, policies=[policy], friction_viscous=viscous, **options)
     label = f"replayed ({preset}{'' if viscous else ', no viscous friction term'})"
-    return estimates_of(res.estimate, legs, label)
+    return estimates_of(res.estimate, legs, label, policy)
 
 
 def estimates_of(est: Estimate, legs: Mapping[str, Sequence[str]], label: str,

@@ -16,9 +16,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from mboreplay.errors import ModelMismatchError, ReplayError
+from mboreplay.logged_estimator import logged_estimator
 from mboreplay.metrics import compare_logged, compare_toe_forces, compare_truth, early_swing_bias
 from mboreplay.observer import (
     QUAD_SDK_FRICTION_F,
+    QUAD_SDK_FRICTION_V,
     Estimate,
     Friction,
     make_config,
@@ -232,6 +234,20 @@ def replay(
     warnings.extend(implausible)  # (also in the masked log's meta)
     prm, prm_label = resolve_params(params, log)
     friction = None
+    logged = logged_estimator(log, robot.legs) if preset == "quad-sdk" else None
+    if logged is not None:
+        # the robot ran this variant: the preset's defaults become the variant's (options win)
+        gain = logged.gain if gain is None else gain
+        window_ms = logged.window_ms if window_ms is None else window_ms
+        if logged.coulomb_nm is not None and logged.viscous_nms is not None:
+            coded = (np.allclose(logged.coulomb_nm, per_joint(QUAD_SDK_FRICTION_F, log.joints,
+                                                              robot.legs, "friction"))
+                     and np.allclose(logged.viscous_nms, per_joint(
+                         QUAD_SDK_FRICTION_V, log.joints, robot.legs, "friction")))
+            if not coded:
+                friction = Friction(logged.coulomb_nm, logged.viscous_nms,
+                                    f"the log's estimator variant ({logged.variant})",
+                                    sign_at_zero=-1.0)
     if prm is not None:
         robot = prm.apply(robot)
         if preset == "exact":
@@ -243,12 +259,13 @@ def replay(
                 "robot's friction compensation"
             )
     if not friction_viscous:
-        if preset != "quad-sdk" or friction is not None:
+        if preset != "quad-sdk" or (friction is not None and friction.source == "params"):
             raise ReplayError("dropping the viscous friction term is a what-if of the quad-sdk "
                               "preset's friction compensation (without --params)")
-        friction = Friction(per_joint(QUAD_SDK_FRICTION_F, log.joints, robot.legs, "friction"),
-                            np.zeros(len(log.joints)), "quad-sdk without its viscous term",
-                            sign_at_zero=-1.0)
+        coulomb = (friction.coulomb if friction is not None else
+                   per_joint(QUAD_SDK_FRICTION_F, log.joints, robot.legs, "friction"))
+        friction = Friction(coulomb, np.zeros(len(log.joints)),
+                            "quad-sdk without its viscous term", sign_at_zero=-1.0)
     legs = {k: list(v) for k, v in robot.legs.items()}
     logged_stream = log.stream("observer_logged")
     has_logged = logged_stream is not None and len(logged_stream) > 0
@@ -289,7 +306,8 @@ def replay(
     )
     fit = None
     if auto:
-        fit = fit_torque_factor(log, robot, cfg, ph)
+        fit = fit_torque_factor(log, robot, cfg, ph,
+                                **({"policy": logged.policy} if logged is not None else {}))
         if fit is not None:
             cfg = replace(cfg, torque_factor=fit.factor.copy())
             worst = float(np.max(fit.residual_rms_nm)) if fit.ticks else float("nan")
@@ -308,6 +326,11 @@ def replay(
             f"{len(est.gaps)} gaps in the joint samples: the observer restarted "
             f"after each (longest {max(b - a for a, b in est.gaps):.3f} s)"
         )
+    vs_logged = compare_logged(est, log, robot.legs)
+    if vs_logged is not None:
+        # the policy whose estimates are the robot's own: the log's variant says, else swing
+        vs_logged["robot_policy"] = logged.policy if logged is not None else "swing"
+        vs_logged["robot_variant"] = logged.variant if logged is not None else None
     return ReplayResult(
         log_path=log.meta.path,
         model=robot.name,
@@ -315,7 +338,7 @@ def replay(
         estimate=est,
         phases=ph,
         legs=legs,
-        vs_logged=compare_logged(est, log, robot.legs),
+        vs_logged=vs_logged,
         vs_truth=compare_truth(est, log, ph),
         early_swing_bias=early_swing_bias(est, ph, log),
         start_ns=int(log.start_ns),

@@ -48,12 +48,14 @@ class TorqueFactorFit:
 
 
 def fit_torque_factor(
-    log: JointLog, robot: RobotModel, config: ObserverConfig, phases: Phases | None
+    log: JointLog, robot: RobotModel, config: ObserverConfig, phases: Phases | None,
+    policy: str = ROBOT_POLICY,
 ) -> TorqueFactorFit | None:
     """The least-squares torque factor per joint against `observer_logged`, or None without it.
 
     `config` is the replay's (its own factor is ignored); the logged estimates must be in the
     configuration's sign convention, as they are with the quad-sdk preset (Quad-SDK's signs).
+    `policy` is the robot's reset policy (a bench variant's log may record `match`).
     """
     from mboreplay.metrics import stream_columns
     from mboreplay.observer import observe
@@ -61,7 +63,7 @@ def fit_torque_factor(
     logged = log.stream("observer_logged")
     if logged is None or len(logged) == 0:
         return None
-    pol = ROBOT_POLICY if phases is not None else "none"
+    pol = policy if phases is not None else "none"
     base = replace(config, policies=(pol,))
     zero, one = (
         observe(log, robot, replace(base, torque_factor=np.full(len(config.joints), k)), phases,

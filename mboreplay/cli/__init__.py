@@ -19,6 +19,7 @@ from mboreplay.cli.events import events
 from mboreplay.cli.identify import identify
 from mboreplay.cli.info import info
 from mboreplay.cli.metavars import Group
+from mboreplay.cli.protocol import protocol
 from mboreplay.cli.regress import regress
 from mboreplay.cli.replay import replay
 from mboreplay.cli.report import report
@@ -64,6 +65,7 @@ app.command("check")(check)
 app.command("events")(events)
 app.command("report")(report)
 app.command("regress")(regress)
+app.command("protocol")(protocol)
 config_app = typer.Typer(help="Configuration.", no_args_is_help=True)
 config_app.command("show")(config_show)
 app.add_typer(config_app, name="config")

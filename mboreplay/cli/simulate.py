@@ -30,11 +30,28 @@ def simulate(
         " (a rosbag2 directory with MCAP storage). Default: from --out's suffix (.bag, .mcap;"
         " else bag)."),
     out: Path = typer.Option(..., "--out", metavar="LOG", help="Output log path."),
+    estimator_reset: str = typer.Option(
+        "source", "--estimator-reset", metavar="source|match",
+        help="The robot estimator's swing-start rule: source (as coded: p̂ = r = 0 for the"
+        " window after the last planned-contact tick) or match (p̂ = p on the first swing"
+        " tick)."),
+    estimator_friction: str = typer.Option(
+        "coded", "--estimator-friction", metavar="coded|no-viscous|FILE",
+        help="The robot estimator's friction compensation: coded (the source's Coulomb and"
+        " viscous terms), no-viscous (Coulomb only) or a parameter file as `mboreplay"
+        " identify` writes (−c·sign(q̇) − d·q̇ per joint)."),
+    estimator_gain: float = typer.Option(
+        None, "--estimator-gain", metavar="K", help="The robot estimator's K_O, 1/s (25)."),
+    estimator_window_ms: float = typer.Option(
+        None, "--estimator-window-ms", metavar="W",
+        help="The source rule's re-zeroing window, ms (30)."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON on stdout."),
 ) -> None:
     """Simulate Spirit walking into obstacles; log it with ground truth."""
     from mboreplay.atomic import check_output_dir
     from mboreplay.errors import ConfigError
+    from mboreplay.quadsdk import JOINT_NAMES
+    from mboreplay.sim.estimator import EstimatorVariant
     from mboreplay.sim.run import RunOptions
     from mboreplay.sim.run import simulate as run
 
@@ -49,7 +66,10 @@ def simulate(
     if fmt != "rosbag2" and out.suffix not in ("", f".{fmt}"):
         raise ConfigError(f"--out {out}: --format {fmt} writes a .{fmt} file")
     check_output_dir(out)
-    opts = RunOptions(scenario, controller, duration, seed, truth_seed, speed, period)
+    variant = EstimatorVariant.parse(estimator_reset, estimator_friction, estimator_gain,
+                                     estimator_window_ms, JOINT_NAMES)
+    opts = RunOptions(scenario, controller, duration, seed, truth_seed, speed, period,
+                      estimator=variant)
     with bar(f"simulating {scenario} ({duration:g} s, control ticks)") as progress:
         summary = run(opts, out, formats[fmt], progress=progress)  # type: ignore[arg-type]
     summary["out"] = str(out)
@@ -59,7 +79,8 @@ def simulate(
     obstacles = summary["obstacles"]
     stuck = summary["stuck_at_s"]
     err_console.print(
-        f"{out}: {scenario} / {controller}, {summary['distance_m']:.2f} m in {duration:g} s, "
+        f"{out}: {scenario} / {controller} / estimator {variant.name}, "
+        f"{summary['distance_m']:.2f} m in {duration:g} s, "
         f"cleared {obstacles['cleared']}/{obstacles['total']}, "
         + ("kept moving" if stuck is None else f"stuck from {stuck:g} s")
         + f", {'success' if summary['success'] else 'no success'}: {summary['why']}"

@@ -52,21 +52,44 @@ def run_tasks(logs: Sequence[Path], stages: Stages, *, workers: int = 1,
     """
     names = list(names) if names is not None else [p.as_posix() for p in logs]
     tasks = [str(p.absolute()) for p in logs]
-    if scheduler is not None:
-        raw = _on_dask(scheduler, tasks, stages, done, debug)
-    elif workers > 1 and len(tasks) > 1:
-        raw = _in_pool(min(workers, len(tasks)), tasks, stages, done, debug)
-    else:
-        raw = []
-        for task in tasks:
-            raw.append(_guarded(partial(summarise_path, task, stages), debug))
-            if done is not None:
-                done()
+    def finished(_i: int, _result: Result) -> None:
+        if done is not None:
+            done()
+
+    raw = map_tasks(partial(_summarise, stages=stages), tasks, workers=workers,
+                    scheduler=scheduler, done=finished, debug=debug, order=largest_first(tasks))
     return [Outcome(name, summary, error) for name, (summary, error) in zip(names, raw,
                                                                               strict=True)]
 
 
 Result = tuple[dict[str, Any] | None, str | None]
+
+
+def _summarise(task: str, stages: Stages) -> Result:
+    return summarise_path(task, stages)
+
+
+def map_tasks(fn: Callable[[Any], Result], tasks: Sequence[Any], *, workers: int = 1,
+              scheduler: str | None = None, done: Callable[[int, Result], None] | None = None,
+              debug: bool = False, order: Sequence[int] | None = None,
+              modules: Sequence[str] = ()) -> list[Result]:
+    """`fn(task)` for every task, in the order of `tasks`: here, in a pool, or on Dask.
+
+    `fn` returns (summary, error) and must be picklable (a module-level function or a
+    partial of one). `order` is the order to start them in (default: as given); `done(i,
+    result)` is called as each finishes; `modules` are imported before the pool forks.
+    """
+    start = list(order) if order is not None else list(range(len(tasks)))
+    if scheduler is not None:
+        return _on_dask(scheduler, fn, tasks, start, done, debug)
+    if workers > 1 and len(tasks) > 1:
+        return _in_pool(min(workers, len(tasks)), fn, tasks, start, done, debug, modules)
+    out: list[Result] = [(None, "not run")] * len(tasks)
+    for i in start:
+        out[i] = _guarded(partial(fn, tasks[i]), debug)
+        if done is not None:
+            done(i, out[i])
+    return out
 
 
 def _guarded(call: Callable[[], Result], debug: bool) -> Result:
@@ -104,19 +127,21 @@ def _one_thread() -> None:
     threadpool_limits(1)
 
 
-def _in_pool(workers: int, tasks: list[str], stages: Stages,
-             done: Callable[[], None] | None, debug: bool) -> list[Result]:
+def _in_pool(workers: int, fn: Callable[[Any], Result], tasks: Sequence[Any],
+             start: Sequence[int], done: Callable[[int, Result], None] | None, debug: bool,
+             modules: Sequence[str]) -> list[Result]:
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    context = _pool_context()
+    context = _pool_context(modules)
     out: list[Result | None] = [None] * len(tasks)
     with ProcessPoolExecutor(workers, mp_context=context, initializer=_one_thread) as pool:
-        futures: dict[Future[Result], int] = {
-            pool.submit(summarise_path, tasks[i], stages): i for i in largest_first(tasks)}
+        futures: dict[Future[Result], int] = {pool.submit(fn, tasks[i]): i for i in start}
         for fut in as_completed(futures):
-            out[futures[fut]] = _guarded(fut.result, debug)
+            i = futures[fut]
+            result = _guarded(fut.result, debug)
+            out[i] = result
             if done is not None:
-                done()
+                done(i, result)
     return [r if r is not None else (None, "not run") for r in out]
 
 
@@ -126,7 +151,7 @@ TASK_MODULES = ("mboreplay.ingest", "mboreplay.replay", "mboreplay.events", "mbo
                 "mboreplay.params", "numpy.ma")  # numpy.ma: np.median's NaN check
 
 
-def _pool_context() -> multiprocessing.context.BaseContext:
+def _pool_context(modules: Sequence[str] = ()) -> multiprocessing.context.BaseContext:
     """The pool's start method: fork on Linux, with the task's modules imported first.
 
     A worker then costs a fork, not an interpreter start and its imports. Elsewhere the
@@ -136,14 +161,15 @@ def _pool_context() -> multiprocessing.context.BaseContext:
     import sys
 
     if sys.platform.startswith("linux"):
-        for name in TASK_MODULES:
+        for name in (*TASK_MODULES, *modules):
             importlib.import_module(name)
         return multiprocessing.get_context("fork")
     return multiprocessing.get_context()
 
 
-def _on_dask(address: str, tasks: list[str], stages: Stages,
-             done: Callable[[], None] | None, debug: bool) -> list[Result]:
+def _on_dask(address: str, fn: Callable[[Any], Result], tasks: Sequence[Any],
+             start: Sequence[int], done: Callable[[int, Result], None] | None,
+             debug: bool) -> list[Result]:
     try:
         from distributed import Client, as_completed
     except ImportError:
@@ -156,10 +182,11 @@ def _on_dask(address: str, tasks: list[str], stages: Stages,
                              f"({type(err).__name__}: {err})") from None
     out: list[Result | None] = [None] * len(tasks)
     with client:
-        futures = {client.submit(summarise_path, tasks[i], stages, pure=False): i
-                   for i in largest_first(tasks)}
+        futures = {client.submit(fn, tasks[i], pure=False): i for i in start}
         for fut in as_completed(list(futures)):
-            out[futures[fut]] = _guarded(fut.result, debug)
+            i = futures[fut]
+            result = _guarded(fut.result, debug)
+            out[i] = result
             if done is not None:
-                done()
+                done(i, result)
     return [r if r is not None else (None, "not run") for r in out]

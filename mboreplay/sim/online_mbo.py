@@ -5,7 +5,9 @@ the latest received joint state and local_plan; planned contact from the plan (t
 state of the interval); the `t_up` re-zeroing rule counted from the last contact tick; the
 source's friction terms (sign(0) = −1, its positive viscous coefficients included), update
 order, K_O and leg model (mboreplay.quadsdk_leg, the source's M[1][2] quirk included); and the
-toe forces solving J_MOᵀ·f = r. Its effort is the bench's true motor torque, so its torque
+toe forces solving J_MOᵀ·f = r. A variant (mboreplay.sim.estimator) changes the reset rule
+(`match`: p̂ = p on the first swing tick instead of the zeroed window), the friction terms, K_O
+or the window; as coded is the default. Its effort is the bench's true motor torque, so its torque
 factor is 1 (`TORQUE_FACTOR_REASON`). Only the leg model is shared with the offline replay;
 the ticks, contact, `t_up` rule and update are written here again, so that the replay's
 `quad-sdk` preset agreeing with these logged estimates is a test.
@@ -17,13 +19,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mboreplay.quadsdk import JOINT_NAMES
 from mboreplay.quadsdk_leg import estimator_leg, mirror_sign, source_momentum, toe_jacobian
+from mboreplay.sim.estimator import EstimatorVariant
 from mboreplay.sim.local_plan import LocalPlan
 
 LEGS = ("FL", "BL", "FR", "BR")
 DIRS = np.array([1.0, -1.0, 1.0])  # observer q = dirs · log q (abad, hip, knee)
-FRICTION_F = np.array([-0.1977, -0.2242, -0.4360])  # Nm, observer convention
-FRICTION_V = np.array([0.0354, 0.0451, -0.0265])  # Nm·s/rad, observer convention
 SOURCE_TORQUE_FACTOR = (0.546, 0.546, 1.092)  # Quad-SDK's MO_ktau
 TORQUE_FACTOR_REASON = (
     "the bench's effort is the true motor torque, so the estimator applies k = 1; the source's "
@@ -37,31 +39,37 @@ TORQUE_FACTOR_REASON = (
 class OnlineMBO:
     """Per-tick observer state; `update` is called on each 250 Hz tick of the estimator loop."""
 
-    gain: float = 25.0
+    variant: EstimatorVariant = field(default_factory=EstimatorVariant)
     rate_hz: float = 250.0
-    window_s: float = 0.030
     torque_factor: np.ndarray = field(default_factory=lambda: np.ones(3))
     p_hat: np.ndarray = field(default_factory=lambda: np.zeros(12))
     r: np.ndarray = field(default_factory=lambda: np.zeros(12))
     t_up_ns: np.ndarray = field(default_factory=lambda: np.zeros(4, dtype=np.int64))
     toe_forces: np.ndarray = field(default_factory=lambda: np.zeros((4, 3)))
+    was_contact: np.ndarray = field(default_factory=lambda: np.zeros(4, dtype=bool))
 
     def __post_init__(self) -> None:
         self._rl = [mirror_sign(leg) for leg in LEGS]
         self._legs = [estimator_leg(rl) for rl in self._rl]
+        v = self.variant
+        self.gain = v.gain
+        self.window_s = v.window_ms * 1e-3
+        self._friction_f = np.reshape(v.friction_f, (4, 3))
+        self._friction_v = np.reshape(v.friction_v, (4, 3))
 
     def config(self) -> dict[str, object]:
         """What the log records about this estimator, for a faithful replay."""
+        v = self.variant
         return {
-            "gain": self.gain,
+            **v.to_dict(),
+            "joints": list(JOINT_NAMES),  # the order of friction_f and friction_v
             "rate_hz": self.rate_hz,
-            "window_ms": self.window_s * 1e3,
-            "window_from": "last planned-contact tick (t_up); t_up starts at 0",
+            "window_from": ("last planned-contact tick (t_up); t_up starts at 0"
+                            if v.reset == "source" else
+                            "none: p̂ = p, r = 0 on the first swing tick after a contact tick"),
             "torque_factor": self.torque_factor.tolist(),
             "torque_factor_reason": TORQUE_FACTOR_REASON,
             "sign": DIRS.tolist(),
-            "friction_f": FRICTION_F.tolist(),
-            "friction_v": FRICTION_V.tolist(),
             "friction_sign_at_zero": -1,
             "contact": "local_plan: t_now = tick − state_timestamp, the interval's earlier state",
             "model": "quadsdk estimator leg (mboreplay.quadsdk_leg), with the source's M[1][2]",
@@ -84,20 +92,27 @@ class OnlineMBO:
             return self.r.copy()
         contact = plan.contact_at(tick_ns)
         window_ns = round(self.window_s * 1e9)
+        match = self.variant.reset == "match"
         for leg, (rl, model) in enumerate(zip(self._rl, self._legs, strict=True)):
             sl = slice(3 * leg, 3 * leg + 3)
+            lift_off = self.was_contact[leg] and not contact[leg]
+            self.was_contact[leg] = contact[leg]
             if contact[leg]:
                 self.t_up_ns[leg] = tick_ns
-            elif tick_ns - self.t_up_ns[leg] < window_ns:
+            elif not match and tick_ns - self.t_up_ns[leg] < window_ns:
                 self.p_hat[sl] = 0.0
                 self.r[sl] = 0.0
                 self.toe_forces[leg] = 0.0
                 continue
             q_o, qd_o = DIRS * q[sl], DIRS * qd[sl]
             tau = self.torque_factor * DIRS * effort[sl]
-            tau = tau + np.where(qd_o > 0, 1.0, -1.0) * FRICTION_F + FRICTION_V * qd_o
+            tau = (tau + np.where(qd_o > 0, 1.0, -1.0) * self._friction_f[leg]
+                   + self._friction_v[leg] * qd_o)
             p = source_momentum(model.mass_matrix(q_o) @ qd_o, qd_o)
             beta = model.beta(q_o, qd_o)
+            if match and lift_off:  # p̂ = p: the swing starts from r = 0, with no transient
+                self.p_hat[sl] = p
+                self.r[sl] = 0.0
             r_old = self.r[sl].copy()
             self.r[sl] = self.gain * (p - self.p_hat[sl])
             self.p_hat[sl] = self.p_hat[sl] + (tau - beta + r_old) / self.rate_hz

@@ -24,6 +24,7 @@ from mboreplay import __version__
 from mboreplay.errors import ConfigError
 from mboreplay.record import Format, LogWriter
 from mboreplay.sim.controller import CONTROLLERS, ControllerConfig, TrotController
+from mboreplay.sim.estimator import EstimatorVariant
 from mboreplay.sim.excitation import ExcitationController
 from mboreplay.sim.gait import Gait
 from mboreplay.sim.local_plan import (
@@ -62,6 +63,7 @@ class RunOptions:
     speed_mps: float = 0.5
     period_s: float = 0.54
     noise: SensorNoise = field(default_factory=SensorNoise)
+    estimator: EstimatorVariant = field(default_factory=EstimatorVariant)
 
     def check(self) -> None:
         """Raise ConfigError for unknown names or impossible values."""
@@ -109,7 +111,7 @@ def simulate(
     heading = -1.0 if cfg.reversed else 1.0  # world x per unit of the torso's slide
     ctrl = TrotController(cfg, gait, START_NS)
     exciter = ExcitationController(opts.seed) if stand else None
-    mbo = OnlineMBO()
+    mbo = OnlineMBO(variant=opts.estimator)
     sensors = Sensors(opts.noise, opts.seed)
     q0 = exciter.stand_pose() if exciter else ctrl.stand_pose()
     d.qpos[plant.leg_qpos] = q0
@@ -280,6 +282,8 @@ def summarize(
     return {
         "scenario": opts.scenario,
         "controller": opts.controller,
+        "estimator": opts.estimator.name,
+        "seed": opts.seed,
         "duration_s": opts.duration_s,
         "distance_m": round(float(torso_x), 4),
         "obstacles": {"total": total, "cleared": cleared},
