@@ -423,12 +423,22 @@ def drivers(log: JointLog, joint_ns: np.ndarray, leg: str, rx: Reaction, ticks: 
         "tau_hat_nm": {"hip": round(float(hip), 6), "knee": round(float(knee), 6)},
     }
     if joints is not None:
+        from mboreplay.logged_estimator import logged_estimator
+
+        # the friction the robot compensated: its variant's where the log records one
+        variant = logged_estimator(log, legs_of(log.joints))
         for name, j in (("hip", 1), ("knee", 2)):
-            qd = QUAD_SDK_SIGNS[j] * float(log.qd[sample, log.joint_index(joints[j])])
-            coulomb = QUAD_SDK_FRICTION_F[j] * (1.0 if qd > 0 else -1.0)
+            col = log.joint_index(joints[j])
+            qd = QUAD_SDK_SIGNS[j] * float(log.qd[sample, col])
+            f_c, f_v = QUAD_SDK_FRICTION_F[j], QUAD_SDK_FRICTION_V[j]
+            if variant is not None and variant.coulomb_nm is not None:
+                f_c = float(variant.coulomb_nm[col])
+            if variant is not None and variant.viscous_nms is not None:
+                f_v = float(variant.viscous_nms[col])
+            coulomb = f_c * (1.0 if qd > 0 else -1.0)
             # τ̂ carries minus the compensation added to τ (dp̂/dt = τ + τ_comp − β + r), once
             # the filter has settled (1/K_O = 40 ms)
             parts[name] = {"qd_rad_s": round(qd, 6),
                            "coulomb_share_nm": round(-coulomb, 6),
-                           "viscous_share_nm": round(-QUAD_SDK_FRICTION_V[j] * qd, 6)}
+                           "viscous_share_nm": round(-f_v * qd, 6)}
     return parts

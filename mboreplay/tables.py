@@ -53,6 +53,7 @@ class Run:
     performance: Performance | None
     outcome: Outcome | None
     classes: Counter[str] = field(default_factory=Counter)  # obstructed events per class
+    variant: str | None = None  # the robot estimator's variant a bench log records
 
     @property
     def strategy(self) -> str:
@@ -91,6 +92,18 @@ def _success(runs: Sequence[Run]) -> dict[str, Any]:
     }
 
 
+def _spread(runs: Sequence[Run], key: str) -> float | None:
+    """The sample standard deviation (ddof 1) over the logs; None for fewer than two."""
+    values = [getattr(r.performance, key) for r in runs if r.performance is not None]
+    values = [v for v in values if v is not None]
+    return round(float(np.std(values, ddof=1)), DECIMALS[key]) if len(values) > 1 else None
+
+
+def variant_order(names: set[str]) -> list[str]:
+    """Estimator variants as tables list them: as coded first, then by how much they change."""
+    return sorted(names, key=lambda v: (v != "as-coded", v.count("+"), v))
+
+
 def _paper_i(row: TableIRow | None) -> dict[str, Any] | None:
     if row is None:
         return None
@@ -100,23 +113,34 @@ def _paper_i(row: TableIRow | None) -> dict[str, Any] | None:
 
 
 def table_i(runs: Sequence[Run]) -> list[dict[str, Any]]:
-    """Table I's rows: per strategy, success, cleared, P_f, P_o, v_f, v_o and the paper's."""
+    """Table I's rows: per strategy, success, cleared, P_f, P_o, v_f, v_o and the paper's.
+
+    Bench logs are grouped by the robot estimator's variant too (one block of rows per
+    variant, as coded first; a robot's own log has none), with the spread over the logs.
+    """
     chosen = [r for r in runs if r.scenario in (TABLE_I_SCENARIO, None)]
-    groups: dict[str, list[Run]] = {}
+    groups: dict[tuple[str, str], list[Run]] = {}
     for r in sorted(chosen, key=lambda r: r.name):
-        groups.setdefault(r.strategy, []).append(r)
-    order = [k for k in TABLE_I if k in groups] + sorted(k for k in groups if k not in TABLE_I)
+        groups.setdefault((r.variant or "", r.strategy), []).append(r)
+    variants = [*variant_order({v for v, _ in groups if v}), ""]
+    order = []
+    for v in variants:
+        keys = {k for w, k in groups if w == v}
+        order += [(v, k) for k in TABLE_I if k in keys]
+        order += [(v, k) for k in sorted(keys - set(TABLE_I))]
     rows = []
-    for key in order:
-        members = groups[key]
+    for variant, key in order:
+        members = groups[(variant, key)]
         paper = TABLE_I.get(key) if members[0].scenario is not None else None
         rows.append({
+            "variant": variant or None,
             "strategy": key,
             "label": paper.label if paper else key,
             "logs": [r.name for r in members],
             "split": sorted({r.performance.split for r in members if r.performance}),
             **_success(members),
             **{k: _mean(members, k) for k in MEASURES},
+            "spread": {k: _spread(members, k) for k in MEASURES},
             "paper": _paper_i(paper),
         })
     return rows

@@ -113,7 +113,8 @@ def protocol(
             count += 1
             step()
             if rec is not None and rec.get("resumed"):
-                what = "already complete"
+                what = "already complete" + (", its cause worked out again"
+                                             if rec.get("cause_redone") else "")
             elif rec is not None:
                 s = rec["summary"]
                 what = (f"{'success' if s['success'] else 'failed'}, cleared "

@@ -28,6 +28,9 @@ from mboreplay.reaction import CARRY_OVER, ENTER, FORCED, LEAVE, ReactionParams,
 if TYPE_CHECKING:
     from mboreplay.log import JointLog
 
+#: The version of this analysis: a record with another has its cause worked out again from its
+#: log on resume (no new simulation).
+CAUSE_VERSION = 2
 #: Seconds before the stop (or the end) in which a leg on an obstacle counts as holding it:
 #: about four gait periods (0.54 s), so that every leg has swung at least once.
 WINDOW_S = 2.0

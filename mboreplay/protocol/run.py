@@ -35,22 +35,30 @@ def _variant(trial: Trial) -> Any:
     return variant_named(trial.variant, trial.friction_file, JOINT_NAMES)
 
 
-def run_trial(job: tuple[dict[str, Any], str]) -> tuple[dict[str, Any] | None, str | None]:
-    """One trial: (its record, None), or (None, the error that stopped it)."""
+def run_trial(job: tuple[dict[str, Any], str, dict[str, Any] | None],
+              ) -> tuple[dict[str, Any] | None, str | None]:
+    """One trial: (its record, None), or (None, the error that stopped it).
+
+    With a record (the third item), the trial's log is complete and only its cause is worked
+    out again (a record of another CAUSE_VERSION).
+    """
     from mboreplay.errors import MboreplayError
     from mboreplay.ingest import ingest
-    from mboreplay.protocol.cause import failure_cause
+    from mboreplay.protocol.cause import CAUSE_VERSION, failure_cause
     from mboreplay.sim.run import RunOptions, simulate
 
-    spec, out = job
+    spec, out, old = job
     trial = Trial(**spec)
     out_dir = Path(out)
+    log_path = trial.log_path(out_dir)
     try:
         variant = _variant(trial)
-        opts = RunOptions(trial.scenario, trial.strategy, trial.duration_s, trial.seed,
-                          trial.truth_seed, estimator=variant)
-        log_path = trial.log_path(out_dir)
-        summary = simulate(opts, log_path)
+        if old is None:
+            opts = RunOptions(trial.scenario, trial.strategy, trial.duration_s, trial.seed,
+                              trial.truth_seed, estimator=variant)
+            summary = simulate(opts, log_path)
+        else:
+            summary = old["summary"]
         cause = None
         if not summary["success"]:
             cause = failure_cause(ingest(log_path, use_cache=False), summary)
@@ -58,7 +66,8 @@ def run_trial(job: tuple[dict[str, Any], str]) -> tuple[dict[str, Any] | None, s
         return None, str(err)
     record = {"version": RECORD_VERSION, "tool": f"mboreplay {__version__}",
               "trial": trial.to_dict(), "variant": variant.to_dict(), "log": log_path.name,
-              "log_bytes": log_path.stat().st_size, "summary": summary, "cause": cause}
+              "log_bytes": log_path.stat().st_size, "summary": summary, "cause": cause,
+              "cause_version": CAUSE_VERSION}
     text = json.dumps(record, indent=1)
     write_atomically(trial.record_path(out_dir),
                      lambda tmp: tmp.write_text(text + "\n", encoding="utf-8"))
@@ -85,6 +94,7 @@ class ProtocolResult:
             "out": self.out_dir,
             "trials": len(self.trials),
             "ran": len(ran),
+            "causes_redone": sum(bool(r.get("cause_redone")) for r in done),
             "resumed": self.resumed,
             "errors": self.errors,
             "wall_s": round(self.wall_s, 3),
@@ -103,35 +113,47 @@ def run_protocol(trials: Sequence[Trial], out_dir: Path, *, workers: int = 1,
                  done: Callable[[Trial, dict[str, Any] | None, str | None], None] | None = None,
                  debug: bool = False) -> ProtocolResult:
     """Run every trial not already complete in `out_dir`; `done` is told of each as it ends."""
+    from mboreplay.protocol.cause import CAUSE_VERSION
     from mboreplay.regress.parallel import map_tasks
 
     t0 = time.perf_counter()
     out_dir.mkdir(parents=True, exist_ok=True)
     records: list[dict[str, Any] | None] = [None] * len(trials)
     todo: list[int] = []
+    stale: dict[int, dict[str, Any]] = {}  # complete logs whose cause is of another version
     for i, trial in enumerate(trials):
         rec = complete_record(trial, out_dir, _variant(trial).to_dict()) if resume else None
-        if rec is not None:
+        if rec is not None and rec.get("cause_version") != CAUSE_VERSION:
+            stale[i] = rec
+            todo.append(i)
+        elif rec is not None:
             records[i] = {**rec, "resumed": True}
             if done is not None:
                 done(trial, records[i], None)
         else:
             todo.append(i)
-    jobs = [(trials[i].to_dict(), str(out_dir.absolute())) for i in todo]
+    jobs = [(trials[i].to_dict(), str(out_dir.absolute()), stale.get(i)) for i in todo]
     errors: list[dict[str, str]] = []
 
     def finished(k: int, result: tuple[dict[str, Any] | None, str | None]) -> None:
+        rec = result[0]
+        if rec is not None and todo[k] in stale:
+            rec = {**rec, "resumed": True, "cause_redone": True}
         if done is not None:
-            done(trials[todo[k]], result[0], result[1])
+            done(trials[todo[k]], rec, result[1])
 
-    # the longest runs first (a run's work is its duration), so the workers end together
-    order = sorted(range(len(jobs)), key=lambda k: -trials[todo[k]].duration_s)
+    # the longest runs first (a run's work is its duration; a cause alone is little), so the
+    # workers end together
+    order = sorted(range(len(jobs)),
+                   key=lambda k: -trials[todo[k]].duration_s * (todo[k] not in stale))
     results = map_tasks(run_trial, jobs, workers=workers, scheduler=scheduler, done=finished,
                         debug=debug, order=order, modules=TASK_MODULES)
     for k, (rec, err) in enumerate(results):
-        records[todo[k]] = rec
+        records[todo[k]] = (rec if rec is None or todo[k] not in stale
+                            else {**rec, "resumed": True, "cause_redone": True})
         if err is not None:
             errors.append({"log": trials[todo[k]].log_path(out_dir).name, "error": err})
     variants = list(dict.fromkeys(t.variant for t in trials))
-    return ProtocolResult(str(out_dir), list(trials), records, errors,
-                          len(trials) - len(todo), time.perf_counter() - t0, variants)
+    resumed = sum(bool(r and r.get("resumed")) for r in records)
+    return ProtocolResult(str(out_dir), list(trials), records, errors, resumed,
+                          time.perf_counter() - t0, variants)

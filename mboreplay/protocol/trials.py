@@ -77,13 +77,19 @@ def plan_trials(strategies: list[str], variants: list[str], seeds: int, duration
     if not variants:
         raise ConfigError("--variants: at least one estimator variant")
     ff = None if friction_file is None else str(friction_file)
-    trials = [Trial(TABLE_I_SCENARIO, s, v, seed, duration_s, ff if "identified" in v else None)
-              for v in variants for s in strategies for seed in range(seeds)]
-    if table_ii:
-        trials += [Trial(sc, REACTION_CONTROLLER, v, seed, duration_s,
+    trials = []
+    for seed in range(seeds):
+        trials += [Trial(TABLE_I_SCENARIO, s, v, seed, duration_s,
                          ff if "identified" in v else None)
-                   for v in variants for sc in TABLE_II_SCENARIOS for seed in range(seeds)]
-    return trials
+                   for v in variants for s in strategies]
+        if table_ii:
+            trials += [Trial(sc, REACTION_CONTROLLER, v, seed, duration_s,
+                             ff if "identified" in v else None)
+                       for v in variants for sc in TABLE_II_SCENARIOS]
+    # The runs whose motion the estimator steers (the reaction's) first, then seeds outermost:
+    # a protocol stopped part way has the variants' effect on every seed it reached, and only
+    # the other strategies' runs, whose motion no variant changes, left to do.
+    return sorted(trials, key=lambda t: (t.strategy != REACTION_CONTROLLER, t.seed))
 
 
 def complete_record(trial: Trial, out_dir: Path, variant: dict[str, Any]) -> dict[str, Any] | None:

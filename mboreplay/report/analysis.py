@@ -67,7 +67,14 @@ class LogAnalysis:
         return Run(self.name, self.path.name.split(".")[0],
                    None if truth is None else str(truth["scenario"]),
                    None if truth is None else str(truth.get("controller")),
-                   self.performance, self.outcome, classes)
+                   self.performance, self.outcome, classes,
+                   None if truth is None else _variant(truth))
+
+
+def _variant(truth: dict[str, Any]) -> str:
+    """The robot estimator's variant a bench log records (older logs: as coded)."""
+    obs = truth.get("observer")
+    return str(obs.get("variant", "as-coded")) if isinstance(obs, dict) else "as-coded"
 
 
 def event_intervals(events: Events, end_s: float) -> list[Interval]:

@@ -50,36 +50,48 @@ def _csv_link(name: str) -> tuple[str, str]:
     return (f"data/{name}.csv", f"{name}.csv")
 
 
-TABLE_I_COLUMNS = ["strategy", "logs", "success", "judged", "not_judged", "cleared",
+TABLE_I_COLUMNS = ["variant", "strategy", "logs", "success", "judged", "not_judged", "cleared",
                    "not_reached", "power_free_w", "power_obstacles_w", "speed_free_mps",
                    "speed_obstacles_mps", "split", "paper_success", "paper_cleared",
                    "paper_power_free_w", "paper_power_obstacles_w", "paper_speed_free_mps",
-                   "paper_speed_obstacles_mps"]
+                   "paper_speed_obstacles_mps", "power_free_w_sd", "power_obstacles_w_sd",
+                   "speed_free_mps_sd", "speed_obstacles_mps_sd"]
+_SPREAD = ("power_free_w", "power_obstacles_w", "speed_free_mps", "speed_obstacles_mps")
+
+
+def _with_sd(x: float | None, sd: float | None, fmt: Any) -> str | None:
+    """The mean, and ± the spread over the logs where there are several."""
+    shown = fmt(x)
+    return shown if shown is None or sd is None else f"{shown} ± {fmt(sd)}"
 
 
 def table_i_section(rows: Sequence[dict[str, Any]], margins: Margins) -> tuple[Section,
                                                                                 DataTable]:
-    """Table I, each strategy's row with the paper's under it."""
+    """Table I, each strategy's row with the paper's under it; one block per estimator variant."""
     data = DataTable(TABLE_I_COLUMNS)
-    shown: list[list[Any]] = []
-    classes: list[str | None] = []
+    blocks: dict[str | None, tuple[list[list[Any]], list[str | None]]] = {}
     notes: list[str] = []
     for r in rows:
         p = r["paper"] or {}
-        data.rows.append([r["strategy"], r["logs"], r["success"], r["judged"], r["not_judged"],
+        sd = r.get("spread") or {}
+        data.rows.append([r.get("variant"), r["strategy"], r["logs"], r["success"], r["judged"],
+                          r["not_judged"],
                           r["cleared"], r["not_reached"], r["power_free_w"],
                           r["power_obstacles_w"], r["speed_free_mps"], r["speed_obstacles_mps"],
                           r["split"], p.get("success"), p.get("cleared"), p.get("power_free_w"),
                           p.get("power_obstacles_w"), p.get("speed_free_mps"),
-                          p.get("speed_obstacles_mps")])
+                          p.get("speed_obstacles_mps"), *(sd.get(k) for k in _SPREAD)])
+        shown, classes = blocks.setdefault(r.get("variant"), ([], []))
         cleared = r["cleared"]
         if cleared and r["not_reached"]:
             cleared += f" ({r['not_reached']} not reached)"
         success = _success_cell(r)
         shown.append([f"{r['label']} ({r['strategy']})" if r["paper"] else r["label"],
-                      ", ".join(r["logs"]), success, cleared or "—", _w(r["power_free_w"]),
-                      _w(r["power_obstacles_w"]), _mps(r["speed_free_mps"]),
-                      _mps(r["speed_obstacles_mps"])])
+                      ", ".join(r["logs"]), success, cleared or "—",
+                      _with_sd(r["power_free_w"], sd.get("power_free_w"), _w),
+                      _with_sd(r["power_obstacles_w"], sd.get("power_obstacles_w"), _w),
+                      _with_sd(r["speed_free_mps"], sd.get("speed_free_mps"), _mps),
+                      _with_sd(r["speed_obstacles_mps"], sd.get("speed_obstacles_mps"), _mps)])
         classes.append(None)
         if r["paper"]:
             shown.append(["paper: " + r["label"], "Yim et al., Table I (3 trials)",
@@ -94,11 +106,20 @@ def table_i_section(rows: Sequence[dict[str, Any]], margins: Margins) -> tuple[S
         "at anchors A–D, Table I's setting), and one per walking log without truth (a robot's "
         "own log, named by its file). Each log is one trial; P and v are the mean of its "
         "logs' values. The paper's row (italic) is under each of the bench's."))
-    if rows:
+    if len([v for v in blocks if v is not None]) > 1:
+        sec.parts.append(para(
+            "One block per variant of the robot's estimator that the bench logs record (its "
+            "reset rule, friction compensation, gain or window: `simulate --estimator-*`); "
+            "where a row has several logs (seeds), P and v are their mean ± their standard "
+            "deviation (ddof 1)."))
+    for variant, (shown, classes) in blocks.items():
+        caption = (None if len(blocks) == 1 and variant in (None, "as-coded") else
+                   f"robot estimator: {variant}" if variant else "robots' own logs")
         sec.parts.append(table(
             ["strategy", "logs", "success", "obstacles cleared", "P_f (W)", "P_o (W)",
-             "v_f (m/s)", "v_o (m/s)"], shown, numeric=(4, 5, 6, 7), row_classes=classes))
-    else:
+             "v_f (m/s)", "v_o (m/s)"], shown, caption=caption, numeric=(4, 5, 6, 7),
+            row_classes=classes))
+    if not rows:
         sec.parts.append(para("No bungee-scenario log and no walking log without truth.",
                               "note"))
     sec.parts.append(para(
