@@ -72,7 +72,9 @@ def test_the_protocol_runs_every_trial_and_writes_its_log(on_pool: tuple[Path, d
         for row in block["rows"]:
             paper = TABLE_I[row["strategy"]]
             assert row["paper"]["power_free_w"] == paper.power_free_w
-            assert row["success"] == "0/1" and row["cleared"] == "0/4"
+            # 3 s end before the first cord is passed: not a failure to clear, not judged
+            assert row["success"] == "0/0" and row["not_judged"] == 1
+            assert row["cleared"] == "0/4"
             (log,) = row["logs"]
             summary = json.loads((out / log.replace(".bag", ".json")).read_text())["summary"]
             # one seed: the mean is the run's own measure, with no spread
@@ -180,7 +182,12 @@ def test_table_i_per_variant_has_the_mean_and_spread_over_seeds() -> None:
                           "seed": seed}, "summary": summary, "log": f"s{seed}.bag",
                 "cause": None if success else {"why": "held"}}
 
+    short = record(3, 130.0, False)
+    short["summary"]["why"] = "not a failure to clear: within 14 s the robot got 3.07 m"
     recs = [record(0, 100.0, True), record(1, 110.0, False), record(2, 120.0, True)]
+    (block,) = protocol_tables([*recs, short], ["match"])["table_i"]
+    (row,) = block["rows"]
+    assert row["success"] == "2/3" and row["not_judged"] == 1  # the short run is not judged
     (block,) = protocol_tables(recs, ["match"])["table_i"]
     (row,) = block["rows"]
     assert row["power_free_w"] == {"mean": 110.0, "spread": 10.0, "seeds": [100.0, 110.0, 120.0]}

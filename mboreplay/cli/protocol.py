@@ -32,7 +32,9 @@ def print_tables(rec: dict[str, Any]) -> None:
                       title_justify="left")
         for r in block["rows"]:
             p = r["paper"]
-            table.add_row(r["strategy"], r["success"], r["cleared"],
+            table.add_row(r["strategy"], r["success"] + (f" (+{r['not_judged']} not judged)"
+                                                         if r["not_judged"] else ""),
+                          r["cleared"],
                           _cell(r["power_free_w"], ".1f"), _cell(r["power_obstacles_w"], ".1f"),
                           _cell(r["speed_free_mps"], ".2f"),
                           _cell(r["speed_obstacles_mps"], ".2f"),

@@ -30,12 +30,15 @@ if TYPE_CHECKING:
 
 #: The version of this analysis: a record with another has its cause worked out again from its
 #: log on resume (no new simulation).
-CAUSE_VERSION = 2
+CAUSE_VERSION = 3
 #: Seconds before the stop (or the end) in which a leg on an obstacle counts as holding it:
 #: about four gait periods (0.54 s), so that every leg has swung at least once.
 WINDOW_S = 2.0
 #: The strategies that react to the estimator; the others never retract on contact.
 REACTING = ("underbrush",)
+#: Contacts of a leg less than this apart (s) are one episode on the same obstacle: about a
+#: gait period (0.54 s), so a leg that touches it on every swing is on it throughout.
+EPISODE_GAP_S = 0.6
 #: Obstructed samples must have a truth obstacle torque above this (Nm) on hip or knee to count
 #: as a push the estimator could see (below it the sensors' noise dominates τ̂).
 TRUTH_FLOOR_NM = 0.5
@@ -106,8 +109,16 @@ def _leg_story(leg: str, hits: np.ndarray, t_truth: np.ndarray, on: np.ndarray,
                tt: np.ndarray | None, rows: list[int] | None, signs: np.ndarray, rx: Any,
                logged: dict[str, np.ndarray], ticks: np.ndarray, est: Any,
                prm: ReactionParams, until: float, controller: str) -> dict[str, Any]:
-    """One leg on an obstacle before the stop: its swings in contact and what happened in each."""
-    first_s = float(t_truth[hits[0]])
+    """One leg on an obstacle before the stop: its swings in contact and what happened in each.
+
+    `contact_from_s` is the start of the episode of contacts that reaches the window (contacts
+    less than EPISODE_GAP_S apart), not only the window's first.
+    """
+    times = t_truth[on]
+    k = int(np.searchsorted(times, t_truth[hits[0]]))
+    while k > 0 and times[k] - times[k - 1] < EPISODE_GAP_S:
+        k -= 1
+    first_s = float(times[k])
     mine = rx.legs[leg]
     theirs = logged.get(leg, np.zeros(len(ticks), dtype=bool))
     t_ticks = ticks * 1e-9
@@ -162,6 +173,10 @@ def _what(controller: str, hat: np.ndarray, truth: np.ndarray | None, n_retract:
     seen = f"τ̂ peak hip {hat[0]:.2f}, knee {hat[1]:.2f} Nm"
     if truth is not None:
         seen += f" (truth {truth[0]:.2f}, {truth[1]:.2f} Nm)"
+    if not n_retract and rules & ENTER and rules & FORCED:
+        return (f"detected too late: τ̂ passed τ_start within t_down {prm.t_down:g} s of "
+                f"touchdown, so rule 3 forced the leg down at once (no retraction commanded; "
+                f"the leg is remembered as stuck); {seen}")
     if not n_retract:
         if truth is not None and max(truth) < TRUTH_FLOOR_NM:
             return f"a graze the estimator cannot see: {seen}; no retraction"

@@ -3,8 +3,10 @@
 Per variant and strategy: successes and cords cleared over the seeds, and P_f, P_o (W), v_f,
 v_o (m/s) as the mean over the seeds with their spread (the sample standard deviation, ddof 1;
 None for one seed) and each seed's value; the paper's row beside it; every failed run with its
-cause. The measures are the bench's (mboreplay.sim.run.summarize: electrical power at the
-physics' 2 kHz, the torso's true speed, free and near-obstacle split by the truth contact).
+cause. Success counts the runs that can be judged: a run that ends before it has passed an
+obstacle (not a failure to clear it) is counted in `not_judged` instead. The measures are the
+bench's (mboreplay.sim.run.summarize: electrical power at the physics' 2 kHz, the torso's true
+speed, free and near-obstacle split by the truth contact).
 """
 
 from __future__ import annotations
@@ -28,12 +30,22 @@ def _stats(values: list[float | None], decimals: int) -> dict[str, Any]:
     return {"mean": mean, "spread": spread, "seeds": values}
 
 
+def judged(summary: dict[str, Any]) -> bool:
+    """Whether a run can be judged (not one whose time ran out before it passed an obstacle).
+
+    That is the bench's "not a failure to clear"; the report leaves such a log not judged too.
+    """
+    return bool(summary["success"]) or not str(summary["why"]).startswith("not a failure")
+
+
 def _row(records: list[dict[str, Any]]) -> dict[str, Any]:
     sums = [r["summary"] for r in records]
+    ok = [s for s in sums if judged(s)]
     return {
         "runs": len(records),
         "seeds": [r["trial"]["seed"] for r in records],
-        "success": f"{sum(bool(s['success']) for s in sums)}/{len(sums)}",
+        "success": f"{sum(bool(s['success']) for s in ok)}/{len(ok)}",
+        "not_judged": len(sums) - len(ok),
         "cleared": (f"{sum(s['obstacles']['cleared'] for s in sums)}/"
                     f"{sum(s['obstacles']['total'] for s in sums)}"),
         **{k: _stats([s[k] for s in sums], DECIMALS[k]) for k in MEASURES},
