@@ -80,9 +80,33 @@ def test_the_protocol_runs_every_trial_and_writes_its_log(on_pool: tuple[Path, d
             # one seed: the mean is the run's own measure, with no spread
             assert row["power_free_w"]["mean"] == round(summary["power_free_w"], 1)
             assert row["power_free_w"]["spread"] is None
+            # obstructed swings come from the truth and the plan alone: the same for both
+            # strategies up to 3 s only where the motion is the same; the found ones are fewer
+            det = json.loads((out / log.replace(".bag", ".json")).read_text())["detection"]
+            assert 0 <= det["in_time"] <= det["detected"] <= det["obstructed"] >= 1, det
+            assert row["detection"] == {k: det[k] for k in ("obstructed", "detected", "in_time")}
+            if det["first_over_s"] is not None:
+                assert det["first_over_s"] >= 0.0
             # the log records the variant the run says it ran
             obs = ingest(out / log, use_cache=False).meta.truth_params["observer"]
             assert obs["variant"] == block["variant"] == summary["estimator"]
+
+
+def test_only_the_reaction_feels_the_estimator(on_pool: tuple[Path, dict]) -> None:
+    # The default controller never reads τ̂: its run is the same under every variant, to the
+    # bit (the bench is deterministic given its seeds); only the logged estimates differ.
+    out, _ = on_pool
+
+    def summary(stem: str) -> dict[str, Any]:
+        s = json.loads((out / f"{stem}.json").read_text())["summary"]
+        return {k: v for k, v in s.items() if k not in ("estimator", "wall_s")}
+
+    assert summary("bungee-default-as-coded-s0") == summary("bungee-default-match+no-viscous-s0")
+    a, b = (ingest(out / f"bungee-default-{v}-s0.bag", use_cache=False)
+            for v in ("as-coded", "match+no-viscous"))
+    np.testing.assert_array_equal(a.q, b.q)
+    assert not np.array_equal(a.stream("observer_logged").fields["tau"],
+                              b.stream("observer_logged").fields["tau"])
 
 
 def test_a_failed_run_names_the_obstacle_and_what_the_reaction_did(
@@ -127,7 +151,7 @@ def test_a_complete_directory_is_resumed_not_rerun(on_pool: tuple[Path, dict],
 
 def test_a_cause_of_an_older_analysis_is_worked_out_again(on_pool: tuple[Path, dict],
                                                           cache: Path) -> None:
-    out, first = on_pool
+    out, _ = on_pool
     path = out / f"{STEMS[0]}.json"
     record = json.loads(path.read_text())
     log_stamp = (out / f"{STEMS[0]}.bag").stat().st_mtime_ns

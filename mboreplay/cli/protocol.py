@@ -27,7 +27,7 @@ def print_tables(rec: dict[str, Any]) -> None:
     """Table I per variant (the paper's row beside each strategy), then every failed run."""
     for block in rec["table_i"]:
         table = Table("strategy", "success", "cleared", "P_f W", "P_o W", "v_f m/s", "v_o m/s",
-                      "paper: success, cleared, P_f, P_o, v_f, v_o",
+                      "found in time", "paper: success, cleared, P_f, P_o, v_f, v_o",
                       title=f"Table I, estimator {block['variant']} (mean ± sd over seeds)",
                       title_justify="left")
         for r in block["rows"]:
@@ -38,6 +38,7 @@ def print_tables(rec: dict[str, Any]) -> None:
                           _cell(r["power_free_w"], ".1f"), _cell(r["power_obstacles_w"], ".1f"),
                           _cell(r["speed_free_mps"], ".2f"),
                           _cell(r["speed_obstacles_mps"], ".2f"),
+                          f"{r['detection']['in_time']}/{r['detection']['obstructed']}",
                           f"{p['success']}, {p['cleared']}, {p['power_free_w']:g}, "
                           f"{p['power_obstacles_w']:g}, {p['speed_free_mps']:.2f}, "
                           f"{p['speed_obstacles_mps']:.2f}")

@@ -26,11 +26,12 @@ from mboreplay.plan import PlanMessages, to_ns
 from mboreplay.reaction import CARRY_OVER, ENTER, FORCED, LEAVE, ReactionParams, react
 
 if TYPE_CHECKING:
+    from mboreplay.check import Estimates
     from mboreplay.log import JointLog
 
 #: The version of this analysis: a record with another has its cause worked out again from its
 #: log on resume (no new simulation).
-CAUSE_VERSION = 3
+CAUSE_VERSION = 4
 #: Seconds before the stop (or the end) in which a leg on an obstacle counts as holding it:
 #: about four gait periods (0.54 s), so that every leg has swung at least once.
 WINDOW_S = 2.0
@@ -216,3 +217,55 @@ def _sentence(summary: dict[str, Any], held: list[dict[str, Any]],
         parts.append("no leg on an obstacle in the last "
                      f"{WINDOW_S:g} s")
     return "; ".join(parts)
+
+
+def swing_detection(log: JointLog, estimates: Estimates | None = None,
+                    params: ReactionParams | None = None) -> dict[str, Any]:
+    """How early τ̂ finds the obstacles, over every obstructed swing of a log.
+
+    An obstructed swing is a planned swing with truth contact on its leg. It is `detected`
+    when τ̂ (hip or knee, `estimates`: the logged ones by default) passes τ_contact_start at or
+    after the contact's onset, and `in_time` when that first happens more than t_down before
+    the planned touchdown: later, rule 3 forces the leg down at once, so the reaction cannot
+    retract it however large τ̂ is. Seconds are from lift-off (medians over the swings).
+    """
+    from mboreplay.quadsdk import legs_of
+
+    prm = params or ReactionParams()
+    legs = {k: tuple(v) for k, v in legs_of(log.joints).items()}
+    est = estimates or logged_estimates(log, legs)
+    truth, plan = log.stream("truth_contact"), log.stream("local_plan")
+    cmd = log.stream("command")
+    out: dict[str, Any] = {"estimates": est.source, "obstructed": 0, "detected": 0,
+                           "in_time": 0, "onset_s": None, "first_over_s": None}
+    if truth is None or plan is None or cmd is None or not len(plan):
+        return out
+    ticks = to_ns(cmd.t)
+    rx = react(ticks, PlanMessages.from_stream(plan), est.t_ns, est.hip_knee, prm)
+    contact = np.asarray(truth.fields["contact"], dtype=bool)
+    t_truth = np.asarray(truth.t)
+    t_est = est.t_ns * 1e-9
+    onsets, firsts = [], []
+    for leg in legs:
+        if leg not in truth.columns or leg not in rx.legs:
+            continue
+        on = contact[:, truth.columns.index(leg)]
+        for a, b in _runs(rx.legs[leg].swing):
+            t0, t_td = float(ticks[a]) * 1e-9, float(rx.legs[leg].t_td_ns[b - 1]) * 1e-9
+            lo, hi = np.searchsorted(t_truth, [t0, float(ticks[b - 1]) * 1e-9 + 1e-9])
+            hits = np.flatnonzero(on[lo:hi])
+            if not len(hits):
+                continue
+            out["obstructed"] += 1
+            onset = float(t_truth[lo + hits[0]])
+            onsets.append(onset - t0)
+            k = (t_est >= onset) & (t_est <= float(ticks[b - 1]) * 1e-9)
+            over = np.flatnonzero((est.hip_knee[leg][k] > prm.tau_contact_start).any(axis=1))
+            if len(over):
+                first = float(t_est[k][over[0]])
+                out["detected"] += 1
+                firsts.append(first - t0)
+                out["in_time"] += int(first < t_td - prm.t_down)
+    out["onset_s"] = round(float(np.median(onsets)), 3) if onsets else None
+    out["first_over_s"] = round(float(np.median(firsts)), 3) if firsts else None
+    return out

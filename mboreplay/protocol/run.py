@@ -39,12 +39,13 @@ def run_trial(job: tuple[dict[str, Any], str, dict[str, Any] | None],
               ) -> tuple[dict[str, Any] | None, str | None]:
     """One trial: (its record, None), or (None, the error that stopped it).
 
-    With a record (the third item), the trial's log is complete and only its cause is worked
-    out again (a record of another CAUSE_VERSION).
+    With a record (the third item), the trial's log is complete and only its analysis (cause
+    and detection timing, mboreplay.protocol.cause) is worked out again (a record of another
+    CAUSE_VERSION).
     """
     from mboreplay.errors import MboreplayError
     from mboreplay.ingest import ingest
-    from mboreplay.protocol.cause import CAUSE_VERSION, failure_cause
+    from mboreplay.protocol.cause import CAUSE_VERSION, failure_cause, swing_detection
     from mboreplay.sim.run import RunOptions, simulate
 
     spec, out, old = job
@@ -59,15 +60,15 @@ def run_trial(job: tuple[dict[str, Any], str, dict[str, Any] | None],
             summary = simulate(opts, log_path)
         else:
             summary = old["summary"]
-        cause = None
-        if not summary["success"]:
-            cause = failure_cause(ingest(log_path, use_cache=False), summary)
+        log = ingest(log_path, use_cache=False)
+        cause = None if summary["success"] else failure_cause(log, summary)
+        detection = swing_detection(log)
     except MboreplayError as err:
         return None, str(err)
     record = {"version": RECORD_VERSION, "tool": f"mboreplay {__version__}",
               "trial": trial.to_dict(), "variant": variant.to_dict(), "log": log_path.name,
               "log_bytes": log_path.stat().st_size, "summary": summary, "cause": cause,
-              "cause_version": CAUSE_VERSION}
+              "detection": detection, "cause_version": CAUSE_VERSION}
     text = json.dumps(record, indent=1)
     write_atomically(trial.record_path(out_dir),
                      lambda tmp: tmp.write_text(text + "\n", encoding="utf-8"))

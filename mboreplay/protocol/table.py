@@ -49,6 +49,9 @@ def _row(records: list[dict[str, Any]]) -> dict[str, Any]:
         "cleared": (f"{sum(s['obstacles']['cleared'] for s in sums)}/"
                     f"{sum(s['obstacles']['total'] for s in sums)}"),
         **{k: _stats([s[k] for s in sums], DECIMALS[k]) for k in MEASURES},
+        # obstructed swings over the seeds, and those τ̂ found (in time for a retraction)
+        "detection": {k: sum(int((r.get("detection") or {}).get(k) or 0) for r in records)
+                      for k in ("obstructed", "detected", "in_time")},
         "failed": [{"log": r["log"], "why": (r.get("cause") or {}).get("why")
                     or r["summary"]["why"]} for r in records if not r["summary"]["success"]],
         "logs": [r["log"] for r in records],
