@@ -243,3 +243,31 @@ def test_report_on_the_directory_has_table_i_per_variant(on_pool: tuple[Path, di
         assert abs(r["power_free_w"] - bench) <= 0.02 * bench
     page = (tmp_path / "r" / "index.html").read_text(encoding="utf-8")
     assert "robot estimator: as-coded" in page and "robot estimator: match+no-viscous" in page
+
+
+def test_the_plan_has_every_trial_reaction_first_and_table_ii_on_request() -> None:
+    from mboreplay.protocol.trials import plan_trials
+
+    variants = ["as-coded", "match"]
+    trials = plan_trials(list(TABLE_I), variants, 3, 14.0)
+    assert len(trials) == 5 * 2 * 3 and len({t.stem for t in trials}) == 30
+    # the reaction's runs first (the only ones a variant changes), seeds outermost
+    assert [t.strategy for t in trials[:6]] == ["underbrush"] * 6
+    assert [t.seed for t in trials[:6]] == [0, 0, 1, 1, 2, 2]
+    assert {t.truth_seed - t.seed for t in trials} == {1}
+    more = plan_trials(["underbrush"], ["match"], 1, 5.0, table_ii=True)
+    assert sorted(t.scenario for t in more) == ["bungee", "mixed", "rigid", "rope", "soft"]
+    assert {t.strategy for t in more} == {"underbrush"}
+
+
+def test_table_ii_obstacle_types_on_request(tmp_path: Path, cache: Path) -> None:
+    from mboreplay.paper import TABLE_II
+
+    rec = _record(protocol(tmp_path, "--strategies", "underbrush", "--variants", "as-coded",
+                           "--seeds", "1", "--duration", "1", "--table-ii", "--workers", "2",
+                           "--json", cache=cache))
+    assert rec["trials"] == 5 and not rec["errors"]  # the cords, and four obstacle types
+    (block,) = rec["table_ii"]
+    assert [r["obstacle"] for r in block["rows"]] == ["soft", "rope", "rigid", "mixed"]
+    assert all(r["paper"] == TABLE_II[r["obstacle"]] and r["runs"] == 1 for r in block["rows"])
+    assert (tmp_path / "rigid-underbrush-as-coded-s0.bag").exists()
