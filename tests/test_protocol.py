@@ -271,3 +271,53 @@ def test_table_ii_obstacle_types_on_request(tmp_path: Path, cache: Path) -> None
     assert [r["obstacle"] for r in block["rows"]] == ["soft", "rope", "rigid", "mixed"]
     assert all(r["paper"] == TABLE_II[r["obstacle"]] and r["runs"] == 1 for r in block["rows"])
     assert (tmp_path / "rigid-underbrush-as-coded-s0.bag").exists()
+
+
+def test_swing_detection_times_a_known_trigger(on_pool: tuple[Path, dict]) -> None:
+    # Known answers: τ̂ zero but for one 3 Nm pulse on a leg's knee in an obstructed swing.
+    # Before the contact's onset it finds nothing; after it and more than t_down before
+    # touchdown it is found in time; within t_down of touchdown, found but too late.
+    from mboreplay.check import Estimates, _runs
+    from mboreplay.plan import PlanMessages, to_ns
+    from mboreplay.protocol.cause import swing_detection
+    from mboreplay.quadsdk import legs_of
+    from mboreplay.reaction import ReactionParams, react
+
+    out, _ = on_pool
+    log = ingest(out / "bungee-underbrush-as-coded-s0.bag", use_cache=False)
+    legs = {k: tuple(v) for k, v in legs_of(log.joints).items()}
+    obs = log.stream("observer_logged")
+    t_ns = to_ns(obs.t)
+    zero = {leg: np.zeros((len(t_ns), 2)) for leg in legs}
+    base = swing_detection(log, Estimates(t_ns, zero, "zero"))
+    assert base["obstructed"] >= 1 and base["detected"] == base["in_time"] == 0
+    ticks = to_ns(log.stream("command").t)
+    rx = react(ticks, PlanMessages.from_stream(log.stream("local_plan")), t_ns, zero)
+    truth = log.stream("truth_contact")
+    t_down = ReactionParams().t_down
+    chosen = None
+    for leg in legs:  # an obstructed swing met early enough, that ends within the log
+        on = np.asarray(truth.fields["contact"], dtype=bool)[:, truth.columns.index(leg)]
+        for a, b in _runs(rx.legs[leg].swing):
+            lo, hi = np.searchsorted(truth.t, [ticks[a] * 1e-9, ticks[b - 1] * 1e-9 + 1e-9])
+            hits = np.flatnonzero(on[lo:hi])
+            td = rx.legs[leg].t_td_ns[b - 1] * 1e-9
+            if (chosen is None and len(hits) and td < obs.t[-1]
+                    and truth.t[lo + hits[0]] < td - t_down - 0.02):
+                chosen = (leg, float(truth.t[lo + hits[0]]), float(td))
+    assert chosen is not None, "no obstructed swing met early enough in this run"
+    leg, onset, td = chosen
+
+    def pulse(at_s: float) -> dict[str, Any]:
+        tau = {leg: v.copy() for leg, v in zero.items()}
+        k = int(np.searchsorted(t_ns, round(at_s * 1e9)))
+        tau[leg][k, 1] = 3.0
+        return swing_detection(log, Estimates(t_ns, tau, "pulse"))
+
+    early = pulse(onset - 0.012)
+    assert early["detected"] == 0  # before the cord touched: not a detection of it
+    found = pulse(onset + 0.008)
+    assert (found["detected"], found["in_time"]) == (1, 1)
+    late = pulse(td - t_down / 2)
+    assert (late["detected"], late["in_time"]) == (1, 0)
+    assert base["obstructed"] == early["obstructed"] == late["obstructed"]
