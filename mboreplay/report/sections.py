@@ -109,7 +109,7 @@ def table_i_section(rows: Sequence[dict[str, Any]], margins: Margins) -> tuple[S
     if len([v for v in blocks if v is not None]) > 1:
         sec.parts.append(para(
             "One block per variant of the robot's estimator that the bench logs record (its "
-            "reset rule, friction compensation, gain or window: `simulate --estimator-*`); "
+            "reset rule, friction compensation, gain or window: simulate --estimator-…); "
             "where a row has several logs (seeds), P and v are their mean ± their standard "
             "deviation (ddof 1)."))
     for variant, (shown, classes) in blocks.items():
