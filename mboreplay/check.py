@@ -73,16 +73,21 @@ def logged_estimates(log: JointLog, legs: Mapping[str, Sequence[str]]) -> Estima
 def replayed_estimates(log: JointLog, legs: Mapping[str, Sequence[str]], *,
                        preset: str = "quad-sdk", viscous: bool = True,
                        **options: Any) -> Estimates:
-    """τ̂ of the robot's own policy (`swing`) replayed on the log (mboreplay.replay).
+    """τ̂ of the robot's own policy replayed on the log (mboreplay.replay).
 
-    `viscous=False` drops the viscous friction term of the quad-sdk preset (a what-if);
-    `options` go to replay (model, params, gain, torque_factor, ...).
+    The policy is `swing` (the source's rule), or `match` on a bench log whose robot ran that
+    estimator variant (mboreplay.logged_estimator). `viscous=False` drops the viscous friction
+    term of the quad-sdk preset (a what-if); `options` go to replay (model, params, gain,
+    torque_factor, ...).
     """
+    from mboreplay.logged_estimator import logged_estimator
     from mboreplay.replay import replay
 
-    res = replay(log, preset=preset, policies=["swing"], friction_viscous=viscous, **options)
+    variant = logged_estimator(log, legs) if preset == "quad-sdk" else None
+    policy = variant.policy if variant is not None else "swing"
+    res = replay(log, preset=preset, policies=[policy], friction_viscous=viscous, **options)
     label = f"replayed ({preset}{'' if viscous else ', no viscous friction term'})"
-    return estimates_of(res.estimate, legs, label)
+    return estimates_of(res.estimate, legs, label, policy)
 
 
 def estimates_of(est: Estimate, legs: Mapping[str, Sequence[str]], label: str,
@@ -418,12 +423,22 @@ def drivers(log: JointLog, joint_ns: np.ndarray, leg: str, rx: Reaction, ticks: 
         "tau_hat_nm": {"hip": round(float(hip), 6), "knee": round(float(knee), 6)},
     }
     if joints is not None:
+        from mboreplay.logged_estimator import logged_estimator
+
+        # the friction the robot compensated: its variant's where the log records one
+        variant = logged_estimator(log, legs_of(log.joints))
         for name, j in (("hip", 1), ("knee", 2)):
-            qd = QUAD_SDK_SIGNS[j] * float(log.qd[sample, log.joint_index(joints[j])])
-            coulomb = QUAD_SDK_FRICTION_F[j] * (1.0 if qd > 0 else -1.0)
+            col = log.joint_index(joints[j])
+            qd = QUAD_SDK_SIGNS[j] * float(log.qd[sample, col])
+            f_c, f_v = QUAD_SDK_FRICTION_F[j], QUAD_SDK_FRICTION_V[j]
+            if variant is not None and variant.coulomb_nm is not None:
+                f_c = float(variant.coulomb_nm[col])
+            if variant is not None and variant.viscous_nms is not None:
+                f_v = float(variant.viscous_nms[col])
+            coulomb = f_c * (1.0 if qd > 0 else -1.0)
             # τ̂ carries minus the compensation added to τ (dp̂/dt = τ + τ_comp − β + r), once
             # the filter has settled (1/K_O = 40 ms)
             parts[name] = {"qd_rad_s": round(qd, 6),
                            "coulomb_share_nm": round(-coulomb, 6),
-                           "viscous_share_nm": round(-QUAD_SDK_FRICTION_V[j] * qd, 6)}
+                           "viscous_share_nm": round(-f_v * qd, 6)}
     return parts
