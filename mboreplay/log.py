@@ -192,9 +192,12 @@ class JointLog:
         """The stable JSON record of `mboreplay info`: source, topics, joints, legs, streams.
 
         `legs` (leg → joints, from a robot model) replaces the legs the log's meta records;
-        `warnings` (a model's, say) follow the log's own. The log is not modified.
+        `warnings` (a model's, say) follow the log's own. `written_by` is the software a bench
+        log records as having written it (None when it records none). The log is not modified.
         """
         meta = self.meta
+        params = meta.truth_params
+        made = params.get("software") if isinstance(params, dict) else None
         return {
             "path": meta.path,
             "format": meta.format,
@@ -213,6 +216,7 @@ class JointLog:
                 },
             },
             "time_base": meta.time_base,
+            "written_by": dict(made) if isinstance(made, dict) else None,
             "warnings": [*meta.warnings, *warnings],
         }
 

@@ -34,6 +34,8 @@ def test_sample_log(name: str) -> None:
     assert log.rate_hz == pytest.approx(500.0, rel=1e-6)
     params = log.meta.truth_params
     assert params["truth_seed"] == 1 and "bodies" in params["params"]
+    # every bench log says what wrote it (the regeneration test relies on it)
+    assert set(log.summary()["written_by"]) == {"mboreplay", "python", "mujoco", "numpy"}
     scenario = params["scenario"]
     contact = log.streams["truth_contact"].fields["contact"]
     # Obstacle truth is non-zero exactly when the scenario has obstacles the legs can meet.
