@@ -72,18 +72,21 @@ CLARABEL_SETTINGS: dict[str, object] = {
     "max_iter": 500,
 }
 #: What Clarabel is asked, in order, until it says "optimal"; the name of the one that did
-#: goes into the result (`solver.settings`). The PSD cones here are small (each body's 4×4 Q;
-#: cvxpy's log_det adds an 8×8 one), so Clarabel's chordal decomposition (on by default)
-#: gains nothing, and it is what makes the central path stall: on a one-body geometric
-#: program at γ = 1e-6 whose target violates the triangle inequality, with Clarabel 0.11.1
-#: and cvxpy 1.9.4, it ends "AlmostSolved" after 12 iterations with the decomposition and
-#: "Solved" in 12 without it.
-#: Then more iterations with a smaller static regularisation, and last the decomposition
-#: itself (the settings used before).
+#: goes into the result (`solver.settings`). First the tolerances above with Clarabel's
+#: chordal decomposition (its default): on the QR-reduced Spirit programs it ends closest to
+#: the optimum (a 4 s bench excitation: the reduced and the full residual's geometric
+#: solutions agree to 2e-8 in the data term, against 4e-6 without it). Then without the
+#: decomposition: the PSD cones here are small (each body's 4×4 Q; cvxpy's log_det adds an
+#: 8×8 one), and on a one-body geometric program at γ = 1e-6 whose target violates the
+#: triangle inequality (cvxpy 1.9.4, Clarabel 0.11.1) the decomposed central path stalls
+#: ("AlmostSolved" after 12 iterations) where the undecomposed one is "Solved" in 12. Last,
+#: more iterations with a smaller static regularisation.
 CLARABEL_ATTEMPTS: tuple[tuple[str, dict[str, object]], ...] = (
-    ("scaled", {**CLARABEL_SETTINGS, "chordal_decomposition_enable": False}),
+    ("scaled", {**CLARABEL_SETTINGS}),
+    ("scaled, no chordal decomposition",
+     {**CLARABEL_SETTINGS, "chordal_decomposition_enable": False}),
     (
-        "scaled, tight",
+        "scaled, tight, no chordal decomposition",
         {
             **CLARABEL_SETTINGS,
             "chordal_decomposition_enable": False,
@@ -91,7 +94,6 @@ CLARABEL_ATTEMPTS: tuple[tuple[str, dict[str, object]], ...] = (
             "static_regularization_constant": 1e-7,
         },
     ),
-    ("scaled, chordal", {**CLARABEL_SETTINGS, "max_iter": 2000}),
 )
 #: The weight of lmi's proximal term (see the module doc): it moves the data term by
 #: LMI_EPSILON·Σ ½|Q − I|² at most, orders below the γ rule's slack (rank/rows ≥ 1e-4),
