@@ -436,3 +436,36 @@ def test_connection_topics_sum_counts_and_keep_first_or_last_type() -> None:
     assert list(first) == list(last) == ["/a", "/b"]
     assert (first["/a"].msgtype, first["/a"].count, first["/a"].cdr) == ("pkg/msg/Old", 5, True)
     assert (last["/a"].msgtype, last["/a"].count, last["/a"].cdr) == ("pkg/msg/New", 5, False)
+
+
+def test_csv_blank_cells_are_missing_and_become_gaps(tmp_path: Path) -> None:
+    """A PlotJuggler-style CSV with blank cells reads; each blank row is a gap, and is warned.
+
+    Known answer: rows 20 and 21 have a blank position, row 30 a blank effort, and a blank in
+    a column no joint reads (`note`) changes nothing. The kept samples equal the written
+    values exactly (%.17g round-trips), and the gaps span the dropped rows' neighbours.
+    """
+    t = np.arange(60) * 0.002
+    q = np.sin(t)
+    lines = ["time,a.position,a.velocity,a.effort,note"]
+    for i in range(60):
+        cells = [f"{t[i]:.17g}", f"{q[i]:.17g}", f"{-q[i]:.17g}", f"{2 * q[i]:.17g}", "1"]
+        if i in (20, 21):
+            cells[1] = ""
+        if i == 30:
+            cells[3] = " "
+        if i == 40:
+            cells[4] = ""
+        lines.append(",".join(cells))
+    path = tmp_path / "plotjuggler.csv"
+    path.write_text("\n".join(lines) + "\n")
+    log = ingest(path, use_cache=False)
+    kept = np.setdiff1d(np.arange(60), [20, 21, 30])
+    np.testing.assert_array_equal(log.q[:, 0], q[kept])
+    np.testing.assert_array_equal(log.tau[:, 0], 2 * q[kept])
+    assert (float(t[19]), float(t[22])) in log.meta.gaps
+    assert (float(t[29]), float(t[31])) in log.meta.gaps
+    warned = [w for w in log.meta.warnings if "blank" in w]
+    assert len(warned) == 1, log.meta.warnings
+    assert "3 blank cells" in warned[0] and "a.position (2)" in warned[0]
+    assert "a.effort (1)" in warned[0] and "note" not in warned[0]

@@ -62,7 +62,36 @@ def _fill_velocity(t_s: np.ndarray, q: np.ndarray) -> np.ndarray:
                      for j in range(q.shape[1])], axis=1)
 
 
-def _read_table(path: Path, delimiter: str | None, header: bool) -> tuple[list[str], np.ndarray]:
+def _load_numbers(text: str, delimiter: str) -> tuple[np.ndarray, np.ndarray | None]:
+    """The table's numbers, and where its cells were blank (None: no blank cell).
+
+    A blank cell (PlotJuggler writes them where a series has no sample at a row's time) is
+    missing, not zero: it reads as NaN and its mask is returned, so the caller can say so.
+    """
+    from io import StringIO
+
+    with catch_warnings():  # "input contained no data": our error says it
+        simplefilter("ignore", UserWarning)
+        try:
+            return np.loadtxt(StringIO(text), delimiter=delimiter, ndmin=2,
+                              dtype=np.float64), None
+        except ValueError as err:
+            if "''" not in str(err):
+                raise
+
+        def number(cell: str) -> float:
+            return float(cell) if cell.strip() else np.nan
+
+        data = np.loadtxt(StringIO(text), delimiter=delimiter, ndmin=2, dtype=np.float64,
+                          converters=number)
+        cells = (row.split(delimiter) for row in text.splitlines() if row.strip())
+        blank = np.array([[not c.strip() for c in row] for row in cells], dtype=bool)
+    return data, blank if blank.shape == data.shape else np.isnan(data)
+
+
+def _read_table(
+    path: Path, delimiter: str | None, header: bool
+) -> tuple[list[str], np.ndarray, np.ndarray | None]:
     try:
         with path.open(newline="", encoding="utf-8-sig") as f:
             sample = f.read(4096)
@@ -75,9 +104,7 @@ def _read_table(path: Path, delimiter: str | None, header: bool) -> tuple[list[s
             names: list[str] = []
             if header:
                 names = [c.strip() for c in next(csv.reader(f, delimiter=delimiter))]
-            with catch_warnings():  # "input contained no data": our error says it
-                simplefilter("ignore", UserWarning)
-                data = np.loadtxt(f, delimiter=delimiter, ndmin=2, dtype=np.float64)
+            data, blank = _load_numbers(f.read(), delimiter)
     except (UnicodeDecodeError, StopIteration) as err:
         raise LogFormatError(f"{path}: not a text table ({type(err).__name__})") from None
     except ValueError as err:
@@ -90,7 +117,38 @@ def _read_table(path: Path, delimiter: str | None, header: bool) -> tuple[list[s
         raise LogFormatError(
             f"{path}: the header names {len(names)} columns but rows have {data.shape[1]}"
         )
-    return names, data
+    return names, data, blank
+
+
+def _blank_gaps(
+    path: Path, log: JointLog, t_s: np.ndarray, names: list[str], blank: np.ndarray,
+    used: list[int],
+) -> None:
+    """Warn about the blank cells of the columns read, and make their rows gaps in `log`.
+
+    The rows themselves are dropped as non-finite; a gap (the kept samples on either side)
+    keeps the observer from integrating across them even where the gap rule would not see
+    one missing row.
+    """
+    counts = blank[:, used].sum(axis=0)
+    if not counts.any():
+        return
+    shown = [f"{names[c]} ({int(n)})" for c, n in zip(used, counts, strict=True) if n]
+    more = f" and {len(shown) - 6} more columns" if len(shown) > 6 else ""
+    rows = np.flatnonzero(blank[:, used].any(axis=1))
+    log.meta.warnings.append(
+        f"{path.name}: {int(counts.sum())} blank cells read as missing, in {len(rows)} rows"
+        f" (columns {', '.join(shown[:6])}{more}); those rows are gaps")
+    known = np.isfinite(t_s)
+    before = np.maximum.accumulate(np.where(known, np.arange(len(t_s)), -1))
+    at = t_s[before[rows].clip(0)] - t_s[np.flatnonzero(known)].min() if known.any() else []
+    gaps = set(log.meta.gaps)
+    for when in np.unique(np.asarray(at, dtype=np.float64)):
+        i = int(np.searchsorted(log.t, when, side="right"))
+        if 0 < i < len(log.t) and not any(a <= log.t[i - 1] and log.t[i] <= b
+                                          for a, b in gaps):
+            gaps.add((float(log.t[i - 1]), float(log.t[i])))
+    log.meta.gaps = sorted(gaps)
 
 
 def _column(names: list[str], data: np.ndarray, key: Any, path: Path) -> np.ndarray:
@@ -128,7 +186,7 @@ def read_csv(path: Path, profile: Profile) -> JointLog:
     opts = profile.options.get("csv", {})
     if opts.get("layout") == "files":
         return _read_files(path, profile, opts)
-    names, data = _read_table(path, opts.get("delimiter"), bool(opts.get("header", True)))
+    names, data, blank = _read_table(path, opts.get("delimiter"), bool(opts.get("header", True)))
     if "columns" in opts:
         if len(opts["columns"]) != data.shape[1]:
             raise ProfileError(
@@ -165,7 +223,12 @@ def read_csv(path: Path, profile: Profile) -> JointLog:
         key = opts.get("contact", {}).get(leg, f"{leg}.contact")
         if key in names:
             contact[leg] = _column(names, data, key, path) > 0.5
-    return _assemble(path, profile, t_s, joints, cols, contact, absent, "csv")
+    log = _assemble(path, profile, t_s, joints, cols, contact, absent, "csv")
+    if blank is not None:
+        read = [str(time_key)] + [str(v) for spec in mapping.values() for k, v in spec.items()
+                                  if k in QUANTITIES]
+        _blank_gaps(path, log, t_s, names, blank, [names.index(c) for c in read if c in names])
+    return log
 
 
 def _read_files(path: Path, profile: Profile, opts: dict[str, Any]) -> JointLog:
