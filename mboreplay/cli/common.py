@@ -63,6 +63,9 @@ def run(app: typer.Typer) -> int:
     if "--debug" in args:
         STATE.debug = True
         args = ["--debug", *(a for a in args if a != "--debug")]
+        import logging  # the library's notes on costly fallbacks (e.g. MCAP definitions)
+
+        logging.basicConfig(level=logging.INFO, format="mboreplay: debug: %(message)s")
     try:
         app(args=args)
     except MboreplayError as err:

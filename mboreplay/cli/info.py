@@ -26,11 +26,12 @@ from mboreplay.ingest.containers import survey
 
 def _topic_table(rec: dict[str, Any]) -> None:
     err_console.print(f"[bold]{rec['path']}[/]  {rec['format']}  definitions {rec['definitions']}")
-    table = Table("topic", "type", "count", "rate (Hz)", "decodes")
+    table = Table("topic", "type", "encoding", "count", "rate (Hz)", "decodes")
     for t in rec["topics"]:
         table.add_row(
             t["name"],
             t["type"],
+            t.get("encoding", ""),
             str(t["count"]),
             f"{t['rate_hz']:.1f}",
             {True: "yes", False: "no", None: "-"}[t["decodes"]],

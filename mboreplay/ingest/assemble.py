@@ -19,6 +19,7 @@ from mboreplay.errors import LogFormatError, ProfileError
 from mboreplay.ingest import timing
 from mboreplay.ingest.columnar import TopicData, TopicDecoder
 from mboreplay.ingest.containers import open_source
+from mboreplay.ingest.mcapfile import refuse_undecodable
 from mboreplay.ingest.profiles import Profile, Role, choose
 from mboreplay.ingest.source import Source, TopicCount
 from mboreplay.log import JointLog, LogMeta, Stream
@@ -357,6 +358,7 @@ def read_container(
     `strict`: a log with damaged parts that reading skipped is an error, not a warning.
     """
     source = open_source(path, allow_partial=allow_partial, msg_dirs=msg_dirs, distro=distro)
+    refuse_undecodable(source)
     chosen, roles = choose(profile, source.topics, source.store, path)
     missing = [r for r in roles if r.msgtype not in source.store.fielddefs]
     if missing:

@@ -110,11 +110,16 @@ def survey(
             {
                 "name": name,
                 "type": info.msgtype,
+                "encoding": info.encoding or ("cdr" if info.cdr else "ros1"),
                 "count": c.count,
                 "rate_hz": c.rate_hz,
                 "decodes": decodes,
             }
         )
+    for name, info in source.undecodable.items():
+        if name not in source.topics:  # a topic in another encoding: listed, never decoded
+            topics.append({"name": name, "type": info.msgtype, "encoding": info.encoding,
+                           "count": info.count, "rate_hz": 0.0, "decodes": False})
     return {
         "path": str(path),
         "format": source.format,

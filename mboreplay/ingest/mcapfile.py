@@ -9,8 +9,9 @@ containers behind `Source` (see `containers`).
 
 from __future__ import annotations
 
+import logging
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from mboreplay.errors import LogFormatError, MessageTypeError
@@ -34,6 +35,8 @@ from mboreplay.ingest.typestore import ros2_name, store_for
 if TYPE_CHECKING:
     from collections.abc import Iterator
     from pathlib import Path
+
+_log = logging.getLogger(__name__)
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 #: The message encodings read: ROS 1 and CDR (ROS 2). Channels in others are skipped.
@@ -76,24 +79,30 @@ def open_mcap(
         counts = {}
         if stop is not None and (not allow_partial or not found):
             raise cut_off(path, stop[0], len(found), stop[1])
+    if summary is not None and (not channels or any(
+            c.schema_id and c.schema_id not in schemas for c in channels.values())):
+        # Every summary record is optional: the definitions are then in the data section.
+        channels, schemas = _definitions(path, channels, schemas)
+        summary.channels.update(channels)
+        summary.schemas.update(schemas)
+        _log.info("%s: the summary lacks channels or schemas; read them from the data section"
+                  " (a pass over every chunk)", path)
     encodings = {c.message_encoding for c in channels.values()}
-    unsupported = encodings - set(ENCODINGS)
-    if unsupported and not (encodings - unsupported):
-        raise LogFormatError(
-            f"{path}: MCAP with message encoding {', '.join(sorted(unsupported))};"
-            " only ros1 and cdr (ROS 2) are supported"
-        )
-    if not channels:
-        raise MessageTypeError(f"{path}: the MCAP file has no channels")
     ros1 = "ros1" in encodings
     topics: dict[str, TopicInfo] = {}
+    undecodable: dict[str, TopicInfo] = {}
     embedded = []
     for cid, ch in channels.items():
-        if ch.message_encoding not in ENCODINGS:
-            continue
         schema = schemas.get(ch.schema_id)
+        if ch.message_encoding not in ENCODINGS:
+            name = schema.name if schema else "unknown"
+            other = undecodable.setdefault(ch.topic, TopicInfo(
+                ch.topic, name, 0, cdr=False, encoding=ch.message_encoding))
+            other.count = None if not counts else (other.count or 0) + counts.get(cid, 0)
+            continue
         msgtype = ros2_name(schema.name) if schema else "unknown"
-        ti = topics.setdefault(ch.topic, TopicInfo(ch.topic, msgtype, 0, cdr=not ros1))
+        ti = topics.setdefault(ch.topic, TopicInfo(ch.topic, msgtype, 0, cdr=not ros1,
+                                                   encoding=ch.message_encoding))
         ti.count = None if summary is None else (ti.count or 0) + counts.get(cid, 0)
         if schema is not None and schema.data:
             embedded.append((msgtype, schema.encoding, schema.data.decode("utf-8", "replace")))
@@ -114,6 +123,7 @@ def open_mcap(
             size=size,
             found=found,
             repairs=repairs,
+            undecodable=undecodable,
         )
     return McapSource(
         path=path,
@@ -125,7 +135,83 @@ def open_mcap(
         size=size,
         file=path,
         expected=sum(t.count or 0 for t in topics.values()) if summary.statistics else None,
+        undecodable=undecodable,
+        channels=dict(channels),
+        schemas=dict(schemas),
     )
+
+
+def refuse_undecodable(source: Source) -> None:
+    """Raise for an MCAP whose channels are all in encodings no reader here decodes, or none.
+
+    Listing such a file's topics (`containers.survey`) is fine; ingesting it is not.
+    """
+    if source.topics:
+        return
+    if source.undecodable:
+        encodings = sorted({t.encoding for t in source.undecodable.values()})
+        raise LogFormatError(
+            f"{source.path}: MCAP with message encoding {', '.join(encodings)};"
+            " only ros1 and cdr (ROS 2) are supported"
+        )
+    raise MessageTypeError(f"{source.path}: the MCAP file has no channels")
+
+
+def _definitions(
+    path: Path, channels: dict[int, Any], schemas: dict[int, Any]
+) -> tuple[dict[int, Any], dict[int, Any]]:
+    """`channels` and `schemas` completed from the data section's records (chunks included).
+
+    For a whole file whose summary omits them; messages are skipped by their length, never
+    decoded. A record that does not parse ends the walk (the message pass then reports it).
+    """
+    import io
+    import mmap
+
+    import lz4.frame
+    import zstandard
+    from mcap.data_stream import ReadDataStream
+    from mcap.opcode import Opcode
+    from mcap.records import Channel, Schema
+
+    found_channels = dict(channels)
+    found_schemas = dict(schemas)
+
+    def records(buf: Any, pos: int, end: int, top: bool) -> None:
+        while pos + 9 <= end:
+            op, length = struct.unpack_from("<BQ", buf, pos)
+            body_at = pos + 9
+            if body_at + length > end or (top and op == Opcode.FOOTER):
+                return
+            if op == Opcode.SCHEMA:
+                schema = Schema.read(ReadDataStream(io.BytesIO(buf[body_at:body_at + length])))
+                found_schemas.setdefault(schema.id, schema)
+            elif op == Opcode.CHANNEL:
+                channel = Channel.read(ReadDataStream(io.BytesIO(buf[body_at:body_at + length])))
+                found_channels.setdefault(channel.id, channel)
+            elif op == Opcode.CHUNK and top:
+                (clen,) = struct.unpack_from("<I", buf, body_at + 28)
+                compression = bytes(buf[body_at + 32:body_at + 32 + clen]).decode()
+                (rlen,) = struct.unpack_from("<Q", buf, body_at + 32 + clen)
+                start = body_at + 40 + clen
+                data = buf[start:start + rlen]
+                if compression == "zstd":
+                    data = zstandard.ZstdDecompressor().decompressobj().decompress(data)
+                elif compression == "lz4":
+                    data = lz4.frame.decompress(data)
+                elif compression:
+                    return
+                records(data, 0, len(data), False)
+            elif op == Opcode.DATA_END and top:
+                return
+            pos = body_at + length
+
+    with path.open("rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+        try:
+            records(mm, len(MCAP_MAGIC), len(mm), True)
+        except reader_faults() as err:
+            _log.info("%s: reading definitions from the data section stopped: %s", path, err)
+    return found_channels, found_schemas
 
 
 @dataclass(kw_only=True)
@@ -137,6 +223,9 @@ class McapSource(Source):
 
     file: Path
     expected: int | None = None  # the ros1/cdr messages the summary's statistics count
+    #: every channel and schema, from the summary or, where it omits them, the data section
+    channels: dict[int, Any] = field(default_factory=dict, repr=False)
+    schemas: dict[int, Any] = field(default_factory=dict, repr=False)
 
     def messages(self) -> Iterator[Message]:
         """Every message; a reader that fails part-way hands over to the recovery scan.
@@ -155,6 +244,10 @@ class McapSource(Source):
         with self.file.open("rb") as f:
             reader = make_reader(f, validate_crcs=True)  # a damaged chunk fails its CRC
             try:
+                summary = reader.get_summary()
+                if summary is not None:  # what the summary omits, from the data section
+                    summary.channels.update(self.channels)
+                    summary.schemas.update(self.schemas)
                 for _schema, channel, message in reader.iter_messages(log_time_order=False):
                     if channel.message_encoding not in ENCODINGS:
                         continue

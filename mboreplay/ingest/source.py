@@ -150,6 +150,7 @@ class TopicInfo:
     msgtype: str
     count: int | None  # from the container's index; None where it keeps none
     cdr: bool
+    encoding: str = ""  # the container's message encoding ("ros1", "cdr", "json", ...)
 
 
 @dataclass
@@ -192,6 +193,8 @@ class Source(ABC):
     partial: Partial | None = None
     size: int = 0  # bytes of the container's data files
     repairs: list[Repair] = field(default_factory=list)  # damaged parts skipped
+    #: topics in message encodings this tool does not decode (MCAP json, protobuf, ...)
+    undecodable: dict[str, TopicInfo] = field(default_factory=dict)
 
     @abstractmethod
     def messages(self) -> Iterator[Message]:
