@@ -19,6 +19,7 @@ from mboreplay.errors import LogFormatError, ProfileError
 from mboreplay.ingest import timing
 from mboreplay.ingest.columnar import TopicData, TopicDecoder
 from mboreplay.ingest.containers import open_source
+from mboreplay.ingest.direct import scan_direct
 from mboreplay.ingest.mcapfile import refuse_undecodable
 from mboreplay.ingest.profiles import Profile, Role, choose
 from mboreplay.ingest.source import Source, TopicCount
@@ -352,10 +353,13 @@ def read_container(
     distro: str | None = None,
     progress: Progress | None = None,
     strict: bool = False,
+    fast_path: bool = True,
 ) -> tuple[JointLog, Profile]:
     """Ingest a ROS 1 bag, rosbag2 directory or MCAP file.
 
     `strict`: a log with damaged parts that reading skipped is an error, not a warning.
+    `fast_path`: decode straight from the container's bytes where `direct` knows the
+    container (the result is the same; False forces the general path, for comparison).
     """
     source = open_source(path, allow_partial=allow_partial, msg_dirs=msg_dirs, distro=distro)
     refuse_undecodable(source)
@@ -367,7 +371,15 @@ def read_container(
             f"{path}: no definition for {r.msgtype} (topic {r.topic}): the log embeds none and no"
             " standard or --msg-dir type matches"
         )
-    data, counters = scan(source, roles, progress)
+    direct = scan_direct(source, roles) if fast_path else None
+    if direct is not None:
+        data, counters = direct
+        source.close()
+        if progress is not None:
+            done = sum(c.count for c in counters.values())
+            progress(done, done)
+    else:
+        data, counters = scan(source, roles, progress)
     if strict:
         source.refuse_repairs()
     log = build(path, source, chosen, roles, data, counters)

@@ -148,6 +148,10 @@ class TopicDecoder:
     _fallback: int = 0
     _scalar: dict[str, bool] = field(default_factory=dict)
     _dtype: dict[str, np.dtype] = field(default_factory=dict)
+    #: the topic's message count when known up front (an index): columns are then allocated
+    #: once and filled in place, row by row where `add_block` puts them, never concatenated
+    expected: int | None = None
+    _out: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.msgtype not in self.store.fielddefs:
@@ -168,6 +172,69 @@ class TopicDecoder:
         self._queued_bytes += len(raw)
         if len(self._raws) >= self.batch or self._queued_bytes >= self.batch_bytes:
             self._flush()
+
+    def add_block(self, buf: np.ndarray, starts: np.ndarray, lengths: np.ndarray,
+                  rows: np.ndarray) -> None:
+        """Decode messages that sit in `buf` (bytes `starts`..+`lengths`) into rows `rows`.
+
+        For a decoder with `expected` rows: the fast path's entry, a chunk at a time, with no
+        copy of a message kept after this returns.
+        """
+        if self.expected is None:
+            raise ValueError("add_block needs a decoder with an expected row count")
+        view = memoryview(buf)
+        raws = [view[a : a + n] for a, n in zip(starts.tolist(), lengths.tolist(), strict=True)]
+        distinct = np.unique(lengths)
+        slow: list[int] = []
+        for length in distinct:
+            local = (np.arange(len(raws)) if len(distinct) == 1
+                     else np.flatnonzero(lengths == length))
+            slow.extend(self._fast(raws, local, int(length), 0, where=rows))
+        if slow:
+            self._slow(raws, np.asarray(sorted(slow)), 0, where=rows)
+        self._done += len(raws)
+
+    def finish_block(self, log_ns: np.ndarray) -> TopicData:
+        """The columns `add_block` filled, with the rows' log times (ns)."""
+        n = len(log_ns)
+        fields: dict[str, np.ndarray] = {}
+        strings = {}
+        for spec in self.specs:
+            if spec.kind == "str":
+                codes = self._out.get(spec.key, np.zeros(n, dtype=np.int64))
+                strings[spec.key] = (list(self._str_values[spec.key]), codes)
+            else:
+                fields[spec.key] = self._out.get(
+                    spec.key, np.zeros((n, 0), dtype=self._dtype[spec.key]))
+        self._out = {}
+        return TopicData(log_ns, fields, strings, self._fallback)
+
+    def _put(self, key: str, grows: np.ndarray, values: np.ndarray, kind: str = "num") -> None:
+        """Rows `grows` of column `key`: a piece to assemble later, or in place (`expected`)."""
+        if self.expected is None:
+            self._pieces[key].append(_Piece(grows, values))
+            return
+        n = self.expected
+        out = self._out.get(key)
+        if kind == "str":
+            if out is None:
+                out = self._out[key] = np.zeros(n, dtype=np.int64)
+            out[grows] = values
+            return
+        dtype = self._dtype[key]
+        fill: Any = np.nan if dtype.kind == "f" else 0
+        if self._scalar[key]:
+            if out is None:
+                out = self._out[key] = np.full(n, fill, dtype=dtype)
+            out[grows] = values
+            return
+        width = values.shape[1]
+        if out is None or width > out.shape[1]:
+            wider = np.full((n, width), fill, dtype=dtype)
+            if out is not None:
+                wider[:, : out.shape[1]] = out
+            out = self._out[key] = wider
+        out[grows, :width] = values
 
     def finish(self) -> TopicData:
         """Decode what is queued and assemble the columns."""
@@ -223,8 +290,12 @@ class TopicDecoder:
             self._slow(raws, np.asarray(sorted(slow)), base)
         self._done = base + m
 
-    def _fast(self, raws: list[bytes], rows: np.ndarray, length: int, base: int) -> list[int]:
-        """Decode the rows of one message length; return the rows that need rosbags."""
+    def _fast(self, raws: list[Any], rows: np.ndarray, length: int, base: int,
+              where: np.ndarray | None = None) -> list[int]:
+        """Decode the rows of one message length; return the rows that need rosbags.
+
+        A message `i` goes to row `base + i`, or to `where[i]` when `where` is given.
+        """
         template = raws[rows[0]]
         try:
             layout = Layout(self.store, self.msgtype, template, self.cdr)
@@ -248,7 +319,7 @@ class TopicDecoder:
         bad = list(rows[~good])
         if not good.all():
             arr = arr[good]
-        grows = rows[good] + base
+        grows = where[rows[good]] if where is not None else rows[good] + base
         for spec in self.specs:
             leaves = matched[spec.key]
             if spec.kind == "str":
@@ -258,7 +329,7 @@ class TopicDecoder:
                 )
                 table = self._str_values[spec.key]
                 code = table.setdefault(value, len(table))
-                self._pieces[spec.key].append(_Piece(grows, np.full(len(grows), code)))
+                self._put(spec.key, grows, np.full(len(grows), code), "str")
                 continue
             cols = [self._column(arr, lf) for lf in leaves]
             if self._scalar[spec.key]:
@@ -267,9 +338,7 @@ class TopicDecoder:
                 values = np.concatenate(cols, axis=1) if len(cols) > 1 else cols[0]
             else:
                 values = np.zeros((len(grows), 0), dtype=self._dtype[spec.key])
-            self._pieces[spec.key].append(
-                _Piece(grows, values.astype(self._dtype[spec.key], copy=False))
-            )
+            self._put(spec.key, grows, values.astype(self._dtype[spec.key], copy=False))
         return bad
 
     @staticmethod
@@ -282,14 +351,15 @@ class TopicDecoder:
             block.view(dtype).reshape(len(arr), count).astype(dtype.newbyteorder("="), copy=False)
         )
 
-    def _slow(self, raws: list[bytes], rows: np.ndarray, base: int) -> None:
-        """Decode rows with rosbags, one message at a time."""
+    def _slow(self, raws: list[Any], rows: np.ndarray, base: int,
+              where: np.ndarray | None = None) -> None:
+        """Decode rows with rosbags, one message at a time (rows as in `_fast`)."""
         decode = self.store.deserialize_cdr if self.cdr else self.store.deserialize_ros1
         parts = {spec.key: spec.pattern.split(".") for spec in self.specs}
         num: dict[str, list[np.ndarray]] = {s.key: [] for s in self.specs if s.kind == "num"}
         for i in rows:
             try:
-                msg = decode(raws[i], self.msgtype)
+                msg = decode(bytes(raws[i]), self.msgtype)
             except Exception as err:
                 raise LogFormatError(
                     f"{self.topic}: message {base + int(i)} does not decode as {self.msgtype}: "
@@ -301,16 +371,15 @@ class TopicDecoder:
                     value = tuple(str(v) for v in resolved)
                     table = self._str_values[spec.key]
                     code = table.setdefault(value, len(table))
-                    self._pieces[spec.key].append(
-                        _Piece(np.array([base + int(i)]), np.array([code]))
-                    )
+                    row = int(where[i]) if where is not None else base + int(i)
+                    self._put(spec.key, np.array([row]), np.array([code]), "str")
                 else:
                     dtype = self._dtype[spec.key]
                     flat = [np.atleast_1d(np.asarray(v)).astype(dtype) for v in resolved]
                     row = np.concatenate(flat) if flat else np.zeros(0, dtype=dtype)
                     num[spec.key].append(row)
         self._fallback += len(rows)
-        grows = rows + base
+        grows = where[rows] if where is not None else rows + base
         for key, rowvals in num.items():
             dtype = self._dtype[key]
             fill: Any = np.nan if dtype.kind == "f" else 0
@@ -321,4 +390,4 @@ class TopicDecoder:
                 values = np.full((len(rowvals), width), fill, dtype=dtype)
                 for j, r in enumerate(rowvals):
                     values[j, : len(r)] = r
-            self._pieces[key].append(_Piece(grows, values))
+            self._put(key, grows, values)

@@ -200,6 +200,9 @@ class Source(ABC):
     def messages(self) -> Iterator[Message]:
         """Every message, as (topic, log time ns, serialized bytes), in file order."""
 
+    def close(self) -> None:
+        """Release the file when the messages were read another way (`direct`)."""
+
     def refuse_repairs(self) -> None:
         """Raise a LogFormatError naming the first damaged part read past (`--strict`)."""
         if self.repairs:
@@ -246,6 +249,10 @@ class ReaderSource(Source):
     """
 
     reader: ConnectionReader = field(repr=False)
+
+    def close(self) -> None:
+        """Close the reader (`messages` closes it itself when it has run)."""
+        self.reader.close()
 
     @abstractmethod
     def read_errors(self) -> tuple[type[Exception], ...]:
