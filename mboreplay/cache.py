@@ -2,6 +2,11 @@
 
 A second run on the same log skips decoding. The key changes when the file's bytes, the
 profile or its options, or the JointLog layout change, so a stale entry is never read.
+
+The content hash is a full SHA-256 pass, always: no entry is served on anything less. It
+need not cost its own pass, though: a log never seen before (`seen`, by its path and
+stat) is hashed in a thread while it is decoded (`digest_in_background`); only a log seen
+before is hashed first, to look its entry up.
 """
 
 from __future__ import annotations
@@ -9,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -68,3 +74,42 @@ def entry(sha256: str, profile_key: str, options: dict[str, Any]) -> Path:
         f"{INGEST_VERSION}|{__version__}|{profile_key}|{opts}".encode()
     ).hexdigest()[:16]
     return cache_dir() / f"{sha256[:32]}-{key}.npz"
+
+
+def _stat_marker(path: Path) -> Path:
+    """The marker that says `path`, as it stands now (size, times, inode), was cached."""
+    files = files_of(path)
+    stats = [(str(f.resolve()), st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino,
+              st.st_dev) for f in files for st in [f.stat()]]
+    key = hashlib.sha256(json.dumps(stats).encode()).hexdigest()[:32]
+    return cache_dir() / "seen" / key
+
+
+def seen(path: Path) -> bool:
+    """Whether this log, unchanged on disk since, was decoded into the cache before.
+
+    Only a guess at a hit, which decides whether to hash before decoding; the entry itself
+    is still found by the content hash.
+    """
+    try:
+        return _stat_marker(path).is_file()
+    except OSError:
+        return False
+
+
+def remember(path: Path) -> None:
+    """Note that this log, as it stands on disk, is in the cache (see `seen`)."""
+    try:
+        marker = _stat_marker(path)
+        marker.parent.mkdir(parents=True, exist_ok=True)
+        marker.touch()
+    except OSError:
+        pass  # a guess only: without it the next run hashes while decoding
+
+
+def digest_in_background(path: Path) -> Future[str]:
+    """`content_sha256(path)` computed in a thread (hashlib releases the GIL while hashing)."""
+    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="mboreplay-sha256")
+    future = pool.submit(content_sha256, path)
+    pool.shutdown(wait=False)
+    return future

@@ -19,18 +19,17 @@ SUFFIX = {"bag": ".bag", "mcap-ros1": ".mcap", "mcap-ros2": ".mcap"}
 
 
 @pytest.fixture(scope="session")
-def _shipped_cache(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, frozenset[str]]:
-    """A session's decoded entries of the shipped sample logs, and those logs' hash prefixes."""
+def _shipped_cache(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Path]]:
+    """A session's decoded entries of the shipped sample logs, and those logs by hash prefix."""
     from mboreplay.cache import content_sha256
 
     logs = [p for p in (ROOT / "logs").iterdir() if p.suffix == ".bag" or p.is_dir()]
-    return tmp_path_factory.mktemp("shipped-cache"), frozenset(
-        content_sha256(p)[:32] for p in logs)
+    return tmp_path_factory.mktemp("shipped-cache"), {content_sha256(p)[:32]: p for p in logs}
 
 
 @pytest.fixture(autouse=True)
 def _isolated_cache(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch,
-                    _shipped_cache: tuple[Path, frozenset[str]]) -> Iterator[None]:
+                    _shipped_cache: tuple[Path, dict[str, Path]]) -> Iterator[None]:
     """Every test gets its own cache directory, never the user's.
 
     It is empty but for the shipped sample logs' entries that earlier tests decoded (bz2
@@ -39,11 +38,15 @@ def _isolated_cache(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytes
     replaces a file by renaming a new one over it. Entries of any other file never carry over,
     so a test of a cache miss on its own log still sees one.
     """
+    from mboreplay import cache
+
     shared, prefixes = _shipped_cache
     mine = tmp_path_factory.mktemp("cache")
     for entry in shared.iterdir():
         os.link(entry, mine / entry.name)
     monkeypatch.setenv("MBOREPLAY_CACHE_DIR", str(mine))
+    for prefix in {e.name[:32] for e in shared.iterdir()} & prefixes.keys():
+        cache.remember(prefixes[prefix])  # hashed before decoding: their entries are found
     yield
     for entry in mine.glob("*.npz") if mine.is_dir() else ():
         if entry.name[:32] in prefixes and not (shared / entry.name).exists():

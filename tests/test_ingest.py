@@ -195,6 +195,35 @@ def test_cache_misses_after_the_file_changes(tmp_path: Path) -> None:
     np.testing.assert_array_equal(log.tau, w.tau)
 
 
+def test_a_changed_file_is_never_served_even_when_its_stat_is_forged(tmp_path: Path) -> None:
+    """The stat marker only decides when to hash; the entry is found by the full hash.
+
+    Same size, same mtime (set back), and a marker re-written for the changed file: the
+    content hash differs, so the cache misses and the new values are read.
+    """
+    import os
+
+    from mboreplay import cache
+
+    path = tmp_path / "a.bag"
+    write_synthetic_log(path, "bag", duration_s=0.2, seed=1)
+    first = ingest(path)
+    assert first.meta.cache == "miss" and cache.seen(path)
+    assert first.meta.sha256 == hashlib.sha256(path.read_bytes()).hexdigest()  # hashed alongside
+    assert ingest(path).meta.cache == "hit"
+    before = path.stat()
+    data = bytearray(path.read_bytes())
+    w = write_synthetic_log(tmp_path / "b.bag", "bag", duration_s=0.2, seed=2)
+    other = (tmp_path / "b.bag").read_bytes()
+    assert len(other) == len(data)  # same layout, other values
+    path.write_bytes(other)
+    os.utime(path, ns=(before.st_atime_ns, before.st_mtime_ns))
+    cache.remember(path)  # as if the marker could not tell
+    log = ingest(path)
+    assert log.meta.cache == "miss"
+    np.testing.assert_array_equal(log.tau, w.tau)
+
+
 def test_jointlog_save_load_roundtrip(tmp_path: Path, synthetic_logs) -> None:
     log = ingest(synthetic_logs[("mcap-ros2", False)][0], use_cache=False)
     out = log.save(tmp_path / "x.npz")

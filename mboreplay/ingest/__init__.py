@@ -63,19 +63,27 @@ def ingest(
         if profile.base != "csv":
             raise LogFormatError(f"{path}: a CSV file; profile {profile.name} reads bags")
     dirs = [Path(d) for d in msg_dirs]
-    sha = cache.content_sha256(path) if path.is_file() or kind == "rosbag2" else ""
+    hashed = path.is_file() or kind == "rosbag2"
+    # A log seen before is hashed first, to find its entry; any other is hashed while it is
+    # decoded (the entry is looked up by the full hash either way).
+    pending = (cache.digest_in_background(path)
+               if hashed and not files_layout and not (use_cache and cache.seen(path)) else None)
+    sha = ""
     if files_layout:
         sha = cache.digest_files(sorted(p for p in path.iterdir() if p.is_file()))
+    elif hashed and pending is None:
+        sha = cache.content_sha256(path)
+    options = {
+        "allow_partial": allow_partial,
+        "distro": distro,
+        "msg_dirs": [cache.content_sha256(f) for d in dirs for f in sorted(d.rglob("*.msg"))],
+    }
+    if strict:
+        options["strict"] = True
     key = None
+    profile_key = profile.fingerprint if profile else "auto"
     if use_cache and sha:
-        options = {
-            "allow_partial": allow_partial,
-            "distro": distro,
-            "msg_dirs": [cache.content_sha256(f) for d in dirs for f in sorted(d.rglob("*.msg"))],
-        }
-        if strict:
-            options["strict"] = True
-        key = cache.entry(sha, profile.fingerprint if profile else "auto", options)
+        key = cache.entry(sha, profile_key, options)
         if key.is_file():
             try:
                 log = JointLog.load(key)
@@ -97,6 +105,10 @@ def ingest(
             progress=progress,
             strict=strict,
         )
+    if pending is not None:
+        sha = pending.result()
+        if use_cache:
+            key = cache.entry(sha, profile_key, options)
     log.meta.path = str(path)
     log.meta.sha256 = sha
     log.meta.cache = "miss"
@@ -105,4 +117,7 @@ def ingest(
             log.save(key)
         except OSError as err:
             log.meta.warnings.append(f"cache not written ({err})")
+        else:
+            if not files_layout:
+                cache.remember(path)
     return log

@@ -25,7 +25,7 @@ from mboreplay.errors import LogFormatError
 from mboreplay.ingest.bagindex import Unexpected, inflated, message_spans, read_index
 from mboreplay.ingest.columnar import TopicData, TopicDecoder
 from mboreplay.ingest.rosbag1 import Bag1Source
-from mboreplay.ingest.source import TopicCount
+from mboreplay.ingest.source import TopicCount, reader_faults
 
 if TYPE_CHECKING:
     from mboreplay.ingest.profiles import Role
@@ -42,7 +42,9 @@ def scan_direct(
         return None
     try:
         return _scan_bag(source, roles)
-    except (Unexpected, LogFormatError) as err:
+    except (Unexpected, LogFormatError, *reader_faults()) as err:
+        # damaged bytes the index does not show (a chunk that does not inflate, a length
+        # past its chunk): the general path finds, reports and recovers them
         _log.info("%s: the general reader takes over (%s)", source.path, err)
         return None
 

@@ -1,0 +1,113 @@
+"""The fast path (`mboreplay.ingest.direct`) against the general one, array for array.
+
+The general path (rosbags' reader, message by message) is the reference: on every shipped
+log and on every damaged copy of the damage corpus's ROS 1 formats, the fast path must give
+the same JointLog (every array bit for bit, its dtype and shape, every meta field) or the
+same error. It must also have run, or the comparison would test nothing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import fields, is_dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from mboreplay.errors import MboreplayError
+from mboreplay.ingest import direct
+from mboreplay.ingest.assemble import read_container
+from mboreplay.ingest.containers import open_source
+from mboreplay.ingest.profiles import choose
+from tests import mutations as mut
+
+LOGS = Path(__file__).resolve().parents[1] / "logs"
+BAGS = sorted(LOGS.glob("*.bag"))
+
+
+def assert_same(a: Any, b: Any, where: str = "log") -> None:
+    """Equal values of equal types, recursively; arrays with equal dtype, shape and bits."""
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        assert isinstance(a, np.ndarray) and isinstance(b, np.ndarray), where
+        assert (a.dtype, a.shape) == (b.dtype, b.shape), where
+        assert np.array_equal(a, b, equal_nan=a.dtype.kind in "fc"), where
+    elif isinstance(a, dict):
+        assert isinstance(b, dict) and list(a) == list(b), where
+        for k in a:
+            assert_same(a[k], b[k], f"{where}.{k}")
+    elif isinstance(a, (list, tuple)):
+        assert type(a) is type(b) and len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            assert_same(x, y, f"{where}[{i}]")
+    elif is_dataclass(a) and not isinstance(a, type):
+        assert type(a) is type(b), where
+        for f in fields(a):
+            assert_same(getattr(a, f.name), getattr(b, f.name), f"{where}.{f.name}")
+    else:
+        assert type(a) is type(b) and (a == b or (a != a and b != b)), (where, a, b)
+
+
+def _outcome(path: Path, fast: bool, **kw: Any) -> Any:
+    try:
+        return read_container(path, None, fast_path=fast, **kw)[0]
+    except MboreplayError as err:
+        return (type(err).__name__, str(err))
+
+
+def _ran_fast(path: Path) -> bool:
+    source = open_source(path)
+    try:
+        _, roles = choose(None, source.topics, source.store, path)
+        return direct.scan_direct(source, roles) is not None
+    finally:
+        source.close()
+
+
+@pytest.mark.parametrize("bag", BAGS, ids=[b.name for b in BAGS])
+def test_shipped_logs_are_identical(bag: Path) -> None:
+    assert _ran_fast(bag), f"{bag.name}: the fast path did not run"
+    assert_same(_outcome(bag, True), _outcome(bag, False))
+
+
+@pytest.mark.parametrize("fmt", ["bag", "bag-lz4", "bag-bz2"])
+def test_damaged_bags_are_identical(tmp_path: Path, fmt: str) -> None:
+    """Every damage × 3 seeds, read whole and with allow_partial: same log or same error."""
+    ran = 0
+    cases = list(mut.corpus(tmp_path, [fmt], range(3)))
+    assert len(cases) >= 15
+    for _, damage, seed, path in cases:
+        for partial in (False, True):
+            fast = _outcome(path, True, allow_partial=partial)
+            general = _outcome(path, False, allow_partial=partial)
+            assert_same(fast, general, f"{damage}-{seed} partial={partial}")
+        try:
+            ran += _ran_fast(path)
+        except MboreplayError:
+            pass
+    if fmt == "bag":  # (a compressed chunk with a flipped bit no longer inflates)
+        assert ran > 0  # damage the index does not see (flipped values) goes the fast way
+
+
+def test_an_index_that_disagrees_takes_the_general_path(tmp_path: Path) -> None:
+    """A message time changed in the record header only: the index no longer matches, so
+    the fast path declines, and the general path's answer is the one given."""
+    import mmap
+
+    from mboreplay.ingest import bagindex
+
+    clean = mut.write_clean(tmp_path, "bag")
+    data = bytearray(clean.read_bytes())
+    with clean.open("rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+        index = bagindex.read_index(mm)
+        chunk = index.chunks[0]
+        conn, entries = next(iter(chunk.entries.items()))
+        at = chunk.data_pos + int(entries["offset"][1])
+        del index, chunk, entries
+        head = bytes(mm[at + 4 : at + 64])
+    time_at = at + 4 + head.index(b"time=") + 5
+    data[time_at + 4] ^= 0x01  # 1 ns later, in the header only
+    bad = tmp_path / "header-time.bag"
+    bad.write_bytes(bytes(data))
+    assert not _ran_fast(bad)
+    assert_same(_outcome(bad, True), _outcome(bad, False))
