@@ -8,6 +8,7 @@ same error. It must also have run, or the comparison would test nothing.
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import fields, is_dataclass
 from pathlib import Path
 from typing import Any
@@ -45,7 +46,8 @@ def assert_same(a: Any, b: Any, where: str = "log") -> None:
         for f in fields(a):
             assert_same(getattr(a, f.name), getattr(b, f.name), f"{where}.{f.name}")
     else:
-        assert type(a) is type(b) and (a == b or (a != a and b != b)), (where, a, b)
+        nan = isinstance(a, float) and np.isnan(a) and np.isnan(b)
+        assert type(a) is type(b) and (a == b or nan), (where, a, b)
 
 
 def _outcome(path: Path, fast: bool, **kw: Any) -> Any:
@@ -81,10 +83,8 @@ def test_damaged_bags_are_identical(tmp_path: Path, fmt: str) -> None:
             fast = _outcome(path, True, allow_partial=partial)
             general = _outcome(path, False, allow_partial=partial)
             assert_same(fast, general, f"{damage}-{seed} partial={partial}")
-        try:
+        with contextlib.suppress(MboreplayError):
             ran += _ran_fast(path)
-        except MboreplayError:
-            pass
     if fmt == "bag":  # (a compressed chunk with a flipped bit no longer inflates)
         assert ran > 0  # damage the index does not see (flipped values) goes the fast way
 
@@ -101,7 +101,7 @@ def test_an_index_that_disagrees_takes_the_general_path(tmp_path: Path) -> None:
     with clean.open("rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
         index = bagindex.read_index(mm)
         chunk = index.chunks[0]
-        conn, entries = next(iter(chunk.entries.items()))
+        entries = next(iter(chunk.entries.values()))
         at = chunk.data_pos + int(entries["offset"][1])
         del index, chunk, entries
         head = bytes(mm[at + 4 : at + 64])

@@ -5,8 +5,8 @@ index records after each chunk give every message's log time and offset in the c
 arrays; each chunk is decompressed once (lz4 and bz2 in worker threads, as both release the
 GIL) and its message record headers are checked, all at once per topic, against one parsed
 template. Anything this module does not expect (another record, another header layout, times
-that disagree with the index, lengths past the chunk) is `Unexpected`, and ingestion takes the
-general path instead, so the result never depends on which path ran.
+that disagree with the index, lengths past the chunk) is an `UnexpectedLayoutError`, and
+ingestion takes the general path instead, so the result never depends on which path ran.
 """
 
 from __future__ import annotations
@@ -17,12 +17,8 @@ import struct
 from collections.abc import Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
-
-if TYPE_CHECKING:
-    from pathlib import Path
 
 MAGIC = b"#ROSBAG V2.0\n"
 OP_MSGDATA, OP_BAGHEADER, OP_INDEX, OP_CHUNK, OP_CHUNK_INFO, OP_CONNECTION = 2, 3, 4, 5, 6, 7
@@ -32,7 +28,7 @@ ENTRY = np.dtype([("sec", "<u4"), ("nsec", "<u4"), ("offset", "<u4")])
 LOOKAHEAD = 2
 
 
-class Unexpected(Exception):
+class UnexpectedLayoutError(Exception):
     """The bag is not the plain, whole, indexed kind this reader handles."""
 
 
@@ -41,7 +37,7 @@ def _fields(buf: mmap.mmap | bytes, pos: int) -> tuple[dict[str, bytes], int]:
     (length,) = struct.unpack_from("<I", buf, pos)
     end = pos + 4 + length
     if end > len(buf):
-        raise Unexpected(f"record header at byte {pos} runs past the file")
+        raise UnexpectedLayoutError(f"record header at byte {pos} runs past the file")
     fields: dict[str, bytes] = {}
     at = pos + 4
     while at < end:
@@ -49,7 +45,7 @@ def _fields(buf: mmap.mmap | bytes, pos: int) -> tuple[dict[str, bytes], int]:
         field = bytes(buf[at + 4 : at + 4 + n])
         name, eq, value = field.partition(b"=")
         if not eq or at + 4 + n > end:
-            raise Unexpected(f"bad header field at byte {at}")
+            raise UnexpectedLayoutError(f"bad header field at byte {at}")
         fields[name.decode("latin-1")] = value
         at += 4 + n
     return fields, end
@@ -59,10 +55,11 @@ def _record(buf: mmap.mmap, pos: int, op: int) -> tuple[dict[str, bytes], int, i
     """Header fields, data start and data length of the record of opcode `op` at `pos`."""
     fields, end = _fields(buf, pos)
     if fields.get("op") != bytes([op]):
-        raise Unexpected(f"expected record op {op} at byte {pos}, found {fields.get('op')!r}")
+        found = fields.get("op")
+        raise UnexpectedLayoutError(f"expected record op {op} at byte {pos}, found {found!r}")
     (length,) = struct.unpack_from("<I", buf, end)
     if end + 4 + length > len(buf):
-        raise Unexpected(f"record at byte {pos} runs past the file")
+        raise UnexpectedLayoutError(f"record at byte {pos} runs past the file")
     return fields, end + 4, length
 
 
@@ -98,17 +95,17 @@ class BagIndex:
 
 
 def read_index(mm: mmap.mmap) -> BagIndex:
-    """The chunk list and connection index of a whole bag (`Unexpected` otherwise)."""
+    """The chunk list and connection index of a whole bag (`UnexpectedLayoutError` otherwise)."""
     if mm[: len(MAGIC)] != MAGIC:
-        raise Unexpected("not a ROS 1 bag v2.0")
+        raise UnexpectedLayoutError("not a ROS 1 bag v2.0")
     try:
         head, _, _ = _record(mm, len(MAGIC), OP_BAGHEADER)
         if head.get("encryptor"):
-            raise Unexpected("encrypted bag")
+            raise UnexpectedLayoutError("encrypted bag")
         (index_pos,) = struct.unpack("<Q", head["index_pos"])
         conn_count, chunk_count = _u32(head["conn_count"]), _u32(head["chunk_count"])
         if index_pos == 0 or index_pos >= len(mm):
-            raise Unexpected("bag without an index")
+            raise UnexpectedLayoutError("bag without an index")
         pos = index_pos
         for _ in range(conn_count):
             _, data_pos, length = _record(mm, pos, OP_CONNECTION)
@@ -117,7 +114,7 @@ def read_index(mm: mmap.mmap) -> BagIndex:
         for _ in range(chunk_count):
             info, data_pos, length = _record(mm, pos, OP_CHUNK_INFO)
             if _u32(info["ver"]) != 1:
-                raise Unexpected("chunk info version")
+                raise UnexpectedLayoutError("chunk info version")
             infos.append((struct.unpack("<Q", info["chunk_pos"])[0], _u32(info["count"])))
             pos = data_pos + length
         chunks = []
@@ -125,14 +122,14 @@ def read_index(mm: mmap.mmap) -> BagIndex:
             ch, data_pos, length = _record(mm, chunk_pos, OP_CHUNK)
             compression = ch["compression"].decode("latin-1")
             if compression not in ("none", "lz4", "bz2"):
-                raise Unexpected(f"chunk compression {compression!r}")
+                raise UnexpectedLayoutError(f"chunk compression {compression!r}")
             entries: dict[int, np.ndarray] = {}
             pos = data_pos + length
             for _ in range(n_conns):
                 ix, ix_pos, ix_len = _record(mm, pos, OP_INDEX)
                 count = _u32(ix["count"])
                 if _u32(ix["ver"]) != 1 or ix_len != count * ENTRY.itemsize:
-                    raise Unexpected(f"index data record at byte {pos}")
+                    raise UnexpectedLayoutError(f"index data record at byte {pos}")
                 conn = _u32(ix["conn"])
                 arr = np.frombuffer(mm, ENTRY, count, ix_pos)
                 entries[conn] = (np.concatenate([entries[conn], arr]) if conn in entries
@@ -141,7 +138,7 @@ def read_index(mm: mmap.mmap) -> BagIndex:
             chunks.append(Chunk(number, data_pos, length, compression, _u32(ch["size"]),
                                 entries))
     except (struct.error, KeyError, UnicodeDecodeError) as err:
-        raise Unexpected(f"index: {err}") from None
+        raise UnexpectedLayoutError(f"index: {err}") from None
     return BagIndex(chunks)
 
 
@@ -157,7 +154,8 @@ def _inflate(mm: mmap.mmap, chunk: Chunk) -> np.ndarray:
         data = bz2.decompress(mm[chunk.data_pos : chunk.data_pos + chunk.data_len])
     arr = np.frombuffer(data, np.uint8) if isinstance(data, bytes) else data
     if len(arr) != chunk.size:
-        raise Unexpected(f"chunk {chunk.number} inflates to {len(arr)} bytes, not {chunk.size}")
+        raise UnexpectedLayoutError(
+            f"chunk {chunk.number} inflates to {len(arr)} bytes, not {chunk.size}")
     return arr
 
 
@@ -203,16 +201,16 @@ def message_spans(
     if len(offsets) == 0:
         return offsets, offsets
     if int(offsets.max()) + 4 > size:
-        raise Unexpected("an index offset runs past its chunk")
+        raise UnexpectedLayoutError("an index offset runs past its chunk")
     hl = _gather_u32(buf, offsets)
     first = int(offsets[0])
     head_len = int(hl[0])
     if (hl != head_len).any() or int(offsets.max()) + 8 + head_len > size:
-        raise Unexpected("message headers differ in length")
+        raise UnexpectedLayoutError("message headers differ in length")
     fields, _ = _fields(buf[first : first + 4 + head_len].tobytes(), 0)
     if fields.get("op") != bytes([OP_MSGDATA]) or len(fields.get("conn", b"")) != 4 or len(
             fields.get("time", b"")) != 8:
-        raise Unexpected("not a plain message record")
+        raise UnexpectedLayoutError("not a plain message record")
     template = buf[first + 4 : first + 4 + head_len].tobytes()
     conn_at = template.index(b"conn=") + 5
     time_at = template.index(b"time=") + 5
@@ -223,14 +221,14 @@ def message_spans(
     heads = buf[idx]
     tmpl = np.frombuffer(template, np.uint8)
     if (heads[:, ~values] != tmpl[~values]).any():
-        raise Unexpected("message header fields differ")
+        raise UnexpectedLayoutError("message header fields differ")
     conns = np.ascontiguousarray(heads[:, conn_at : conn_at + 4]).view("<u4").reshape(-1)
     stamp = np.ascontiguousarray(heads[:, time_at : time_at + 8]).view("<u4").reshape(-1, 2)
     ns = stamp[:, 0].astype(np.int64) * 1_000_000_000 + stamp[:, 1].astype(np.int64)
     if (conns != conn).any() or (ns != times_ns).any():
-        raise Unexpected("message headers disagree with the index")
+        raise UnexpectedLayoutError("message headers disagree with the index")
     lengths = _gather_u32(buf, offsets + 4 + head_len)
     starts = offsets + 8 + head_len
     if int((starts + lengths).max()) > size:
-        raise Unexpected("a message runs past its chunk")
+        raise UnexpectedLayoutError("a message runs past its chunk")
     return starts, lengths

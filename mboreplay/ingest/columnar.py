@@ -182,7 +182,7 @@ class TopicDecoder:
         """
         if self.expected is None:
             raise ValueError("add_block needs a decoder with an expected row count")
-        view = memoryview(buf)
+        view = memoryview(buf)  # type: ignore[arg-type]  # numpy arrays are buffers
         raws = [view[a : a + n] for a, n in zip(starts.tolist(), lengths.tolist(), strict=True)]
         distinct = np.unique(lengths)
         slow: list[int] = []
@@ -371,8 +371,8 @@ class TopicDecoder:
                     value = tuple(str(v) for v in resolved)
                     table = self._str_values[spec.key]
                     code = table.setdefault(value, len(table))
-                    row = int(where[i]) if where is not None else base + int(i)
-                    self._put(spec.key, np.array([row]), np.array([code]), "str")
+                    at = int(where[i]) if where is not None else base + int(i)
+                    self._put(spec.key, np.array([at]), np.array([code]), "str")
                 else:
                     dtype = self._dtype[spec.key]
                     flat = [np.atleast_1d(np.asarray(v)).astype(dtype) for v in resolved]

@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from mboreplay.errors import LogFormatError
-from mboreplay.ingest.bagindex import Unexpected, inflated, message_spans, read_index
+from mboreplay.ingest.bagindex import UnexpectedLayoutError, inflated, message_spans, read_index
 from mboreplay.ingest.columnar import TopicData, TopicDecoder
 from mboreplay.ingest.rosbag1 import Bag1Source
 from mboreplay.ingest.source import TopicCount, reader_faults
@@ -40,9 +40,11 @@ def scan_direct(
     """What `assemble.scan` returns, read from the index; None where this path does not apply."""
     if not isinstance(source, Bag1Source) or source.partial or source.repairs:
         return None
+    faults: tuple[type[Exception], ...] = (UnexpectedLayoutError, LogFormatError,
+                                           *reader_faults())
     try:
         return _scan_bag(source, roles)
-    except (Unexpected, LogFormatError, *reader_faults()) as err:
+    except faults as err:
         # damaged bytes the index does not show (a chunk that does not inflate, a length
         # past its chunk): the general path finds, reports and recovers them
         _log.info("%s: the general reader takes over (%s)", source.path, err)
@@ -62,8 +64,8 @@ def _scan_bag(
         for c in conns:
             t = times[c.id]
             if len(t) != c.msgcount:
-                raise Unexpected(f"connection {c.id}: {len(t)} index entries, {c.msgcount}"
-                                 " counted")
+                raise UnexpectedLayoutError(
+                    f"connection {c.id}: {len(t)} index entries, {c.msgcount} counted")
             if len(t):
                 tc = counters.setdefault(c.topic, TopicCount())
                 first, last = int(t.min()), int(t.max())
@@ -99,9 +101,9 @@ def _scan_bag(
         needed = [c for c in index.chunks if any(i in topic_of for i in c.entries)]
         for chunk, buf in inflated(mm, needed):
             for conn, entries in chunk.entries.items():
-                topic = topic_of.get(conn)
-                if topic is None:
+                if conn not in topic_of:
                     continue
+                topic = topic_of[conn]
                 k = done[conn]
                 done[conn] = k + len(entries)
                 t = times[conn][k : k + len(entries)]

@@ -200,7 +200,7 @@ class Source(ABC):
     def messages(self) -> Iterator[Message]:
         """Every message, as (topic, log time ns, serialized bytes), in file order."""
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - most sources hold no open file
         """Release the file when the messages were read another way (`direct`)."""
 
     def refuse_repairs(self) -> None:
