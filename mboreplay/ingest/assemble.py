@@ -361,7 +361,8 @@ def read_container(
     `fast_path`: decode straight from the container's bytes where `direct` knows the
     container (the result is the same; False forces the general path, for comparison).
     """
-    source = open_source(path, allow_partial=allow_partial, msg_dirs=msg_dirs, distro=distro)
+    source = open_source(path, allow_partial=allow_partial, msg_dirs=msg_dirs, distro=distro,
+                         own_index=fast_path)
     refuse_undecodable(source)
     chosen, roles = choose(profile, source.topics, source.store, path)
     missing = [r for r in roles if r.msgtype not in source.store.fielddefs]

@@ -26,6 +26,8 @@ OP_MSGDATA, OP_BAGHEADER, OP_INDEX, OP_CHUNK, OP_CHUNK_INFO, OP_CONNECTION = 2, 
 ENTRY = np.dtype([("sec", "<u4"), ("nsec", "<u4"), ("offset", "<u4")])
 #: chunks decompressed ahead of the one being decoded (each worker holds one)
 LOOKAHEAD = 2
+#: bytes of uncompressed chunks decoded together (fewer, larger numpy operations)
+PLAIN_RUN = 32 << 20
 
 
 class UnexpectedLayoutError(Exception):
@@ -80,10 +82,24 @@ class Chunk:
 
 
 @dataclass
+class ConnectionRecord:
+    """One connection record of the index: its id, topic and data fields (type, md5sum, ...)."""
+
+    id: int
+    topic: str
+    fields: dict[str, bytes]
+
+
+@dataclass
 class BagIndex:
     """Every chunk of a bag with its connection index entries, in the index's chunk order."""
 
     chunks: list[Chunk]
+    connections: list[ConnectionRecord]
+
+    def count(self, conn: int) -> int:
+        """How many messages of `conn` the index lists."""
+        return sum(len(c.entries[conn]) for c in self.chunks if conn in c.entries)
 
     def times(self, conn: int) -> np.ndarray:
         """Log times (ns) of `conn`'s messages, in index order (chunk by chunk)."""
@@ -107,8 +123,11 @@ def read_index(mm: mmap.mmap) -> BagIndex:
         if index_pos == 0 or index_pos >= len(mm):
             raise UnexpectedLayoutError("bag without an index")
         pos = index_pos
+        connections = []
         for _ in range(conn_count):
-            _, data_pos, length = _record(mm, pos, OP_CONNECTION)
+            head, data_pos, length = _record(mm, pos, OP_CONNECTION)
+            data, _ = _fields(mm[data_pos - 4 : data_pos + length], 0)
+            connections.append(ConnectionRecord(_u32(head["conn"]), head["topic"].decode(), data))
             pos = data_pos + length
         infos = []
         for _ in range(chunk_count):
@@ -139,7 +158,7 @@ def read_index(mm: mmap.mmap) -> BagIndex:
                                 entries))
     except (struct.error, KeyError, UnicodeDecodeError) as err:
         raise UnexpectedLayoutError(f"index: {err}") from None
-    return BagIndex(chunks)
+    return BagIndex(chunks, connections if chunks else [])
 
 
 def _inflate(mm: mmap.mmap, chunk: Chunk) -> np.ndarray:
@@ -159,11 +178,26 @@ def _inflate(mm: mmap.mmap, chunk: Chunk) -> np.ndarray:
     return arr
 
 
-def inflated(mm: mmap.mmap, chunks: list[Chunk]) -> Iterator[tuple[Chunk, np.ndarray]]:
-    """Each chunk with its records, decompressed `LOOKAHEAD` ahead in worker threads."""
+def inflated(
+    mm: mmap.mmap, chunks: list[Chunk]
+) -> Iterator[tuple[list[Chunk], np.ndarray, list[int]]]:
+    """Chunks with their records in one buffer, and where each chunk's records start in it.
+
+    Uncompressed chunks come as runs of up to `PLAIN_RUN` bytes of the file itself (no copy);
+    compressed ones one by one, decompressed `LOOKAHEAD` ahead in worker threads.
+    """
     if all(c.compression == "none" for c in chunks):
+        whole = np.frombuffer(mm, np.uint8)
+        run: list[Chunk] = []
         for c in chunks:
-            yield c, _inflate(mm, c)
+            if c.size != c.data_len:
+                raise UnexpectedLayoutError(f"chunk {c.number}: size {c.size} != {c.data_len}")
+            run.append(c)
+            if sum(r.data_len for r in run) >= PLAIN_RUN:
+                yield run, whole, [r.data_pos for r in run]
+                run = []
+        if run:
+            yield run, whole, [r.data_pos for r in run]
         return
     with ThreadPoolExecutor(max_workers=LOOKAHEAD) as pool:
         pending: list[Future[np.ndarray]] = []
@@ -180,7 +214,7 @@ def inflated(mm: mmap.mmap, chunks: list[Chunk]) -> Iterator[tuple[Chunk, np.nda
             if nxt is not None:
                 queued.append(nxt)
                 pending.append(pool.submit(_inflate, mm, nxt))
-            yield c, fut.result()
+            yield [c], fut.result(), [0]
 
 
 def _gather_u32(buf: np.ndarray, at: np.ndarray) -> np.ndarray:
@@ -189,23 +223,23 @@ def _gather_u32(buf: np.ndarray, at: np.ndarray) -> np.ndarray:
 
 
 def message_spans(
-    buf: np.ndarray, offsets: np.ndarray, conn: int, times_ns: np.ndarray
+    buf: np.ndarray, offsets: np.ndarray, ends: np.ndarray, conn: int, times_ns: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Where each message's data starts in `buf`, and its length, for index `offsets`.
+    """Where each message's data starts in `buf`, and its length, for record `offsets`.
 
-    Every record must be a message of connection `conn` at the index's time, with the header
-    layout of the first (checked byte for byte outside the conn and time values).
+    `ends`: where each record's chunk ends in `buf` (no record may run past it). Every record
+    must be a message of connection `conn` at the index's time, with the header layout of the
+    first (checked byte for byte outside the conn and time values).
     """
-    size = len(buf)
     offsets = offsets.astype(np.int64)
     if len(offsets) == 0:
         return offsets, offsets
-    if int(offsets.max()) + 4 > size:
+    if (offsets + 4 > ends).any():
         raise UnexpectedLayoutError("an index offset runs past its chunk")
     hl = _gather_u32(buf, offsets)
     first = int(offsets[0])
     head_len = int(hl[0])
-    if (hl != head_len).any() or int(offsets.max()) + 8 + head_len > size:
+    if (hl != head_len).any() or (offsets + 8 + head_len > ends).any():
         raise UnexpectedLayoutError("message headers differ in length")
     fields, _ = _fields(buf[first : first + 4 + head_len].tobytes(), 0)
     if fields.get("op") != bytes([OP_MSGDATA]) or len(fields.get("conn", b"")) != 4 or len(
@@ -229,6 +263,6 @@ def message_spans(
         raise UnexpectedLayoutError("message headers disagree with the index")
     lengths = _gather_u32(buf, offsets + 4 + head_len)
     starts = offsets + 8 + head_len
-    if int((starts + lengths).max()) > size:
+    if (starts + lengths > ends).any():
         raise UnexpectedLayoutError("a message runs past its chunk")
     return starts, lengths

@@ -124,6 +124,20 @@ class _Piece:
 
 
 @dataclass
+class _Plan:
+    """One message layout's reading plan, kept per message length on the fast path.
+
+    The matched leaves, the bytes that must equal the template's (length prefixes, requested
+    strings) and, per spec, one gather of all its leaves where they share a dtype.
+    """
+
+    matched: dict[str, list[Leaf]]
+    idx: np.ndarray
+    tmpl: np.ndarray
+    gathers: dict[str, tuple[np.ndarray, np.dtype, int] | None]
+
+
+@dataclass
 class TopicDecoder:
     """Accumulates one topic's raw messages and decodes them in bounded batches.
 
@@ -152,6 +166,7 @@ class TopicDecoder:
     #: once and filled in place, row by row where `add_block` puts them, never concatenated
     expected: int | None = None
     _out: dict[str, np.ndarray] = field(default_factory=dict)
+    _plans: dict[int, _Plan] = field(default_factory=dict)  # by message length (fast path)
 
     def __post_init__(self) -> None:
         if self.msgtype not in self.store.fielddefs:
@@ -290,21 +305,14 @@ class TopicDecoder:
             self._slow(raws, np.asarray(sorted(slow)), base)
         self._done = base + m
 
-    def _fast(self, raws: list[Any], rows: np.ndarray, length: int, base: int,
-              where: np.ndarray | None = None) -> list[int]:
-        """Decode the rows of one message length; return the rows that need rosbags.
-
-        A message `i` goes to row `base + i`, or to `where[i]` when `where` is given.
-        """
-        template = raws[rows[0]]
+    def _plan(self, template: Any, length: int) -> _Plan | None:
+        """How to read messages laid out as `template` (None: its layout does not parse)."""
         try:
             layout = Layout(self.store, self.msgtype, template, self.cdr)
         except LayoutError:
-            return list(rows)
+            return None
         if layout.end != length or (self.cdr and template[1] != 1):
-            return list(rows)
-        blob = template if len(rows) == 1 else b"".join(raws[i] for i in rows)
-        arr = np.frombuffer(blob, dtype=np.uint8).reshape(len(rows), length)
+            return None
         matched = {spec.key: match_leaves(layout.leaves, spec.pattern) for spec in self.specs}
         check = [np.arange(p, p + 4) for p in layout.prefixes]
         if self.cdr:
@@ -312,16 +320,58 @@ class TopicDecoder:
         for spec in self.specs:
             if spec.kind == "str":
                 check.extend(np.arange(*_string_span(lf)) for lf in matched[spec.key])
+        idx = np.concatenate(check) if check else np.zeros(0, np.intp)
+        head = np.frombuffer(template, dtype=np.uint8)
+        gathers: dict[str, tuple[np.ndarray, np.dtype, int] | None] = {}
+        for spec in self.specs:
+            leaves = matched[spec.key]
+            kinds = {lf.dtype for lf in leaves}
+            if spec.kind == "str" or len(leaves) < 2 or len(kinds) != 1:
+                gathers[spec.key] = None
+                continue
+            dtype = np.dtype(kinds.pop())
+            parts = [lf.offset + np.arange(dtype.itemsize * (1 if lf.count is None else lf.count))
+                     for lf in leaves]
+            count = sum(1 if lf.count is None else lf.count for lf in leaves)
+            gathers[spec.key] = (np.concatenate(parts), dtype, count)
+        return _Plan(matched, idx, head[idx].copy(), gathers)
+
+    def _fast(self, raws: list[Any], rows: np.ndarray, length: int, base: int,
+              where: np.ndarray | None = None, retry: bool = True) -> list[int]:
+        """Decode the rows of one message length; return the rows that need rosbags.
+
+        A message `i` goes to row `base + i`, or to `where[i]` when `where` is given; then
+        (the fast path, a chunk at a time) the layout is kept for the next block of this
+        length, and rows whose length prefixes differ from it are tried on their own layout.
+        """
+        plan = self._plans.get(length) if where is not None else None
+        cached = plan is not None
+        if plan is None:
+            plan = self._plan(raws[rows[0]], length)
+            if plan is None:
+                return list(rows)
+            if where is not None:
+                self._plans[length] = plan
+        blob = raws[rows[0]] if len(rows) == 1 else b"".join(raws[i] for i in rows)
+        arr = np.frombuffer(blob, dtype=np.uint8).reshape(len(rows), length)
         good = np.ones(len(rows), dtype=bool)
-        if check and len(rows) > 1:
-            idx = np.concatenate(check)
-            good = (arr[:, idx] == arr[0, idx]).all(axis=1)
+        if len(plan.idx) and (len(rows) > 1 or cached):
+            good = (arr[:, plan.idx] == plan.tmpl).all(axis=1)
         bad = list(rows[~good])
         if not good.all():
             arr = arr[good]
         grows = where[rows[good]] if where is not None else rows[good] + base
+        if len(grows):
+            self._columns(arr, plan, grows)
+        if bad and cached and retry:
+            del self._plans[length]
+            return self._fast(raws, np.asarray(bad), length, base, where, retry=False)
+        return bad
+
+    def _columns(self, arr: np.ndarray, plan: _Plan, grows: np.ndarray) -> None:
+        """The specs' values of the messages `arr` (one per row, one layout) into rows `grows`."""
         for spec in self.specs:
-            leaves = matched[spec.key]
+            leaves = plan.matched[spec.key]
             if spec.kind == "str":
                 value = tuple(
                     bytes(arr[0, slice(*_string_span(lf))]).decode("utf-8", "replace")
@@ -331,6 +381,14 @@ class TopicDecoder:
                 code = table.setdefault(value, len(table))
                 self._put(spec.key, grows, np.full(len(grows), code), "str")
                 continue
+            gather = plan.gathers[spec.key]
+            if gather is not None:  # every leaf of one dtype: one gather for all of them
+                bidx, dtype, count = gather
+                block = np.ascontiguousarray(arr[:, bidx])
+                values = block.view(dtype).reshape(len(arr), count).astype(
+                    dtype.newbyteorder("="), copy=False)
+                self._put(spec.key, grows, values.astype(self._dtype[spec.key], copy=False))
+                continue
             cols = [self._column(arr, lf) for lf in leaves]
             if self._scalar[spec.key]:
                 values = cols[0][:, 0]
@@ -339,7 +397,6 @@ class TopicDecoder:
             else:
                 values = np.zeros((len(grows), 0), dtype=self._dtype[spec.key])
             self._put(spec.key, grows, values.astype(self._dtype[spec.key], copy=False))
-        return bad
 
     @staticmethod
     def _column(arr: np.ndarray, leaf: Leaf) -> np.ndarray:

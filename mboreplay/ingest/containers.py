@@ -61,12 +61,16 @@ def open_source(
     allow_partial: bool = False,
     msg_dirs: Iterable[Path] = (),
     distro: str | None = None,
+    own_index: bool = True,
 ) -> Source:
-    """Open a bag, rosbag2 directory or MCAP file for raw reading."""
+    """Open a bag, rosbag2 directory or MCAP file for raw reading.
+
+    `own_index`: read a ROS 1 bag's index with numpy (`bagindex`), not through rosbags.
+    """
     kind = detect(path)
     dirs = list(msg_dirs)
     if kind == "bag":
-        return open_rosbag1(path, allow_partial, dirs, distro)
+        return open_rosbag1(path, allow_partial, dirs, distro, own_index=own_index)
     if kind == "rosbag2":
         return open_rosbag2(path, allow_partial, dirs, distro)
     if kind == "mcap":

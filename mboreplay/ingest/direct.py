@@ -58,7 +58,7 @@ def _scan_bag(
     with source.path.open("rb") as f:
         mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
     try:
-        index = read_index(mm)
+        index = source.index if source.index is not None else read_index(mm)
         counters: dict[str, TopicCount] = {name: TopicCount() for name in source.topics}
         times = {c.id: index.times(c.id) for c in conns}
         for c in conns:
@@ -99,17 +99,19 @@ def _scan_bag(
         topic_of = {c.id: c.topic for c in conns if c.id in rows_of}
         done = dict.fromkeys(rows_of, 0)
         needed = [c for c in index.chunks if any(i in topic_of for i in c.entries)]
-        for chunk, buf in inflated(mm, needed):
-            for conn, entries in chunk.entries.items():
-                if conn not in topic_of:
-                    continue
-                topic = topic_of[conn]
+        for run, buf, bases in inflated(mm, needed):
+            for conn in {i for c in run for i in c.entries if i in topic_of}:
+                parts = [(c, b) for c, b in zip(run, bases, strict=True) if conn in c.entries]
+                offsets = np.concatenate([c.entries[conn]["offset"].astype(np.int64) + b
+                                          for c, b in parts])
+                ends = np.concatenate([np.full(len(c.entries[conn]), b + c.size, np.int64)
+                                       for c, b in parts])
                 k = done[conn]
-                done[conn] = k + len(entries)
-                t = times[conn][k : k + len(entries)]
-                starts, lengths = message_spans(buf, entries["offset"], conn, t)
-                rows = rows_of[conn][k : k + len(entries)]
-                for _role, dec in decoders[topic]:
+                done[conn] = k + len(offsets)
+                t = times[conn][k : k + len(offsets)]
+                starts, lengths = message_spans(buf, offsets, ends, conn, t)
+                rows = rows_of[conn][k : k + len(offsets)]
+                for _role, dec in decoders[topic_of[conn]]:
                     dec.add_block(buf, starts, lengths, rows)
             del buf
         data = {r.role: d.finish_block(log_ns[r.topic])

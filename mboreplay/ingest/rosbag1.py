@@ -39,19 +39,33 @@ from mboreplay.ingest.source import (
 from mboreplay.ingest.typestore import store_for, store_for_connections
 
 if TYPE_CHECKING:
+    from collections.abc import Iterator
     from pathlib import Path
+    from typing import BinaryIO
 
+    from rosbags.interfaces import Connection
     from rosbags.rosbag1 import Reader
+
+    from mboreplay.ingest.bagindex import BagIndex
 
 BAG_MAGIC = b"#ROSBAG V2.0\n"
 
 
 def open_rosbag1(
-    path: Path, allow_partial: bool, msg_dirs: list[Path], distro: str | None
+    path: Path, allow_partial: bool, msg_dirs: list[Path], distro: str | None,
+    *, own_index: bool = True,
 ) -> Source:
-    """Open a ROS 1 bag; one that rosbags cannot open (no index) is scanned for whole records."""
+    """Open a ROS 1 bag; one that rosbags cannot open (no index) is scanned for whole records.
+
+    With `own_index`, a plain indexed bag's index is read with numpy (`bagindex`), not by
+    rosbags' reader, which then opens only if the messages are read through it.
+    """
     from rosbags.rosbag1 import Reader, ReaderError
 
+    if own_index:
+        source = _indexed(path, allow_partial, msg_dirs, distro)
+        if source is not None:
+            return source
     reader = Reader(path)
     try:
         reader.open()
@@ -72,11 +86,85 @@ def open_rosbag1(
     )
 
 
+class _LazyReader:
+    """rosbags' ROS 1 reader, opened on the first `messages` call (the index is read already)."""
+
+    def __init__(self, path: Path, connections: list[Connection]) -> None:
+        self.path = path
+        self.connections = connections
+        self._reader: Reader | None = None
+
+    def messages(self) -> Iterator[tuple[Connection, int, bytes]]:
+        """Every message, through rosbags' reader."""
+        from rosbags.rosbag1 import Reader
+
+        if self._reader is None:
+            self._reader = Reader(self.path)
+            self._reader.open()
+        return self._reader.messages()
+
+    @property
+    def bio(self) -> BinaryIO | None:
+        """The open reader's file (None before it opens)."""
+        return self._reader.bio if self._reader is not None else None
+
+    def close(self) -> None:
+        """Close the reader if it opened."""
+        if self._reader is not None:
+            self._reader.close()
+
+
+def _indexed(
+    path: Path, allow_partial: bool, msg_dirs: list[Path], distro: str | None
+) -> Bag1Source | None:
+    """A plain indexed bag opened through its own index (None: anything else)."""
+    import mmap
+
+    from rosbags.interfaces import (
+        Connection,
+        ConnectionExtRosbag1,
+        MessageDefinition,
+        MessageDefinitionFormat,
+    )
+
+    from mboreplay.ingest.bagindex import UnexpectedLayoutError, read_index
+
+    try:
+        with path.open("rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+            index = read_index(mm)
+        conns = []
+        for rec in index.connections:  # as rosbags' reader builds them
+            fields = {k: v.decode() for k, v in rec.fields.items()}
+            latching = fields.get("latching")
+            conns.append(Connection(
+                rec.id, normalize_topic(rec.topic), normalize_msgtype(fields["type"]),
+                MessageDefinition(MessageDefinitionFormat.MSG, fields["message_definition"]),
+                fields["md5sum"], index.count(rec.id),
+                ConnectionExtRosbag1(fields.get("callerid"),
+                                     int(latching) if latching not in (None, "") else None),
+                None))
+    except (UnexpectedLayoutError, KeyError, ValueError, OSError, BufferError):
+        return None
+    store, defs = store_for_connections("ros1", conns, msg_dirs, distro)
+    return Bag1Source(
+        path=path,
+        format="ros1-bag",
+        topics=connection_topics(conns, cdr=False, first_type=False),
+        store=store,
+        definitions=defs,
+        allow_partial=allow_partial,
+        size=path.stat().st_size,
+        reader=_LazyReader(path, conns),
+        index=index,
+    )
+
+
 @dataclass(kw_only=True)
 class Bag1Source(ReaderSource):
-    """A ROS 1 bag that rosbags' reader opened, through its index."""
+    """A ROS 1 bag read through its index (`index`: read with numpy; else by rosbags)."""
 
-    reader: Reader = field(repr=False)
+    reader: Reader | _LazyReader = field(repr=False)
+    index: BagIndex | None = field(default=None, repr=False)
 
     def read_errors(self) -> tuple[type[Exception], ...]:
         """Rosbags' ReaderError, and the file and value errors of a damaged chunk."""
@@ -88,6 +176,9 @@ class Bag1Source(ReaderSource):
         """Where the reader's file handle is."""
         from mboreplay.ingest.rosbags_internals import reader_offset
 
+        if isinstance(self.reader, _LazyReader):
+            bio = self.reader.bio
+            return bio.tell() if bio else 0
         return reader_offset(self.reader)
 
     def recover(self, err: BaseException) -> Source:

@@ -1,296 +1,337 @@
-"""Benchmark: `mboreplay.ingest.ingest` against a plain rosbags read-and-deserialize loop.
+"""Benchmark: cold ingestion of a bench log's full topic mix, in four container forms.
 
 Run it as a script (pytest does not collect it: it defines no `test_*` functions):
 
-    python tests/benchmarks/bench_ingest.py [--messages N] [--format bag]
+    python tests/benchmarks/bench_ingest.py [--seconds 60] [--memory-seconds 300] [--tiny]
 
-It writes one log of N `quad_msgs/msg/RobotState` messages (12 joints, 500 Hz) on
-`/robot_1/state/ground_truth` into a temporary directory, then times, on that same file and in
-the same run, each as the best of `--repeats` runs after one untimed warm-up read of the file:
+The log is `mboreplay simulate mixed` (every topic the bench records: RobotState, the 14 kB
+RobotPlan at 333 Hz, commands, GRFs, the observer, ground truth), simulated once per length
+and kept in `--dir` (default: the temp dir), then copied into four forms, message bytes
+unchanged: an uncompressed ROS 1 bag, an LZ4 ROS 1 bag, a zstd-chunked MCAP (ROS 1 encoding)
+and a rosbag2 directory with MCAP storage (CDR, converted by rosbags). `--tiny` uses a 1.5 s
+synthetic Quad-SDK log instead of a simulation, to finish in seconds.
 
-- the baseline: `AnyReader` + `deserialize` for every message, nothing else;
-- the same loop also collecting position/velocity/effort (for reference only);
-- `ingest(path, use_cache=False)`: cold, no cache read or write;
-- `ingest(path)` with an empty cache: cold, plus hashing the file and writing the cache entry;
-- `ingest(path)` on the filled cache.
+For each form, in the same run, interleaved, best of `--repeats` (load average beside each):
+- `read()` of every byte of the file(s) into one reused buffer: the read limit;
+- rosbags' `AnyReader` + `deserialize` of every message (for the ROS 1 MCAP, which AnyReader
+  refuses, mcap's reader + `deserialize_ros1`): the per-message baseline (run once: it is slow);
+- `ingest(path, use_cache=False)` and `ingest(path)` into an empty cache directory (hashing the
+  file and writing the entry): cold. The page cache is warm (one untimed read first); no
+  mboreplay cache is.
+Printed as GB/s of the file, GB/s of decompressed chunk bytes where compressed, and as ratios
+against the two baselines. Peak resident memory of a cold ingest of the `--memory-seconds` log
+is measured in a fresh subprocess, against that interpreter's baseline (after a warm-up ingest
+of a tiny log, so lazy imports are counted there) and the returned JointLog's array bytes.
 
-Targets (printed, never asserted): cold ingestion at least as fast as the baseline loop, and a
-cache hit at least 20x faster than it. The exit code reflects correctness only: 1 when the
-ingested joint arrays differ from what was written, else 0.
+Targets (printed, never asserted): uncompressed ROS 1 at least 1 GB/s on an idle machine, 25x
+rosbags and within 6x a plain read; LZ4 ROS 1 and zstd MCAP at least 0.5 GB/s decompressed;
+peak memory at most baseline + 1.5x the JointLog. Exit code 1 only when the forms' JointLogs
+disagree (joints, q, qd, tau): the four forms hold the same messages.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
-import resource
+import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from mcap.reader import make_reader
-from rosbags.highlevel import AnyReader
 
 from mboreplay.ingest import ingest
-from mboreplay.ingest.typestore import make_store
 from mboreplay.log import JointLog
-from mboreplay.quadsdk import JOINT_NAMES, Builders
-from mboreplay.record import FORMATS, Format, LogWriter
 
-TOPIC = "/robot_1/state/ground_truth"
-MSGTYPE = "quad_msgs/msg/RobotState"
-RATE_HZ = 500
-START_NS = 1_700_000_000 * 10**9
-COLD_TARGET = 1.0  # cold ingestion speed / baseline speed must be at least this
-CACHE_TARGET = 20.0  # baseline time / cache time must be at least this
+FORMS = ("ros1-none", "ros1-lz4", "mcap-zstd", "rosbag2-mcap")
+READ_BUFFER = 16 << 20
 
 
-@dataclass(frozen=True)
-class Samples:
-    """What the log holds: header stamps (= log times, ns) and q, qd, tau (n x 12)."""
-
-    stamps: np.ndarray
-    q: np.ndarray
-    qd: np.ndarray
-    tau: np.ndarray
-
-
-def make_samples(n: int, seed: int = 7) -> Samples:
-    """Smooth joint motion plus noise, so no two rows agree."""
-    rng = np.random.default_rng(seed)
-    stamps = START_NS + np.arange(n, dtype=np.int64) * (10**9 // RATE_HZ)
-    t = np.arange(n)[:, None] / RATE_HZ
-    phase = rng.uniform(0, 2 * np.pi, size=(1, len(JOINT_NAMES)))
-    q = 0.4 * np.sin(2 * np.pi * 2.0 * t + phase) + rng.normal(0, 1e-3, (n, len(JOINT_NAMES)))
-    qd = 5.0 * np.cos(2 * np.pi * 2.0 * t + phase) + rng.normal(0, 1e-2, (n, len(JOINT_NAMES)))
-    tau = rng.normal(0, 5.0, (n, len(JOINT_NAMES)))
-    return Samples(stamps, q, qd, tau)
-
-
-def write_log(path: Path, fmt: Format, s: Samples) -> Path:
-    """Write the samples as RobotState messages, stamped and logged at the same time."""
-    with LogWriter(path, fmt) as w:
-        build = Builders(w.store)
-        topic = w.topic(TOPIC, MSGTYPE)
-        for k, ns in enumerate(s.stamps.tolist()):
-            msg = build.robot_state(ns, JOINT_NAMES, s.q[k], s.qd[k], s.tau[k])
-            w.write_raw(topic, ns, w.serialize(msg, MSGTYPE))
-    return path
-
-
-def log_files(path: Path) -> list[Path]:
-    """The files a log consists of (one file, or a rosbag2 directory's files)."""
+def _files(path: Path) -> list[Path]:
     return sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
 
 
-def warm_page_cache(path: Path) -> int:
-    """Read every byte of the log once (untimed), so each timed run reads from the page cache."""
+def size_of(path: Path) -> int:
+    """Bytes of the log on disk (all of a rosbag2 directory's files)."""
+    return sum(f.stat().st_size for f in _files(path))
+
+
+def plain_read(path: Path) -> int:
+    """Every byte of the log read into one reused buffer: what the disk and page cache give."""
+    buf = bytearray(READ_BUFFER)
+    view = memoryview(buf)
     total = 0
-    for f in log_files(path):
-        with f.open("rb") as fh:
-            while chunk := fh.read(1 << 22):
-                total += len(chunk)
+    for f in _files(path):
+        with f.open("rb", buffering=0) as fh:
+            while n := fh.readinto(view):
+                total += n
     return total
 
 
-def decoded_messages(path: Path, fmt: Format, store: Any) -> Iterator[Any]:
-    """Every message, deserialized by rosbags, one at a time.
+def source_log(directory: Path, seconds: float, tiny: bool) -> Path:
+    """The bench's log of `seconds` (simulated once and kept), or a tiny synthetic one."""
+    directory.mkdir(parents=True, exist_ok=True)
+    if tiny:
+        from mboreplay.sim.synthetic import write_synthetic_log
 
-    AnyReader reads ROS 1 bags, rosbag2 and ROS 2 MCAP. It refuses a ROS 1-profile MCAP
-    ("Profile is not ros2"), so there the raw records come from the mcap reader and rosbags'
-    `deserialize_ros1` decodes them: the same per-message decode.
-    """
-    if fmt == "mcap-ros1":
-        with path.open("rb") as fh:
-            for _schema, _channel, message in make_reader(fh).iter_messages():
-                yield store.deserialize_ros1(message.data, MSGTYPE)
-        return
-    with AnyReader([path], default_typestore=store) as r:
-        for conn, _t, raw in r.messages():
-            yield r.deserialize(raw, conn.msgtype)
+        path = directory / f"synthetic-{seconds:g}s.bag"
+        if not path.exists():
+            write_synthetic_log(path, "bag", duration_s=seconds, seed=3, compression="lz4")
+        return path
+    path = directory / f"mixed-{seconds:g}s.bag"
+    if not path.exists():
+        from mboreplay.sim.run import RunOptions, simulate
+
+        print(f"simulating {seconds:g} s of `mixed` once into {path} ...", file=sys.stderr)
+        part = path.with_suffix(".part.bag")
+        simulate(RunOptions("mixed", "default", duration_s=seconds, seed=3), part)
+        part.rename(path)
+    return path
 
 
-def baseline_loop(path: Path, fmt: Format, store: Any) -> int:
-    """The bare rosbags loop: read and deserialize every message."""
+def _ros1_connections(src: Path) -> tuple[list[Any], Any]:
+    from rosbags.rosbag1 import Reader
+
+    reader = Reader(src)
+    reader.open()
+    return list(reader.connections), reader
+
+
+def make_form(src: Path, form: str, directory: Path) -> Path:
+    """`src` (a ROS 1 bag) rewritten as `form`, message bytes unchanged (rosbag2: CDR)."""
+    suffix = {"ros1-none": ".bag", "ros1-lz4": ".bag", "mcap-zstd": ".mcap"}.get(form, "")
+    out = directory / f"{src.stem}.{form}{suffix}"
+    if out.exists():
+        return out
+    part = directory / f"{out.name}.part"
+    conns, reader = _ros1_connections(src)
+    try:
+        if form.startswith("ros1"):
+            from rosbags.rosbag1 import Writer
+
+            w = Writer(part)
+            if form == "ros1-lz4":
+                w.set_compression(Writer.CompressionFormat.LZ4)
+            w.open()
+            mine = {c.id: w.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data,
+                                           md5sum=c.digest) for c in conns}
+            for c, t_ns, raw in reader.messages():
+                w.write(mine[c.id], t_ns, raw)
+            w.close()
+        elif form == "mcap-zstd":
+            from mcap.writer import CompressionType, Writer as McapWriter
+
+            with part.open("wb") as f:
+                w = McapWriter(f, compression=CompressionType.ZSTD)
+                w.start(profile="ros1", library="bench_ingest")
+                ids = {}
+                for c in conns:
+                    sid = w.register_schema(c.msgtype.replace("/msg/", "/"), "ros1msg",
+                                            c.msgdef.data.encode())
+                    ids[c.id] = w.register_channel(c.topic, "ros1", sid)
+                for c, t_ns, raw in reader.messages():
+                    w.add_message(ids[c.id], log_time=t_ns, data=raw, publish_time=t_ns)
+                w.finish()
+        else:  # rosbags' own ROS 1 → ROS 2 conversion (CDR; Header loses seq)
+            from rosbags.convert import convert
+
+            convert([src], part, dst_storage="mcap", dst_version=9, compress=None,
+                    compress_mode="file", default_typestore=None, typestore=None,
+                    exclude_topics=(), include_topics=(), exclude_msgtypes=(),
+                    include_msgtypes=())
+    finally:
+        reader.close()
+    part.rename(out)
+    return out
+
+
+def decompressed_bytes(path: Path, form: str) -> int | None:
+    """The chunks' uncompressed bytes, for the compressed forms (None: not compressed)."""
+    if form == "ros1-lz4":
+        import mmap
+
+        from mboreplay.ingest.bagindex import read_index
+
+        with path.open("rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+            index = read_index(mm)
+            total = sum(c.size for c in index.chunks)
+            del index
+        return total
+    if form == "mcap-zstd":
+        from mcap.reader import make_reader
+
+        with path.open("rb") as f:
+            summary = make_reader(f).get_summary()
+        return sum(ci.uncompressed_size for ci in summary.chunk_indexes) if summary else None
+    return None
+
+
+def rosbags_baseline(path: Path, form: str) -> int:
+    """Read and deserialize every message with rosbags, one at a time."""
     count = 0
-    for _msg in decoded_messages(path, fmt, store):
-        count += 1
+    if form == "mcap-zstd":
+        from mcap.reader import make_reader
+        from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+
+        store = get_typestore(Stores.ROS1_NOETIC)
+        with path.open("rb") as fh:
+            reader = make_reader(fh)
+            summary = reader.get_summary()
+            assert summary is not None
+            for schema in summary.schemas.values():
+                name = schema.name if "/msg/" in schema.name else schema.name.replace("/", "/msg/")
+                store.register(get_types_from_msg(schema.data.decode(), name))
+            for schema, _channel, message in reader.iter_messages(log_time_order=False):
+                assert schema is not None
+                store.deserialize_ros1(message.data, schema.name.replace("/", "/msg/"))
+                count += 1
+        return count
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as r:
+        for conn, _t, raw in r.messages():
+            r.deserialize(raw, conn.msgtype)
+            count += 1
     return count
 
 
-def baseline_collect(path: Path, fmt: Format, store: Any) -> int:
-    """The rosbags loop, also collecting position/velocity/effort into lists (then stacked)."""
-    pos: list[np.ndarray] = []
-    vel: list[np.ndarray] = []
-    eff: list[np.ndarray] = []
-    for msg in decoded_messages(path, fmt, store):
-        pos.append(msg.joints.position)
-        vel.append(msg.joints.velocity)
-        eff.append(msg.joints.effort)
-    arrays = [np.asarray(a) for a in (pos, vel, eff)]
-    return len(arrays[0])
-
-
-def best_of(repeats: int, run: Callable[[], object]) -> tuple[float, object]:
-    """The shortest wall time of `repeats` runs, and the last run's result."""
-    best = float("inf")
-    result: object = None
+def timed(run: Callable[[], object], repeats: int) -> tuple[float, float, object]:
+    """Best wall time of `repeats` runs, the 1-min load average after the best, its result."""
+    best, load, result = float("inf"), 0.0, None
     for _ in range(repeats):
         t0 = time.perf_counter()
         result = run()
-        best = min(best, time.perf_counter() - t0)
-    return best, result
+        dt = time.perf_counter() - t0
+        if dt < best:
+            best, load = dt, os.getloadavg()[0]
+    return best, load, result
 
 
-def check_log(log: JointLog, what: str, s: Samples) -> list[str]:
-    """Differences between an ingested log and the written samples (empty when exact)."""
-    problems = []
-    if log.joints != JOINT_NAMES:
-        problems.append(f"{what}: joints {log.joints}, expected {JOINT_NAMES}")
-    for name, want in (("q", s.q), ("qd", s.qd), ("tau", s.tau)):
-        got = getattr(log, name)
-        if got.shape != want.shape or not np.array_equal(got, want):
-            bad = (
-                int(np.count_nonzero(np.any(got != want, axis=1)))
-                if got.shape == want.shape
-                else "all"
-            )
-            problems.append(
-                f"{what}: {name} differs from what was written (shape {got.shape} vs"
-                f" {want.shape}, rows differing: {bad})"
-            )
-    if log.start_ns != int(s.stamps[0]):
-        problems.append(f"{what}: start_ns {log.start_ns}, expected {int(s.stamps[0])}")
-    t_want = (s.stamps - s.stamps[0]) * 1e-9
-    if log.t.shape != t_want.shape or not np.array_equal(log.t, t_want):
-        problems.append(f"{what}: the time vector differs from the written stamps")
-    return problems
+def log_bytes(log: JointLog) -> int:
+    """Bytes of every array a JointLog holds (joints and streams)."""
+    total = sum(a.nbytes for a in (log.t, log.q, log.qd, log.tau))
+    for s in log.streams.values():
+        total += s.t.nbytes + sum(v.nbytes for v in s.fields.values())
+    return total
 
 
-def peak_rss_mib() -> float:
-    """Peak resident set size of this process (ru_maxrss is KiB on Linux, bytes on macOS)."""
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    return rss / (1 << 20) if sys.platform == "darwin" else rss / 1024
+_MEMORY_CHILD = """
+import json, resource, sys
+from pathlib import Path
+from mboreplay.ingest import ingest
+ingest(Path(sys.argv[2]), use_cache=False)  # warm-up: lazy imports, first allocations
+base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+log = ingest(Path(sys.argv[1]), use_cache=False)
+peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+arrays = sum(a.nbytes for a in (log.t, log.q, log.qd, log.tau))
+arrays += sum(s.t.nbytes + sum(v.nbytes for v in s.fields.values()) for s in log.streams.values())
+print(json.dumps({"base": base, "peak": peak, "log": arrays, "samples": len(log.t)}))
+"""
+
+
+def memory(path: Path, warmup: Path) -> dict[str, int]:
+    """Peak RSS of a cold ingest of `path` in a fresh interpreter, its baseline and log bytes."""
+    out = subprocess.run([sys.executable, "-c", _MEMORY_CHILD, str(path), str(warmup)],
+                         check=True, capture_output=True, text=True)
+    return dict(json.loads(out.stdout.strip().splitlines()[-1]))
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     """Command-line options."""
-    parser = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
-    parser.add_argument("--messages", type=int, default=100_000, help="messages to write")
-    parser.add_argument("--format", choices=FORMATS, default="bag", help="log format")
-    parser.add_argument("--repeats", type=int, default=3, help="timed runs per case (best of)")
-    args = parser.parse_args(argv)
-    if args.messages < 2 or args.repeats < 1:
-        parser.error("--messages must be at least 2 and --repeats at least 1")
+    p = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
+    p.add_argument("--seconds", type=float, default=60.0, help="log length for the timings")
+    p.add_argument("--memory-seconds", type=float, default=300.0,
+                   help="log length for the memory figure")
+    p.add_argument("--repeats", type=int, default=3, help="timed runs per case (best of)")
+    p.add_argument("--forms", default=",".join(FORMS), help="comma-separated subset of forms")
+    p.add_argument("--dir", type=Path, default=Path(tempfile.gettempdir()) / "mboreplay-bench",
+                   help="where the simulated logs and their forms are kept between runs")
+    p.add_argument("--tiny", action="store_true", help="a 1.5 s synthetic log, 1 repeat")
+    args = p.parse_args(argv)
+    if args.tiny:
+        args.seconds, args.memory_seconds, args.repeats = 1.5, 1.5, 1
     return args
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Write the log, run the cases, print the table; 1 when the ingested data are wrong."""
+    """Make the forms, time them, measure memory, print the table; 1 if the forms disagree."""
     args = parse_args(argv)
-    n: int = args.messages
-    fmt: Format = args.format
-    store = make_store("ros1" if fmt in ("bag", "mcap-ros1") else "ros2")
-    samples = make_samples(n)
-    problems: list[str] = []
-    with tempfile.TemporaryDirectory(prefix="bench-ingest-") as tmp:
-        root = Path(tmp)
-        suffix = {"bag": ".bag", "mcap-ros1": ".mcap", "mcap-ros2": ".mcap"}.get(fmt, "")
-        path = root / f"robot_state{suffix}"
-        print(
-            f"log: {n} {MSGTYPE} messages, {len(JOINT_NAMES)} joints, {RATE_HZ} Hz,"
-            f" topic {TOPIC}, format {fmt}"
-        )
-        t0 = time.perf_counter()
-        write_log(path, fmt, samples)
-        write_s = time.perf_counter() - t0
-        size = sum(f.stat().st_size for f in log_files(path))
-        print(
-            f"written in {write_s:.1f} s ({n / write_s:,.0f} msg/s), {size / 2**20:.1f} MiB"
-            " (not part of the comparison)"
-        )
-        warm_page_cache(path)
-        print(
-            f"timings: best of {args.repeats} runs each, after one untimed warm-up read of the"
-            " whole file (OS page cache warm)"
-        )
+    forms = [f for f in args.forms.split(",") if f]
+    src = source_log(args.dir, args.seconds, args.tiny)
+    paths = {f: make_form(src, f, args.dir) for f in forms}
+    rows = []
+    logs: dict[str, JointLog] = {}
+    for form, path in paths.items():
+        size = size_of(path)
+        plain_read(path)  # untimed: the page cache is warm for every case alike
+        read_s, read_load, _ = timed(lambda p=path: plain_read(p), args.repeats)
+        base_s, base_load, count = timed(lambda p=path, f=form: rosbags_baseline(p, f), 1)
 
-        base_s, count = best_of(args.repeats, lambda: baseline_loop(path, fmt, store))
-        if count != n:
-            problems.append(f"baseline read {count} messages, expected {n}")
-        collect_s, _ = best_of(args.repeats, lambda: baseline_collect(path, fmt, store))
+        def cold(p: Path = path) -> JointLog:
+            return ingest(p, use_cache=False)
 
-        cold_s, cold = best_of(args.repeats, lambda: ingest(path, use_cache=False))
-        assert isinstance(cold, JointLog)
-        problems += check_log(cold, "cold ingest", samples)
-        if cold.meta.decoded_by_rosbags:
-            print(
-                f"note: {cold.meta.decoded_by_rosbags} messages were decoded by rosbags"
-                " (not the columnar fast path)"
-            )
+        def empty_cache(p: Path = path) -> JointLog:
+            with tempfile.TemporaryDirectory(prefix="bench-cache-") as tmp:
+                os.environ["MBOREPLAY_CACHE_DIR"] = tmp
+                try:
+                    return ingest(p)
+                finally:
+                    os.environ.pop("MBOREPLAY_CACHE_DIR", None)
 
-        runs = iter(range(args.repeats))
-        saved_env = os.environ.get("MBOREPLAY_CACHE_DIR")
-
-        def fill_fresh_cache() -> JointLog:
-            os.environ["MBOREPLAY_CACHE_DIR"] = str(root / f"cache-{next(runs)}")
-            return ingest(path)
-
-        try:
-            miss_s, miss = best_of(args.repeats, fill_fresh_cache)
-            assert isinstance(miss, JointLog)
-            if miss.meta.cache != "miss":
-                problems.append(f"empty cache: meta cache is {miss.meta.cache!r}")
-            problems += check_log(miss, "cold ingest, empty cache", samples)
-            hit_s, hit = best_of(args.repeats, lambda: ingest(path))
-            assert isinstance(hit, JointLog)
-            if hit.meta.cache != "hit":
-                problems.append(f"filled cache: meta cache is {hit.meta.cache!r}")
-            problems += check_log(hit, "from the cache", samples)
-        finally:
-            if saved_env is None:
-                os.environ.pop("MBOREPLAY_CACHE_DIR", None)
-            else:
-                os.environ["MBOREPLAY_CACHE_DIR"] = saved_env
-
-    reader = "mcap reader" if fmt == "mcap-ros1" else "AnyReader"
-    rows = [
-        (f"baseline: {reader} + deserialize", base_s),
-        ("  reference: + collect pos/vel/eff", collect_s),
-        ("ingest, cold (use_cache=False)", cold_s),
-        ("ingest, cold, empty cache (hash+write)", miss_s),
-        ("ingest, from the cache", hit_s),
-    ]
-    print()
-    print(f"{'case':<40} {'time s':>9} {'msg/s':>14} {'vs baseline':>12}")
-    for label, secs in rows:
-        print(f"{label:<40} {secs:>9.4f} {n / secs:>14,.0f} {base_s / secs:>11.2f}x")
-    cold_ratio = base_s / cold_s  # = (msg/s of cold ingest) / (msg/s of the baseline)
-    cache_ratio = base_s / hit_s
-    print()
-    print(f"ingest_cold / baseline (speed ratio, msg/s over msg/s): {cold_ratio:.2f}")
-    print(f"ingest_cold_empty_cache / baseline (speed ratio): {base_s / miss_s:.2f}")
-    print(f"baseline_time / cache_time: {cache_ratio:.1f}")
-    print(
-        f"target 'cold at least as fast as the baseline loop': "
-        f"{'MET' if cold_ratio >= COLD_TARGET else 'NOT MET'} ({cold_ratio:.2f}x)"
-    )
-    print(
-        f"target 'cache at least 20x faster than the baseline loop': "
-        f"{'MET' if cache_ratio >= CACHE_TARGET else 'NOT MET'} ({cache_ratio:.1f}x)"
-    )
-    print(f"peak RSS: {peak_rss_mib():.0f} MiB (whole process, for information)")
+        cold_s, cold_load, log = timed(cold, args.repeats)
+        miss_s, miss_load, _ = timed(empty_cache, args.repeats)
+        assert isinstance(log, JointLog)
+        logs[form] = log
+        rows.append((form, size, decompressed_bytes(path, form), count, read_s, read_load,
+                     base_s, base_load, cold_s, cold_load, miss_s, miss_load,
+                     log.meta.decoded_by_rosbags))
+    print(f"log: {src.name} ({args.seconds:g} s), {rows[0][3]:,} messages; page cache warm, "
+          "no mboreplay cache (cold); best of "
+          f"{args.repeats} (rosbags: 1 run); {os.cpu_count()} cores")
+    print(f"{'form':<13} {'MB':>7} {'read GB/s':>10} {'rosbags s':>10} {'ingest s':>9} "
+          f"{'GB/s':>6} {'GB/s dec':>8} {'x rosbags':>9} {'x read t':>8} {'+cache s':>8} "
+          f"{'load':>5}")
+    for (form, size, dec, _count, read_s, read_load, base_s, base_load, cold_s, cold_load,
+         miss_s, miss_load, slow) in rows:
+        dec_gbs = f"{dec / cold_s / 1e9:8.2f}" if dec else f"{'-':>8}"
+        load = max(read_load, base_load, cold_load, miss_load)
+        print(f"{form:<13} {size / 1e6:7.1f} {size / read_s / 1e9:10.2f} {base_s:10.2f} "
+              f"{cold_s:9.3f} {size / cold_s / 1e9:6.2f} {dec_gbs} {base_s / cold_s:9.1f} "
+              f"{cold_s / read_s:8.1f} {miss_s:8.3f} {load:5.1f}"
+              + (f"  ({slow} messages decoded by rosbags)" if slow else ""))
+    print("ingest s: ingest(path, use_cache=False); +cache s: ingest(path) into an empty cache"
+          " (SHA-256 alongside, entry written); x read t: ingest time / plain read() time;"
+          " load: the highest 1-min load average after a best run")
+    warm = source_log(args.dir / "warmup", 0.2, True)
+    mem_src = src if args.memory_seconds == args.seconds else source_log(
+        args.dir, args.memory_seconds, args.tiny)
+    for form in ("ros1-lz4", "ros1-none"):
+        if form not in forms:
+            continue
+        mem_path = make_form(mem_src, form, args.dir)
+        m = memory(mem_path, warm)
+        extra = m["peak"] - m["base"]
+        print(f"memory, {form} {args.memory_seconds:g} s ({size_of(mem_path) / 1e6:.0f} MB):"
+              f" peak RSS {m['peak'] / 1e6:.0f} MB = interpreter baseline {m['base'] / 1e6:.0f}"
+              f" MB + {extra / 1e6:.0f} MB; JointLog arrays {m['log'] / 1e6:.0f} MB;"
+              f" extra / JointLog = {extra / m['log']:.2f} (target at most 1.5)")
+    problems = []
+    first = next(iter(logs.values()))
+    for form, log in logs.items():
+        same = (log.joints == first.joints and all(
+            np.array_equal(getattr(log, k), getattr(first, k)) for k in ("t", "q", "qd", "tau")))
+        if not same:
+            problems.append(form)
     if problems:
-        print("\nCORRECTNESS FAILURES:", file=sys.stderr)
-        for p in problems:
-            print(f"  {p}", file=sys.stderr)
+        print(f"CORRECTNESS: {', '.join(problems)} differ from {next(iter(logs))}",
+              file=sys.stderr)
         return 1
-    print("correctness: ingested joints, q, qd, tau and time equal what was written (exact)")
+    print(f"correctness: joints, t, q, qd and tau equal across {', '.join(logs)}")
     return 0
 
 
