@@ -101,8 +101,8 @@ def test_an_index_that_disagrees_takes_the_general_path(tmp_path: Path) -> None:
     with clean.open("rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
         index = bagindex.read_index(mm)
         chunk = index.chunks[0]
-        entries = next(iter(chunk.entries.values()))
-        at = chunk.data_pos + int(entries["offset"][1])
+        entries = max(chunk.entries.values(), key=len)
+        at = chunk.data_pos + int(entries["offset"][-1])
         del index, chunk, entries
         head = bytes(mm[at + 4 : at + 64])
     time_at = at + 4 + head.index(b"time=") + 5
