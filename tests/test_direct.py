@@ -1,7 +1,8 @@
 """The fast path (`mboreplay.ingest.direct`) against the general one, array for array.
 
-The general path (rosbags' reader, message by message) is the reference: on every shipped
-log and on every damaged copy of the damage corpus's ROS 1 formats, the fast path must give
+The general path (rosbags' or mcap's reader, message by message) is the reference: on every
+shipped log and on every damaged copy of the damage corpus's ROS 1 bag and MCAP formats
+(uncompressed, lz4, bz2, zstd; ROS 1 and CDR messages), the fast path must give
 the same JointLog (every array bit for bit, its dtype and shape, every meta field) or the
 same error. It must also have run, or the comparison would test nothing.
 """
@@ -72,8 +73,8 @@ def test_shipped_logs_are_identical(bag: Path) -> None:
     assert_same(_outcome(bag, True), _outcome(bag, False))
 
 
-@pytest.mark.parametrize("fmt", ["bag", "bag-lz4", "bag-bz2"])
-def test_damaged_bags_are_identical(tmp_path: Path, fmt: str) -> None:
+@pytest.mark.parametrize("fmt", ["bag", "bag-lz4", "bag-bz2", "mcap", "mcap-zstd", "mcap-lz4"])
+def test_damaged_logs_are_identical(tmp_path: Path, fmt: str) -> None:
     """Every damage × 3 seeds, read whole and with allow_partial: same log or same error."""
     ran = 0
     cases = list(mut.corpus(tmp_path, [fmt], range(3)))
@@ -85,7 +86,7 @@ def test_damaged_bags_are_identical(tmp_path: Path, fmt: str) -> None:
             assert_same(fast, general, f"{damage}-{seed} partial={partial}")
         with contextlib.suppress(MboreplayError):
             ran += _ran_fast(path)
-    if fmt == "bag":  # (a compressed chunk with a flipped bit no longer inflates)
+    if fmt in ("bag", "mcap"):  # (a compressed chunk with a flipped bit no longer inflates)
         assert ran > 0  # damage the index does not see (flipped values) goes the fast way
 
 
@@ -111,3 +112,11 @@ def test_an_index_that_disagrees_takes_the_general_path(tmp_path: Path) -> None:
     bad.write_bytes(bytes(data))
     assert not _ran_fast(bad)
     assert_same(_outcome(bad, True), _outcome(bad, False))
+
+
+def test_clean_mcap_and_bag_forms_go_the_fast_way_and_agree(tmp_path: Path) -> None:
+    """Each clean corpus format the fast path knows runs it, with the general path's log."""
+    for fmt in ("bag", "bag-lz4", "bag-bz2", "mcap", "mcap-zstd", "mcap-lz4"):
+        path = mut.write_clean(tmp_path, fmt)
+        assert _ran_fast(path), fmt
+        assert_same(_outcome(path, True), _outcome(path, False), fmt)

@@ -2,8 +2,9 @@
 
 Where the general path (`assemble.scan`) walks every message in Python through a reader, this
 one takes the messages' offsets and log times from the container's own index (a ROS 1 bag's
-connection index records, `bagindex`), allocates each column once from the index's counts,
-and fills it chunk by chunk with `columnar`'s vectorised decoding over fixed-layout fields.
+connection index records, `bagindex`; an MCAP file's chunk and message indexes), allocates
+each column once from the index's counts, and fills it chunk by chunk with `columnar`'s
+vectorised decoding over fixed-layout fields.
 No decoded message and no chunk outlives the moment its fields are taken.
 
 It returns the same `TopicData` and counts as `assemble.scan`, row for row: the rows of a
@@ -17,13 +18,15 @@ from __future__ import annotations
 import contextlib
 import logging
 import mmap
-from typing import TYPE_CHECKING
+from collections.abc import Iterator
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from mboreplay.errors import LogFormatError
 from mboreplay.ingest.bagindex import UnexpectedLayoutError, inflated, message_spans, read_index
 from mboreplay.ingest.columnar import TopicData, TopicDecoder
+from mboreplay.ingest.mcapfile import McapSource
 from mboreplay.ingest.rosbag1 import Bag1Source
 from mboreplay.ingest.source import TopicCount, reader_faults
 
@@ -38,11 +41,13 @@ def scan_direct(
     source: Source, roles: list[Role]
 ) -> tuple[dict[str, TopicData], dict[str, TopicCount]] | None:
     """What `assemble.scan` returns, read from the index; None where this path does not apply."""
-    if not isinstance(source, Bag1Source) or source.partial or source.repairs:
+    if not isinstance(source, (Bag1Source, McapSource)) or source.partial or source.repairs:
         return None
     faults: tuple[type[Exception], ...] = (UnexpectedLayoutError, LogFormatError,
                                            *reader_faults())
     try:
+        if isinstance(source, McapSource):
+            return _scan_mcap(source, roles)
         return _scan_bag(source, roles)
     except faults as err:
         # damaged bytes the index does not show (a chunk that does not inflate, a length
@@ -119,4 +124,163 @@ def _scan_bag(
         return data, counters
     finally:
         with contextlib.suppress(BufferError):  # a view still alive: the GC closes it
+            mm.close()
+
+
+_MCAP_ENTRY = np.dtype([("log_time", "<u8"), ("offset", "<u8")])
+
+
+def _mcap_chunk(mm: mmap.mmap, at: int) -> np.ndarray:
+    """The records of the chunk record at byte `at`, decompressed, its CRC checked."""
+    import struct
+    import zlib
+
+    op, _length = struct.unpack_from("<BQ", mm, at)
+    if op != 0x06:
+        raise UnexpectedLayoutError(f"no chunk record at byte {at}")
+    _start, _end, size, crc, clen = struct.unpack_from("<QQQII", mm, at + 9)
+    compression = bytes(mm[at + 41 : at + 41 + clen]).decode()
+    (rlen,) = struct.unpack_from("<Q", mm, at + 41 + clen)
+    begin = at + 49 + clen
+    if begin + rlen > len(mm):
+        raise UnexpectedLayoutError(f"chunk at byte {at} runs past the file")
+    if compression == "":
+        data: Any = mm[begin : begin + rlen]
+    elif compression == "zstd":
+        import zstandard
+
+        data = zstandard.ZstdDecompressor().decompress(mm[begin : begin + rlen],
+                                                       max_output_size=size)
+    elif compression == "lz4":
+        import lz4.frame
+
+        data = lz4.frame.decompress(mm[begin : begin + rlen])
+    else:
+        raise UnexpectedLayoutError(f"chunk compression {compression!r}")
+    if len(data) != size or (crc and zlib.crc32(data) != crc):
+        raise UnexpectedLayoutError(f"chunk at byte {at}: size or CRC does not match")
+    return np.frombuffer(data, np.uint8)
+
+
+def _prefetched(run: Any, items: list[Any]) -> Iterator[tuple[Any, np.ndarray]]:
+    """(item, run(item)) in order, `LOOKAHEAD` computed ahead in worker threads."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from mboreplay.ingest.bagindex import LOOKAHEAD
+
+    with ThreadPoolExecutor(max_workers=LOOKAHEAD) as pool:
+        futures = [pool.submit(run, it) for it in items[:LOOKAHEAD + 1]]
+        for i, item in enumerate(items):
+            result = futures[i].result()
+            futures[i] = None  # type: ignore[call-overload]  # drop the buffer once taken
+            if i + LOOKAHEAD + 1 < len(items):
+                futures.append(pool.submit(run, items[i + LOOKAHEAD + 1]))
+            yield item, result
+
+
+def _scan_mcap(
+    source: McapSource, roles: list[Role]
+) -> tuple[dict[str, TopicData], dict[str, TopicCount]]:
+    """`assemble.scan` of a standalone MCAP through its chunk and message indexes.
+
+    Only where the summary accounts for every message (statistics, a chunk index per chunk,
+    message indexes): the rows of a topic are then in the order `McapSource.messages` yields
+    them, chunk by chunk as the summary lists them, records in chunk order.
+    """
+    import struct
+
+    from mcap.reader import make_reader
+
+    from mboreplay.ingest.mcapfile import ENCODINGS
+
+    with source.file.open("rb") as f:
+        summary = make_reader(f).get_summary()
+        mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+    try:
+        if summary is None or summary.statistics is None or not summary.chunk_indexes:
+            raise UnexpectedLayoutError("no statistics or no chunk index")
+        stats = summary.statistics
+        cis = summary.chunk_indexes
+        if stats.chunk_count != len(cis) or any(not ci.message_index_offsets for ci in cis):
+            raise UnexpectedLayoutError("the chunk or message indexes are incomplete")
+        channels = {cid: ch for cid, ch in source.channels.items()
+                    if ch.message_encoding in ENCODINGS and ch.topic in source.topics}
+        entries: dict[int, list[tuple[int, np.ndarray]]] = {cid: [] for cid in channels}
+        total = 0
+        for number, ci in enumerate(cis):
+            for cid, at in ci.message_index_offsets.items():
+                op, _length, ch_id, rlen = struct.unpack_from("<BQHI", mm, at)
+                if op != 0x07 or ch_id != cid or rlen % 16:
+                    raise UnexpectedLayoutError(f"message index at byte {at}")
+                arr = np.frombuffer(mm, _MCAP_ENTRY, rlen // 16, at + 15).copy()
+                total += len(arr)
+                if cid in entries:
+                    entries[cid].append((number, arr))
+        if total != stats.message_count:
+            raise UnexpectedLayoutError(f"message indexes list {total} of "
+                                        f"{stats.message_count} messages")
+        counters: dict[str, TopicCount] = {name: TopicCount() for name in source.topics}
+        for cid, parts in entries.items():
+            if not parts:
+                continue
+            t = np.concatenate([a["log_time"] for _, a in parts]).astype(np.int64)
+            tc = counters[channels[cid].topic]
+            first, last = int(t.min()), int(t.max())
+            if tc.count:
+                first, last = min(first, tc.first), max(last, tc.last)
+            tc.count, tc.first, tc.last = tc.count + len(t), first, last
+        wanted = {r.topic for r in roles}
+        # per topic: (chunk number, offset) of every message, sorted → its row
+        where: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        log_ns: dict[str, np.ndarray] = {}
+        for topic in wanted:
+            ids = [cid for cid, ch in channels.items() if ch.topic == topic]
+            keyed = [(cid, n, a) for cid in ids for n, a in entries[cid]]
+            if not keyed:
+                log_ns[topic] = np.zeros(0, np.int64)
+                continue
+            chunk_no = np.concatenate([np.full(len(a), n, np.int64) for _, n, a in keyed])
+            offs = np.concatenate([a["offset"].astype(np.int64) for _, _, a in keyed])
+            times = np.concatenate([a["log_time"].astype(np.int64) for _, _, a in keyed])
+            order = np.lexsort((offs, chunk_no))
+            rank = np.empty(len(order), np.int64)
+            rank[order] = np.arange(len(order))
+            log_ns[topic] = times[order]
+            at = 0
+            for cid, n, a in keyed:
+                sl = slice(at, at + len(a))
+                where[cid, n] = (offs[sl], times[sl], rank[sl])
+                at += len(a)
+        decoders: dict[str, list[tuple[Role, TopicDecoder]]] = {}
+        for role in roles:
+            info = source.topics[role.topic]
+            dec = TopicDecoder(source.store, role.msgtype, info.cdr, role.specs, topic=role.topic,
+                               expected=len(log_ns[role.topic]))
+            decoders.setdefault(role.topic, []).append((role, dec))
+        needed = sorted({n for _, n in where})
+        for n, buf in _prefetched(lambda k: _mcap_chunk(mm, cis[k].chunk_start_offset), needed):
+            for (cid, k), (offs, times, rows) in where.items():
+                if k != n:
+                    continue
+                if int(offs.max()) + 31 > len(buf):
+                    raise UnexpectedLayoutError("a message index offset runs past its chunk")
+                head = buf[offs[:, None] + np.arange(31)[None, :]]
+                op = head[:, 0]
+                reclen = np.ascontiguousarray(head[:, 1:9]).view("<u8").reshape(-1)
+                ch_id = np.ascontiguousarray(head[:, 9:11]).view("<u2").reshape(-1)
+                stamp = np.ascontiguousarray(head[:, 15:23]).view("<u8").reshape(-1)
+                if ((op != 0x05).any() or (ch_id != cid).any()
+                        or (stamp.astype(np.int64) != times).any() or (reclen < 22).any()
+                        or (offs + 9 + reclen.astype(np.int64) > len(buf)).any()):
+                    raise UnexpectedLayoutError("message records disagree with the index")
+                starts = offs + 31
+                lengths = reclen.astype(np.int64) - 22
+                for _role, dec in decoders[channels[cid].topic]:
+                    dec.add_block(buf, starts, lengths, rows)
+            del buf
+        data = {r.role: d.finish_block(log_ns[r.topic])
+                for pairs in decoders.values() for r, d in pairs}
+        return data, counters
+    finally:
+        with contextlib.suppress(BufferError):
             mm.close()
