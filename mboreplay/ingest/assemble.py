@@ -143,11 +143,30 @@ class _Assembler:
         t = (ns[order] - self.start_ns) * 1e-9
         return Stream(
             t,
-            {k: v[order] for k, v in fields.items()},
+            {k: _take(v, order) for k, v in fields.items()},
             columns,
             self.topic_of[role],
             base or "header",
         )
+
+
+def _take(values: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """`values[order]`, without the copy when `order` keeps every row in place.
+
+    The decoded columns are dropped after assembly, so the JointLog may hold them as they are.
+    """
+    n = len(values)
+    if len(order) == n and (n == 0 or (order[0] == 0 and order[-1] == n - 1 and bool(
+            (np.diff(order) == 1).all()))):
+        return values
+    return values[order]
+
+
+def _int64(values: np.ndarray) -> np.ndarray:
+    """A new int64 array of integer values; float padding (NaN) becomes 0, as `nan_to_num`."""
+    if values.dtype.kind == "f":
+        return np.nan_to_num(values.astype(np.float64)).astype(np.int64)
+    return values.astype(np.int64)
 
 
 def _per_joint(values: np.ndarray, width: int, what: str, topic: str) -> np.ndarray:
@@ -167,9 +186,10 @@ def _local_plan(asm: _Assembler, d: TopicData, n_legs: int) -> dict[str, np.ndar
     """
     msg_ns, _ = asm.stamps("contact_plan_local")
     order = np.argsort(msg_ns, kind="stable")
-    sec = np.nan_to_num(d.fields["state_sec"].astype(np.float64)).astype(np.int64)
-    nsec = np.nan_to_num(d.fields["state_nsec"].astype(np.float64)).astype(np.int64)
-    stamps = (sec * 1_000_000_000 + nsec)[order]
+    stamps = _int64(d.fields["state_sec"])
+    stamps *= 1_000_000_000
+    stamps += _int64(d.fields["state_nsec"])
+    stamps = _take(stamps, order)
     n_states = np.maximum(np.argmin(np.column_stack([stamps != 0, np.zeros(len(stamps), bool)]),
                                     axis=1), 1)
     plan_ns = (d.fields["plan_sec"].astype(np.int64) * 1_000_000_000
@@ -180,7 +200,8 @@ def _local_plan(asm: _Assembler, d: TopicData, n_legs: int) -> dict[str, np.ndar
     past = np.arange(width)[None, :] >= n_states[:, None]
     offsets[past] = np.take_along_axis(offsets, (n_states - 1)[:, None], axis=1).repeat(
         width, axis=1)[past]
-    contact = d.fields["contact"][order, : width * n_legs].reshape(len(order), width, n_legs)
+    contact = _take(d.fields["contact"], order)[:, : width * n_legs].reshape(
+        len(order), width, n_legs)
     return {
         "arrival_ns": msg_ns[order] - asm.start_ns,
         "state_ns": plan_ns - asm.start_ns,
@@ -203,7 +224,8 @@ def build(
     ns, names, q, qd, tau, base, _ = asm.joints()
     order, warn = timing.order_and_dedupe(ns, asm.topic_of["joints"])
     asm.warnings += warn
-    ok, warn = timing.finite_rows([q[order], qd[order], tau[order]], asm.topic_of["joints"])
+    ok, warn = timing.finite_rows([_take(q, order), _take(qd, order), _take(tau, order)],
+                                  asm.topic_of["joints"])
     asm.warnings += warn
     order = order[ok]
     if len(order) == 0:
@@ -322,7 +344,8 @@ def build(
             f"the log is cut off at byte {source.partial['offset']}: read the"
             f" {source.partial['messages_read']} whole messages before it"
         )
-    return JointLog(t, asm.start_ns, tuple(names), q[order], qd[order], tau[order], streams, meta)
+    return JointLog(t, asm.start_ns, tuple(names), _take(q, order), _take(qd, order),
+                    _take(tau, order), streams, meta)
 
 
 def _with_holes(gaps: list[tuple[float, float]], source: Source,
