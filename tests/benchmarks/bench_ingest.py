@@ -20,8 +20,9 @@ For each form, in the same run, interleaved, best of `--repeats` (load average b
   mboreplay cache is.
 Printed as GB/s of the file, GB/s of decompressed chunk bytes where compressed, and as ratios
 against the two baselines. Peak resident memory of a cold ingest of the `--memory-seconds` log
-is measured in a fresh subprocess, against that interpreter's baseline (after a warm-up ingest
-of a tiny log, so lazy imports are counted there) and the returned JointLog's array bytes.
+is measured in a fresh subprocess (Linux: VmHWM, reset through /proc/self/clear_refs), against
+that interpreter's resident size before it (after a warm-up ingest of a tiny log, so lazy
+imports count there) and the returned JointLog's array bytes.
 
 Targets (printed, never asserted): uncompressed ROS 1 at least 1 GB/s on an idle machine, 25x
 rosbags and within 6x a plain read; LZ4 ROS 1 and zstd MCAP at least 0.5 GB/s decompressed;
@@ -123,7 +124,8 @@ def make_form(src: Path, form: str, directory: Path) -> Path:
                 w.write(mine[c.id], t_ns, raw)
             w.close()
         elif form == "mcap-zstd":
-            from mcap.writer import CompressionType, Writer as McapWriter
+            from mcap.writer import CompressionType
+            from mcap.writer import Writer as McapWriter
 
             with part.open("wb") as f:
                 w = McapWriter(f, compression=CompressionType.ZSTD)
@@ -175,7 +177,7 @@ def rosbags_baseline(path: Path, form: str) -> int:
     count = 0
     if form == "mcap-zstd":
         from mcap.reader import make_reader
-        from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+        from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
         store = get_typestore(Stores.ROS1_NOETIC)
         with path.open("rb") as fh:
@@ -221,13 +223,20 @@ def log_bytes(log: JointLog) -> int:
 
 
 _MEMORY_CHILD = """
-import json, resource, sys
+import json, sys
 from pathlib import Path
 from mboreplay.ingest import ingest
+
+def status(key):
+    for line in open("/proc/self/status"):
+        if line.startswith(key):
+            return int(line.split()[1]) * 1024
 ingest(Path(sys.argv[2]), use_cache=False)  # warm-up: lazy imports, first allocations
-base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+base = status("VmRSS:")
+with open("/proc/self/clear_refs", "w") as f:
+    f.write("5")  # resets the peak (VmHWM) to the current resident size
 log = ingest(Path(sys.argv[1]), use_cache=False)
-peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+peak = status("VmHWM:")
 arrays = sum(a.nbytes for a in (log.t, log.q, log.qd, log.tau))
 arrays += sum(s.t.nbytes + sum(v.nbytes for v in s.fields.values()) for s in log.streams.values())
 print(json.dumps({"base": base, "peak": peak, "log": arrays, "samples": len(log.t)}))
@@ -283,30 +292,38 @@ def main(argv: list[str] | None = None) -> int:
                 finally:
                     os.environ.pop("MBOREPLAY_CACHE_DIR", None)
 
+        def decode(p: Path = path) -> JointLog:
+            from mboreplay.ingest.assemble import read_container
+
+            return read_container(p, None)[0]
+
+        decode_s, _, _ = timed(decode, args.repeats)
         cold_s, cold_load, log = timed(cold, args.repeats)
         miss_s, miss_load, _ = timed(empty_cache, args.repeats)
         assert isinstance(log, JointLog)
         logs[form] = log
         rows.append((form, size, decompressed_bytes(path, form), count, read_s, read_load,
                      base_s, base_load, cold_s, cold_load, miss_s, miss_load,
-                     log.meta.decoded_by_rosbags))
+                     log.meta.decoded_by_rosbags, decode_s))
     print(f"log: {src.name} ({args.seconds:g} s), {rows[0][3]:,} messages; page cache warm, "
           "no mboreplay cache (cold); best of "
           f"{args.repeats} (rosbags: 1 run); {os.cpu_count()} cores")
     print(f"{'form':<13} {'MB':>7} {'read GB/s':>10} {'rosbags s':>10} {'ingest s':>9} "
           f"{'GB/s':>6} {'GB/s dec':>8} {'x rosbags':>9} {'x read t':>8} {'+cache s':>8} "
-          f"{'load':>5}")
+          f"{'decode s':>8} {'load':>5}")
     for (form, size, dec, _count, read_s, read_load, base_s, base_load, cold_s, cold_load,
-         miss_s, miss_load, slow) in rows:
+         miss_s, miss_load, slow, decode_s) in rows:
         dec_gbs = f"{dec / cold_s / 1e9:8.2f}" if dec else f"{'-':>8}"
         load = max(read_load, base_load, cold_load, miss_load)
         print(f"{form:<13} {size / 1e6:7.1f} {size / read_s / 1e9:10.2f} {base_s:10.2f} "
               f"{cold_s:9.3f} {size / cold_s / 1e9:6.2f} {dec_gbs} {base_s / cold_s:9.1f} "
-              f"{cold_s / read_s:8.1f} {miss_s:8.3f} {load:5.1f}"
+              f"{cold_s / read_s:8.1f} {miss_s:8.3f} {decode_s:8.3f} {load:5.1f}"
               + (f"  ({slow} messages decoded by rosbags)" if slow else ""))
-    print("ingest s: ingest(path, use_cache=False); +cache s: ingest(path) into an empty cache"
-          " (SHA-256 alongside, entry written); x read t: ingest time / plain read() time;"
-          " load: the highest 1-min load average after a best run")
+    print("ingest s: ingest(path, use_cache=False), which still hashes the file (SHA-256 in a"
+          " thread, for the log's provenance); +cache s: ingest(path) into an empty cache (entry"
+          " written); decode s: the decoding alone (assemble.read_container, no hash);"
+          " x read t: ingest time / plain read() time; load: the highest 1-min load average"
+          " after a best run")
     warm = source_log(args.dir / "warmup", 0.2, True)
     mem_src = src if args.memory_seconds == args.seconds else source_log(
         args.dir, args.memory_seconds, args.tiny)
