@@ -12,6 +12,7 @@ ingestion takes the general path instead, so the result never depends on which p
 from __future__ import annotations
 
 import bz2
+import contextlib
 import mmap
 import struct
 from collections.abc import Iterator
@@ -26,8 +27,8 @@ OP_MSGDATA, OP_BAGHEADER, OP_INDEX, OP_CHUNK, OP_CHUNK_INFO, OP_CONNECTION = 2, 
 ENTRY = np.dtype([("sec", "<u4"), ("nsec", "<u4"), ("offset", "<u4")])
 #: chunks decompressed ahead of the one being decoded (each worker holds one)
 LOOKAHEAD = 2
-#: bytes of uncompressed chunks decoded together (fewer, larger numpy operations)
-PLAIN_RUN = 32 << 20
+#: bytes of uncompressed chunks decoded together (fewer, larger numpy operations; resident)
+PLAIN_RUN = 8 << 20
 
 
 class UnexpectedLayoutError(Exception):
@@ -161,6 +162,21 @@ def read_index(mm: mmap.mmap) -> BagIndex:
     return BagIndex(chunks, connections if chunks else [])
 
 
+def release(mm: mmap.mmap, start: int, length: int) -> None:
+    """Drop the file pages of bytes `start`..+`length` from this process's resident set.
+
+    The page cache keeps them; a later access faults them back in. Without this, reading a
+    mapped file through makes all of it resident here, and the peak memory grows with the
+    file, not with the JointLog.
+    """
+    advice = getattr(mmap, "MADV_DONTNEED", None)
+    if advice is None or length <= 0:
+        return
+    begin = start - start % mmap.PAGESIZE
+    with contextlib.suppress(OSError, ValueError):
+        mm.madvise(advice, begin, min(start + length, len(mm)) - begin)
+
+
 def _inflate(mm: mmap.mmap, chunk: Chunk) -> np.ndarray:
     """A chunk's records as a uint8 array (a view of the file when uncompressed)."""
     if chunk.compression == "none":
@@ -169,8 +185,10 @@ def _inflate(mm: mmap.mmap, chunk: Chunk) -> np.ndarray:
         import lz4.frame
 
         data = lz4.frame.decompress(mm[chunk.data_pos : chunk.data_pos + chunk.data_len])
+        release(mm, chunk.data_pos, chunk.data_len)
     else:
         data = bz2.decompress(mm[chunk.data_pos : chunk.data_pos + chunk.data_len])
+        release(mm, chunk.data_pos, chunk.data_len)
     arr = np.frombuffer(data, np.uint8) if isinstance(data, bytes) else data
     if len(arr) != chunk.size:
         raise UnexpectedLayoutError(
@@ -183,7 +201,7 @@ def inflated(
 ) -> Iterator[tuple[list[Chunk], np.ndarray, list[int]]]:
     """Chunks with their records in one buffer, and where each chunk's records start in it.
 
-    Uncompressed chunks come as runs of up to `PLAIN_RUN` bytes of the file itself (no copy);
+    Uncompressed chunks come as runs of about `PLAIN_RUN` bytes of the file itself (no copy);
     compressed ones one by one, decompressed `LOOKAHEAD` ahead in worker threads.
     """
     if all(c.compression == "none" for c in chunks):
@@ -195,9 +213,12 @@ def inflated(
             run.append(c)
             if sum(r.data_len for r in run) >= PLAIN_RUN:
                 yield run, whole, [r.data_pos for r in run]
+                release(mm, run[0].data_pos, run[-1].data_pos + run[-1].data_len
+                        - run[0].data_pos)
                 run = []
         if run:
             yield run, whole, [r.data_pos for r in run]
+            release(mm, run[0].data_pos, run[-1].data_pos + run[-1].data_len - run[0].data_pos)
         return
     with ThreadPoolExecutor(max_workers=LOOKAHEAD) as pool:
         pending: list[Future[np.ndarray]] = []

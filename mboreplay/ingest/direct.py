@@ -24,7 +24,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from mboreplay.errors import LogFormatError
-from mboreplay.ingest.bagindex import UnexpectedLayoutError, inflated, message_spans, read_index
+from mboreplay.ingest.bagindex import (
+    UnexpectedLayoutError,
+    inflated,
+    message_spans,
+    read_index,
+    release,
+)
 from mboreplay.ingest.columnar import TopicData, TopicDecoder
 from mboreplay.ingest.mcapfile import McapSource
 from mboreplay.ingest.rosbag1 import Bag1Source
@@ -146,15 +152,18 @@ def _mcap_chunk(mm: mmap.mmap, at: int) -> np.ndarray:
         raise UnexpectedLayoutError(f"chunk at byte {at} runs past the file")
     if compression == "":
         data: Any = mm[begin : begin + rlen]
+        release(mm, at, begin + rlen - at)
     elif compression == "zstd":
         import zstandard
 
         data = zstandard.ZstdDecompressor().decompress(mm[begin : begin + rlen],
                                                        max_output_size=size)
+        release(mm, at, begin + rlen - at)
     elif compression == "lz4":
         import lz4.frame
 
         data = lz4.frame.decompress(mm[begin : begin + rlen])
+        release(mm, at, begin + rlen - at)
     else:
         raise UnexpectedLayoutError(f"chunk compression {compression!r}")
     if len(data) != size or (crc and zlib.crc32(data) != crc):
