@@ -186,9 +186,13 @@ def _local_plan(asm: _Assembler, d: TopicData, n_legs: int) -> dict[str, np.ndar
     """
     msg_ns, _ = asm.stamps("contact_plan_local")
     order = np.argsort(msg_ns, kind="stable")
-    stamps = _int64(d.fields["state_sec"])
+    # The plan's state columns are the largest of a log: each decoded column is dropped as
+    # soon as it is used, and the stamps become the offsets in place.
+    stamps = _int64(d.fields.pop("state_sec"))
     stamps *= 1_000_000_000
-    stamps += _int64(d.fields["state_nsec"])
+    nsec = d.fields.pop("state_nsec")
+    stamps += nsec if nsec.dtype.kind in "iu" else _int64(nsec)
+    del nsec
     stamps = _take(stamps, order)
     n_states = np.maximum(np.argmin(np.column_stack([stamps != 0, np.zeros(len(stamps), bool)]),
                                     axis=1), 1)
@@ -196,11 +200,12 @@ def _local_plan(asm: _Assembler, d: TopicData, n_legs: int) -> dict[str, np.ndar
                + d.fields["plan_nsec"].astype(np.int64))[order]
     plan_ns = np.where(plan_ns == 0, msg_ns[order], plan_ns)
     width = stamps.shape[1]
-    offsets = stamps - stamps[:, :1]
+    offsets = stamps
+    offsets -= stamps[:, :1].copy()
     past = np.arange(width)[None, :] >= n_states[:, None]
-    offsets[past] = np.take_along_axis(offsets, (n_states - 1)[:, None], axis=1).repeat(
-        width, axis=1)[past]
-    contact = _take(d.fields["contact"], order)[:, : width * n_legs].reshape(
+    np.copyto(offsets, np.take_along_axis(offsets, (n_states - 1)[:, None], axis=1), where=past)
+    del past
+    contact = _take(d.fields.pop("contact"), order)[:, : width * n_legs].reshape(
         len(order), width, n_legs)
     return {
         "arrival_ns": msg_ns[order] - asm.start_ns,
