@@ -175,7 +175,7 @@ def _per_joint(values: np.ndarray, width: int, what: str, topic: str) -> np.ndar
             f"{topic}: {what} has {values.shape[1] if values.ndim == 2 else 1} values per"
             f" message; expected {width} (one per joint, leg-major)"
         )
-    return values.astype(np.float64)
+    return values.astype(np.float64, copy=False)  # the decoded column is dropped after
 
 
 def _local_plan(asm: _Assembler, d: TopicData, n_legs: int) -> dict[str, np.ndarray]:
@@ -212,7 +212,7 @@ def _local_plan(asm: _Assembler, d: TopicData, n_legs: int) -> dict[str, np.ndar
         "state_ns": plan_ns - asm.start_ns,
         "offsets_ns": offsets,
         "n_states": n_states,
-        "contact": contact.astype(bool),
+        "contact": contact.astype(bool, copy=False),
     }
 
 
@@ -247,14 +247,14 @@ def build(
     joints_d = data["joints"]
     body_keys = ("position", "orientation", "linear", "angular")
     if "body.position" in joints_d.fields:
-        body = {k: joints_d.fields[f"body.{k}"][order] for k in body_keys}
+        body = {k: _take(joints_d.fields[f"body.{k}"], order) for k in body_keys}
         streams["body"] = Stream(t.copy(), body, (), asm.topic_of["joints"], base)
     if "body" in data and len(data["body"]):
         d = data["body"]
         streams["body"] = asm.stream("body", {k: d.fields[f"body.{k}"] for k in body_keys}, ())
     for role in ("contact_plan", "contact_measured"):
         if role in data and len(data[role]):
-            c = data[role].fields["contact"].astype(bool)
+            c = data[role].fields["contact"].astype(bool, copy=False)
             streams[role] = asm.stream(role, {"contact": c}, leg_names[: c.shape[1]])
     if "contact_plan" in streams and len(data.get("contact_plan_local", ())):
         # kept for comparison; the planned contact is the local plan's (below)
@@ -282,7 +282,7 @@ def build(
         )
     if "toe_forces_logged" in data and len(data["toe_forces_logged"]):
         d = data["toe_forces_logged"]
-        force = d.fields["force"].astype(np.float64)
+        force = d.fields["force"].astype(np.float64, copy=False)
         n_legs = force.shape[1] // 3 if force.ndim == 2 else 0
         axes = tuple(f"{leg}.{a}" for leg in leg_names[:n_legs] for a in "xyz")
         if n_legs and force.shape[1] == 3 * n_legs:
@@ -308,7 +308,7 @@ def build(
             streams[key] = asm.stream(key, {"tau": truth}, names)
     if "truth_contact" in data and len(data["truth_contact"]):
         d = data["truth_contact"]
-        c = d.fields["contact"].astype(bool)
+        c = d.fields["contact"].astype(bool, copy=False)
         fields = {"contact": c}
         if d.fields["force"].shape[1] == 3 * c.shape[1]:
             fields["force"] = d.fields["force"].reshape(len(c), c.shape[1], 3)
