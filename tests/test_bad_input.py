@@ -103,8 +103,15 @@ def digest(path: Path) -> dict[str, str]:
 
 
 def assert_cache_clean(cache: Path, entries: int | None = None) -> None:
-    """No temporary or half-written file in the cache; every entry loads."""
+    """No temporary or half-written file in the cache; every entry loads.
+
+    The `seen` markers (empty files: which logs, by path and stat, to hash before decoding)
+    are not entries.
+    """
     files = [p for p in cache.rglob("*") if p.is_file()] if cache.exists() else []
+    markers = [p for p in files if p.parent.name == "seen" and p.parent.parent == cache]
+    assert all(p.stat().st_size == 0 for p in markers), markers
+    files = [p for p in files if p not in markers]
     assert all(p.suffix == ".npz" and not p.name.startswith(".") for p in files), files
     for p in files:
         JointLog.load(p)
