@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import threading
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -107,9 +108,45 @@ def remember(path: Path) -> None:
         pass  # a guess only: without it the next run hashes while decoding
 
 
-def digest_in_background(path: Path) -> Future[str]:
-    """`content_sha256(path)` computed in a thread (hashlib releases the GIL while hashing)."""
-    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="mboreplay-sha256")
-    future = pool.submit(content_sha256, path)
-    pool.shutdown(wait=False)
-    return future
+class BackgroundDigest:
+    """`content_sha256(path)` computed in a thread (hashlib releases the GIL while hashing).
+
+    `cancel` stops it at the next MiB, so a failed read does not keep the process alive
+    hashing a large file it will not cache.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self._stop = threading.Event()
+        self.hashed = 0  # bytes hashed so far
+        pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="mboreplay-sha256")
+        self._future: Future[str] = pool.submit(self._digest, path)
+        pool.shutdown(wait=False)
+
+    def _digest(self, path: Path) -> str:
+        digest = hashlib.sha256()
+        files = files_of(path) if path.is_dir() else [path]
+        buf = bytearray(1 << 20)
+        view = memoryview(buf)
+        for f in files:
+            inner = hashlib.sha256()
+            with f.open("rb", buffering=0) as fh:
+                while (n := fh.readinto(view)) and not self._stop.is_set():
+                    inner.update(view[:n])
+                    self.hashed += n
+            if not path.is_dir():
+                return inner.hexdigest()
+            digest.update(f.name.encode() + inner.digest())
+        return digest.hexdigest()
+
+    def result(self) -> str:
+        """The hex digest (waits for the thread)."""
+        return self._future.result()
+
+    def cancel(self) -> None:
+        """Stop hashing; `result` is then meaningless."""
+        self._stop.set()
+
+
+def digest_in_background(path: Path) -> BackgroundDigest:
+    """Start hashing `path` in a thread (see `BackgroundDigest`)."""
+    return BackgroundDigest(path)

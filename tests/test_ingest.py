@@ -498,3 +498,25 @@ def test_csv_blank_cells_are_missing_and_become_gaps(tmp_path: Path) -> None:
     assert len(warned) == 1, log.meta.warnings
     assert "3 blank cells" in warned[0] and "a.position (2)" in warned[0]
     assert "a.effort (1)" in warned[0] and "note" not in warned[0]
+
+
+def test_the_background_hash_is_the_content_hash_and_stops_on_cancel(tmp_path: Path) -> None:
+    """The digest computed alongside decoding equals `content_sha256`; a cancelled one (the
+    read failed) ends at its next MiB instead of reading the rest of a large file."""
+
+    from mboreplay import cache
+
+    path = tmp_path / "big.bin"
+    with path.open("wb") as f:
+        f.truncate(512 << 20)  # sparse: 512 MiB of zeros, no disk used
+    small = tmp_path / "small.bin"
+    small.write_bytes(b"abc" * 1000)
+    assert cache.digest_in_background(small).result() == hashlib.sha256(small.read_bytes()
+                                                                          ).hexdigest()
+    done = cache.digest_in_background(small)
+    done.result()
+    assert done.hashed == small.stat().st_size
+    pending = cache.digest_in_background(path)
+    pending.cancel()
+    pending.result()
+    assert pending.hashed < path.stat().st_size  # stopped early, not after all 512 MiB

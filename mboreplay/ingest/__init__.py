@@ -93,18 +93,23 @@ def ingest(
                 log.meta.path = str(path)
                 log.meta.cache = "hit"
                 return log
-    if profile is not None and profile.base == "csv":
-        log = read_csv(path, profile)
-    else:
-        log, profile = read_container(
-            path,
-            profile,
-            allow_partial=allow_partial,
-            msg_dirs=dirs,
-            distro=distro,
-            progress=progress,
-            strict=strict,
-        )
+    try:
+        if profile is not None and profile.base == "csv":
+            log = read_csv(path, profile)
+        else:
+            log, profile = read_container(
+                path,
+                profile,
+                allow_partial=allow_partial,
+                msg_dirs=dirs,
+                distro=distro,
+                progress=progress,
+                strict=strict,
+            )
+    except BaseException:
+        if pending is not None:
+            pending.cancel()
+        raise
     if pending is not None:
         sha = pending.result()
         if use_cache:
