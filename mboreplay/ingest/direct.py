@@ -266,11 +266,13 @@ def _scan_mcap(
             dec = TopicDecoder(source.store, role.msgtype, info.cdr, role.specs, topic=role.topic,
                                expected=len(log_ns[role.topic]))
             decoders.setdefault(role.topic, []).append((role, dec))
-        needed = sorted({n for _, n in where})
+        by_chunk: dict[int, list[int]] = {}
+        for cid, k in where:
+            by_chunk.setdefault(k, []).append(cid)
+        needed = sorted(by_chunk)
         for n, buf in _prefetched(lambda k: _mcap_chunk(mm, cis[k].chunk_start_offset), needed):
-            for (cid, k), (offs, times, rows) in where.items():
-                if k != n:
-                    continue
+            for cid in by_chunk[n]:
+                offs, times, rows = where[cid, n]
                 if int(offs.max()) + 31 > len(buf):
                     raise UnexpectedLayoutError("a message index offset runs past its chunk")
                 head = buf[offs[:, None] + np.arange(31)[None, :]]
