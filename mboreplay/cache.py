@@ -111,7 +111,7 @@ def remember(path: Path) -> None:
 class BackgroundDigest:
     """`content_sha256(path)` computed in a thread (hashlib releases the GIL while hashing).
 
-    `cancel` stops it within 16 MiB, so a failed read does not keep the process alive
+    `cancel` stops it within 4 MiB, so a failed read does not keep the process alive
     hashing a large file it will not cache.
     """
 
@@ -125,7 +125,7 @@ class BackgroundDigest:
     def _digest(self, path: Path) -> str:
         digest = hashlib.sha256()
         files = files_of(path) if path.is_dir() else [path]
-        buf = bytearray(16 << 20)  # few GIL hand-overs: each costs up to a switch interval
+        buf = bytearray(4 << 20)  # few GIL hand-overs (each costs up to a switch interval)
         view = memoryview(buf)
         for f in files:
             inner = hashlib.sha256()

@@ -502,7 +502,7 @@ def test_csv_blank_cells_are_missing_and_become_gaps(tmp_path: Path) -> None:
 
 def test_the_background_hash_is_the_content_hash_and_stops_on_cancel(tmp_path: Path) -> None:
     """The digest computed alongside decoding equals `content_sha256`; a cancelled one (the
-    read failed) ends within 16 MiB instead of reading the rest of a large file."""
+    read failed) ends within 4 MiB instead of reading the rest of a large file."""
 
     from mboreplay import cache
 
