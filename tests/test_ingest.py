@@ -195,6 +195,35 @@ def test_cache_misses_after_the_file_changes(tmp_path: Path) -> None:
     np.testing.assert_array_equal(log.tau, w.tau)
 
 
+def test_a_changed_file_is_never_served_even_when_its_stat_is_forged(tmp_path: Path) -> None:
+    """The stat marker only decides when to hash; the entry is found by the full hash.
+
+    Same size, same mtime (set back), and a marker re-written for the changed file: the
+    content hash differs, so the cache misses and the new values are read.
+    """
+    import os
+
+    from mboreplay import cache
+
+    path = tmp_path / "a.bag"
+    write_synthetic_log(path, "bag", duration_s=0.2, seed=1)
+    first = ingest(path)
+    assert first.meta.cache == "miss" and cache.seen(path)
+    assert first.meta.sha256 == hashlib.sha256(path.read_bytes()).hexdigest()  # hashed alongside
+    assert ingest(path).meta.cache == "hit"
+    before = path.stat()
+    data = bytearray(path.read_bytes())
+    w = write_synthetic_log(tmp_path / "b.bag", "bag", duration_s=0.2, seed=2)
+    other = (tmp_path / "b.bag").read_bytes()
+    assert len(other) == len(data)  # same layout, other values
+    path.write_bytes(other)
+    os.utime(path, ns=(before.st_atime_ns, before.st_mtime_ns))
+    cache.remember(path)  # as if the marker could not tell
+    log = ingest(path)
+    assert log.meta.cache == "miss"
+    np.testing.assert_array_equal(log.tau, w.tau)
+
+
 def test_jointlog_save_load_roundtrip(tmp_path: Path, synthetic_logs) -> None:
     log = ingest(synthetic_logs[("mcap-ros2", False)][0], use_cache=False)
     out = log.save(tmp_path / "x.npz")
@@ -436,3 +465,58 @@ def test_connection_topics_sum_counts_and_keep_first_or_last_type() -> None:
     assert list(first) == list(last) == ["/a", "/b"]
     assert (first["/a"].msgtype, first["/a"].count, first["/a"].cdr) == ("pkg/msg/Old", 5, True)
     assert (last["/a"].msgtype, last["/a"].count, last["/a"].cdr) == ("pkg/msg/New", 5, False)
+
+
+def test_csv_blank_cells_are_missing_and_become_gaps(tmp_path: Path) -> None:
+    """A PlotJuggler-style CSV with blank cells reads; each blank row is a gap, and is warned.
+
+    Known answer: rows 20 and 21 have a blank position, row 30 a blank effort, and a blank in
+    a column no joint reads (`note`) changes nothing. The kept samples equal the written
+    values exactly (%.17g round-trips), and the gaps span the dropped rows' neighbours.
+    """
+    t = np.arange(60) * 0.002
+    q = np.sin(t)
+    lines = ["time,a.position,a.velocity,a.effort,note"]
+    for i in range(60):
+        cells = [f"{t[i]:.17g}", f"{q[i]:.17g}", f"{-q[i]:.17g}", f"{2 * q[i]:.17g}", "1"]
+        if i in (20, 21):
+            cells[1] = ""
+        if i == 30:
+            cells[3] = " "
+        if i == 40:
+            cells[4] = ""
+        lines.append(",".join(cells))
+    path = tmp_path / "plotjuggler.csv"
+    path.write_text("\n".join(lines) + "\n")
+    log = ingest(path, use_cache=False)
+    kept = np.setdiff1d(np.arange(60), [20, 21, 30])
+    np.testing.assert_array_equal(log.q[:, 0], q[kept])
+    np.testing.assert_array_equal(log.tau[:, 0], 2 * q[kept])
+    assert (float(t[19]), float(t[22])) in log.meta.gaps
+    assert (float(t[29]), float(t[31])) in log.meta.gaps
+    warned = [w for w in log.meta.warnings if "blank" in w]
+    assert len(warned) == 1, log.meta.warnings
+    assert "3 blank cells" in warned[0] and "a.position (2)" in warned[0]
+    assert "a.effort (1)" in warned[0] and "note" not in warned[0]
+
+
+def test_the_background_hash_is_the_content_hash_and_stops_on_cancel(tmp_path: Path) -> None:
+    """The digest computed alongside decoding equals `content_sha256`; a cancelled one (the
+    read failed) ends within 4 MiB instead of reading the rest of a large file."""
+
+    from mboreplay import cache
+
+    path = tmp_path / "big.bin"
+    with path.open("wb") as f:
+        f.truncate(512 << 20)  # sparse: 512 MiB of zeros, no disk used
+    small = tmp_path / "small.bin"
+    small.write_bytes(b"abc" * 1000)
+    assert cache.digest_in_background(small).result() == hashlib.sha256(small.read_bytes()
+                                                                          ).hexdigest()
+    done = cache.digest_in_background(small)
+    done.result()
+    assert done.hashed == small.stat().st_size
+    pending = cache.digest_in_background(path)
+    pending.cancel()
+    pending.result()
+    assert pending.hashed < path.stat().st_size  # stopped early, not after all 512 MiB

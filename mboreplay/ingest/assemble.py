@@ -19,6 +19,8 @@ from mboreplay.errors import LogFormatError, ProfileError
 from mboreplay.ingest import timing
 from mboreplay.ingest.columnar import TopicData, TopicDecoder
 from mboreplay.ingest.containers import open_source
+from mboreplay.ingest.direct import scan_direct
+from mboreplay.ingest.mcapfile import refuse_undecodable
 from mboreplay.ingest.profiles import Profile, Role, choose
 from mboreplay.ingest.source import Source, TopicCount
 from mboreplay.log import JointLog, LogMeta, Stream
@@ -141,11 +143,30 @@ class _Assembler:
         t = (ns[order] - self.start_ns) * 1e-9
         return Stream(
             t,
-            {k: v[order] for k, v in fields.items()},
+            {k: _take(v, order) for k, v in fields.items()},
             columns,
             self.topic_of[role],
             base or "header",
         )
+
+
+def _take(values: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """`values[order]`, without the copy when `order` keeps every row in place.
+
+    The decoded columns are dropped after assembly, so the JointLog may hold them as they are.
+    """
+    n = len(values)
+    if len(order) == n and (n == 0 or (order[0] == 0 and order[-1] == n - 1 and bool(
+            (np.diff(order) == 1).all()))):
+        return values
+    return values[order]
+
+
+def _int64(values: np.ndarray) -> np.ndarray:
+    """A new int64 array of integer values; float padding (NaN) becomes 0, as `nan_to_num`."""
+    if values.dtype.kind == "f":
+        return np.nan_to_num(values.astype(np.float64)).astype(np.int64)
+    return values.astype(np.int64)
 
 
 def _per_joint(values: np.ndarray, width: int, what: str, topic: str) -> np.ndarray:
@@ -154,7 +175,7 @@ def _per_joint(values: np.ndarray, width: int, what: str, topic: str) -> np.ndar
             f"{topic}: {what} has {values.shape[1] if values.ndim == 2 else 1} values per"
             f" message; expected {width} (one per joint, leg-major)"
         )
-    return values.astype(np.float64)
+    return values.astype(np.float64, copy=False)  # the decoded column is dropped after
 
 
 def _local_plan(asm: _Assembler, d: TopicData, n_legs: int) -> dict[str, np.ndarray]:
@@ -165,26 +186,33 @@ def _local_plan(asm: _Assembler, d: TopicData, n_legs: int) -> dict[str, np.ndar
     """
     msg_ns, _ = asm.stamps("contact_plan_local")
     order = np.argsort(msg_ns, kind="stable")
-    sec = np.nan_to_num(d.fields["state_sec"].astype(np.float64)).astype(np.int64)
-    nsec = np.nan_to_num(d.fields["state_nsec"].astype(np.float64)).astype(np.int64)
-    stamps = (sec * 1_000_000_000 + nsec)[order]
+    # The plan's state columns are the largest of a log: each decoded column is dropped as
+    # soon as it is used, and the stamps become the offsets in place.
+    stamps = _int64(d.fields.pop("state_sec"))
+    stamps *= 1_000_000_000
+    nsec = d.fields.pop("state_nsec")
+    stamps += nsec if nsec.dtype.kind in "iu" else _int64(nsec)
+    del nsec
+    stamps = _take(stamps, order)
     n_states = np.maximum(np.argmin(np.column_stack([stamps != 0, np.zeros(len(stamps), bool)]),
                                     axis=1), 1)
     plan_ns = (d.fields["plan_sec"].astype(np.int64) * 1_000_000_000
                + d.fields["plan_nsec"].astype(np.int64))[order]
     plan_ns = np.where(plan_ns == 0, msg_ns[order], plan_ns)
     width = stamps.shape[1]
-    offsets = stamps - stamps[:, :1]
+    offsets = stamps
+    offsets -= stamps[:, :1].copy()
     past = np.arange(width)[None, :] >= n_states[:, None]
-    offsets[past] = np.take_along_axis(offsets, (n_states - 1)[:, None], axis=1).repeat(
-        width, axis=1)[past]
-    contact = d.fields["contact"][order, : width * n_legs].reshape(len(order), width, n_legs)
+    np.copyto(offsets, np.take_along_axis(offsets, (n_states - 1)[:, None], axis=1), where=past)
+    del past
+    contact = _take(d.fields.pop("contact"), order)[:, : width * n_legs].reshape(
+        len(order), width, n_legs)
     return {
         "arrival_ns": msg_ns[order] - asm.start_ns,
         "state_ns": plan_ns - asm.start_ns,
         "offsets_ns": offsets,
         "n_states": n_states,
-        "contact": contact.astype(bool),
+        "contact": contact.astype(bool, copy=False),
     }
 
 
@@ -201,7 +229,8 @@ def build(
     ns, names, q, qd, tau, base, _ = asm.joints()
     order, warn = timing.order_and_dedupe(ns, asm.topic_of["joints"])
     asm.warnings += warn
-    ok, warn = timing.finite_rows([q[order], qd[order], tau[order]], asm.topic_of["joints"])
+    ok, warn = timing.finite_rows([_take(q, order), _take(qd, order), _take(tau, order)],
+                                  asm.topic_of["joints"])
     asm.warnings += warn
     order = order[ok]
     if len(order) == 0:
@@ -218,14 +247,14 @@ def build(
     joints_d = data["joints"]
     body_keys = ("position", "orientation", "linear", "angular")
     if "body.position" in joints_d.fields:
-        body = {k: joints_d.fields[f"body.{k}"][order] for k in body_keys}
+        body = {k: _take(joints_d.fields[f"body.{k}"], order) for k in body_keys}
         streams["body"] = Stream(t.copy(), body, (), asm.topic_of["joints"], base)
     if "body" in data and len(data["body"]):
         d = data["body"]
         streams["body"] = asm.stream("body", {k: d.fields[f"body.{k}"] for k in body_keys}, ())
     for role in ("contact_plan", "contact_measured"):
         if role in data and len(data[role]):
-            c = data[role].fields["contact"].astype(bool)
+            c = data[role].fields["contact"].astype(bool, copy=False)
             streams[role] = asm.stream(role, {"contact": c}, leg_names[: c.shape[1]])
     if "contact_plan" in streams and len(data.get("contact_plan_local", ())):
         # kept for comparison; the planned contact is the local plan's (below)
@@ -253,7 +282,7 @@ def build(
         )
     if "toe_forces_logged" in data and len(data["toe_forces_logged"]):
         d = data["toe_forces_logged"]
-        force = d.fields["force"].astype(np.float64)
+        force = d.fields["force"].astype(np.float64, copy=False)
         n_legs = force.shape[1] // 3 if force.ndim == 2 else 0
         axes = tuple(f"{leg}.{a}" for leg in leg_names[:n_legs] for a in "xyz")
         if n_legs and force.shape[1] == 3 * n_legs:
@@ -279,7 +308,7 @@ def build(
             streams[key] = asm.stream(key, {"tau": truth}, names)
     if "truth_contact" in data and len(data["truth_contact"]):
         d = data["truth_contact"]
-        c = d.fields["contact"].astype(bool)
+        c = d.fields["contact"].astype(bool, copy=False)
         fields = {"contact": c}
         if d.fields["force"].shape[1] == 3 * c.shape[1]:
             fields["force"] = d.fields["force"].reshape(len(c), c.shape[1], 3)
@@ -320,7 +349,8 @@ def build(
             f"the log is cut off at byte {source.partial['offset']}: read the"
             f" {source.partial['messages_read']} whole messages before it"
         )
-    return JointLog(t, asm.start_ns, tuple(names), q[order], qd[order], tau[order], streams, meta)
+    return JointLog(t, asm.start_ns, tuple(names), _take(q, order), _take(qd, order),
+                    _take(tau, order), streams, meta)
 
 
 def _with_holes(gaps: list[tuple[float, float]], source: Source,
@@ -351,12 +381,17 @@ def read_container(
     distro: str | None = None,
     progress: Progress | None = None,
     strict: bool = False,
+    fast_path: bool = True,
 ) -> tuple[JointLog, Profile]:
     """Ingest a ROS 1 bag, rosbag2 directory or MCAP file.
 
     `strict`: a log with damaged parts that reading skipped is an error, not a warning.
+    `fast_path`: decode straight from the container's bytes where `direct` knows the
+    container (the result is the same; False forces the general path, for comparison).
     """
-    source = open_source(path, allow_partial=allow_partial, msg_dirs=msg_dirs, distro=distro)
+    source = open_source(path, allow_partial=allow_partial, msg_dirs=msg_dirs, distro=distro,
+                         own_index=fast_path)
+    refuse_undecodable(source)
     chosen, roles = choose(profile, source.topics, source.store, path)
     missing = [r for r in roles if r.msgtype not in source.store.fielddefs]
     if missing:
@@ -365,7 +400,15 @@ def read_container(
             f"{path}: no definition for {r.msgtype} (topic {r.topic}): the log embeds none and no"
             " standard or --msg-dir type matches"
         )
-    data, counters = scan(source, roles, progress)
+    direct = scan_direct(source, roles) if fast_path else None
+    if direct is not None:
+        data, counters = direct
+        source.close()
+        if progress is not None:
+            done = sum(c.count for c in counters.values())
+            progress(done, done)
+    else:
+        data, counters = scan(source, roles, progress)
     if strict:
         source.refuse_repairs()
     log = build(path, source, chosen, roles, data, counters)

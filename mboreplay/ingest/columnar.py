@@ -124,6 +124,20 @@ class _Piece:
 
 
 @dataclass
+class _Plan:
+    """One message layout's reading plan, kept per message length on the fast path.
+
+    The matched leaves, the bytes that must equal the template's (length prefixes, requested
+    strings) and, per spec, one gather of all its leaves where they share a dtype.
+    """
+
+    matched: dict[str, list[Leaf]]
+    idx: np.ndarray
+    tmpl: np.ndarray
+    gathers: dict[str, tuple[np.ndarray, np.dtype, int] | None]
+
+
+@dataclass
 class TopicDecoder:
     """Accumulates one topic's raw messages and decodes them in bounded batches.
 
@@ -148,6 +162,11 @@ class TopicDecoder:
     _fallback: int = 0
     _scalar: dict[str, bool] = field(default_factory=dict)
     _dtype: dict[str, np.dtype] = field(default_factory=dict)
+    #: the topic's message count when known up front (an index): columns are then allocated
+    #: once and filled in place, row by row where `add_block` puts them, never concatenated
+    expected: int | None = None
+    _out: dict[str, np.ndarray] = field(default_factory=dict)
+    _plans: dict[int, _Plan] = field(default_factory=dict)  # by message length (fast path)
 
     def __post_init__(self) -> None:
         if self.msgtype not in self.store.fielddefs:
@@ -168,6 +187,69 @@ class TopicDecoder:
         self._queued_bytes += len(raw)
         if len(self._raws) >= self.batch or self._queued_bytes >= self.batch_bytes:
             self._flush()
+
+    def add_block(self, buf: np.ndarray, starts: np.ndarray, lengths: np.ndarray,
+                  rows: np.ndarray) -> None:
+        """Decode messages that sit in `buf` (bytes `starts`..+`lengths`) into rows `rows`.
+
+        For a decoder with `expected` rows: the fast path's entry, a chunk at a time, with no
+        copy of a message kept after this returns.
+        """
+        if self.expected is None:
+            raise ValueError("add_block needs a decoder with an expected row count")
+        view = memoryview(buf)  # type: ignore[arg-type]  # numpy arrays are buffers
+        raws = [view[a : a + n] for a, n in zip(starts.tolist(), lengths.tolist(), strict=True)]
+        distinct = np.unique(lengths)
+        slow: list[int] = []
+        for length in distinct:
+            local = (np.arange(len(raws)) if len(distinct) == 1
+                     else np.flatnonzero(lengths == length))
+            slow.extend(self._fast(raws, local, int(length), 0, where=rows))
+        if slow:
+            self._slow(raws, np.asarray(sorted(slow)), 0, where=rows)
+        self._done += len(raws)
+
+    def finish_block(self, log_ns: np.ndarray) -> TopicData:
+        """The columns `add_block` filled, with the rows' log times (ns)."""
+        n = len(log_ns)
+        fields: dict[str, np.ndarray] = {}
+        strings = {}
+        for spec in self.specs:
+            if spec.kind == "str":
+                codes = self._out.get(spec.key, np.zeros(n, dtype=np.int64))
+                strings[spec.key] = (list(self._str_values[spec.key]), codes)
+            else:
+                fields[spec.key] = self._out.get(
+                    spec.key, np.zeros((n, 0), dtype=self._dtype[spec.key]))
+        self._out = {}
+        return TopicData(log_ns, fields, strings, self._fallback)
+
+    def _put(self, key: str, grows: np.ndarray, values: np.ndarray, kind: str = "num") -> None:
+        """Rows `grows` of column `key`: a piece to assemble later, or in place (`expected`)."""
+        if self.expected is None:
+            self._pieces[key].append(_Piece(grows, values))
+            return
+        n = self.expected
+        out = self._out.get(key)
+        if kind == "str":
+            if out is None:
+                out = self._out[key] = np.zeros(n, dtype=np.int64)
+            out[grows] = values
+            return
+        dtype = self._dtype[key]
+        fill: Any = np.nan if dtype.kind == "f" else 0
+        if self._scalar[key]:
+            if out is None:
+                out = self._out[key] = np.full(n, fill, dtype=dtype)
+            out[grows] = values
+            return
+        width = values.shape[1]
+        if out is None or width > out.shape[1]:
+            wider = np.full((n, width), fill, dtype=dtype)
+            if out is not None:
+                wider[:, : out.shape[1]] = out
+            out = self._out[key] = wider
+        out[grows, :width] = values
 
     def finish(self) -> TopicData:
         """Decode what is queued and assemble the columns."""
@@ -223,17 +305,14 @@ class TopicDecoder:
             self._slow(raws, np.asarray(sorted(slow)), base)
         self._done = base + m
 
-    def _fast(self, raws: list[bytes], rows: np.ndarray, length: int, base: int) -> list[int]:
-        """Decode the rows of one message length; return the rows that need rosbags."""
-        template = raws[rows[0]]
+    def _plan(self, template: Any, length: int) -> _Plan | None:
+        """How to read messages laid out as `template` (None: its layout does not parse)."""
         try:
             layout = Layout(self.store, self.msgtype, template, self.cdr)
         except LayoutError:
-            return list(rows)
+            return None
         if layout.end != length or (self.cdr and template[1] != 1):
-            return list(rows)
-        blob = template if len(rows) == 1 else b"".join(raws[i] for i in rows)
-        arr = np.frombuffer(blob, dtype=np.uint8).reshape(len(rows), length)
+            return None
         matched = {spec.key: match_leaves(layout.leaves, spec.pattern) for spec in self.specs}
         check = [np.arange(p, p + 4) for p in layout.prefixes]
         if self.cdr:
@@ -241,16 +320,58 @@ class TopicDecoder:
         for spec in self.specs:
             if spec.kind == "str":
                 check.extend(np.arange(*_string_span(lf)) for lf in matched[spec.key])
+        idx = np.concatenate(check) if check else np.zeros(0, np.intp)
+        head = np.frombuffer(template, dtype=np.uint8)
+        gathers: dict[str, tuple[np.ndarray, np.dtype, int] | None] = {}
+        for spec in self.specs:
+            leaves = matched[spec.key]
+            kinds = {lf.dtype for lf in leaves}
+            if spec.kind == "str" or len(leaves) < 2 or len(kinds) != 1:
+                gathers[spec.key] = None
+                continue
+            dtype = np.dtype(kinds.pop())
+            parts = [lf.offset + np.arange(dtype.itemsize * (1 if lf.count is None else lf.count))
+                     for lf in leaves]
+            count = sum(1 if lf.count is None else lf.count for lf in leaves)
+            gathers[spec.key] = (np.concatenate(parts), dtype, count)
+        return _Plan(matched, idx, head[idx].copy(), gathers)
+
+    def _fast(self, raws: list[Any], rows: np.ndarray, length: int, base: int,
+              where: np.ndarray | None = None, retry: bool = True) -> list[int]:
+        """Decode the rows of one message length; return the rows that need rosbags.
+
+        A message `i` goes to row `base + i`, or to `where[i]` when `where` is given; then
+        (the fast path, a chunk at a time) the layout is kept for the next block of this
+        length, and rows whose length prefixes differ from it are tried on their own layout.
+        """
+        plan = self._plans.get(length) if where is not None else None
+        cached = plan is not None
+        if plan is None:
+            plan = self._plan(raws[rows[0]], length)
+            if plan is None:
+                return list(rows)
+            if where is not None:
+                self._plans[length] = plan
+        blob = raws[rows[0]] if len(rows) == 1 else b"".join(raws[i] for i in rows)
+        arr = np.frombuffer(blob, dtype=np.uint8).reshape(len(rows), length)
         good = np.ones(len(rows), dtype=bool)
-        if check and len(rows) > 1:
-            idx = np.concatenate(check)
-            good = (arr[:, idx] == arr[0, idx]).all(axis=1)
+        if len(plan.idx) and (len(rows) > 1 or cached):
+            good = (arr[:, plan.idx] == plan.tmpl).all(axis=1)
         bad = list(rows[~good])
         if not good.all():
             arr = arr[good]
-        grows = rows[good] + base
+        grows = where[rows[good]] if where is not None else rows[good] + base
+        if len(grows):
+            self._columns(arr, plan, grows)
+        if bad and cached and retry:
+            del self._plans[length]
+            return self._fast(raws, np.asarray(bad), length, base, where, retry=False)
+        return bad
+
+    def _columns(self, arr: np.ndarray, plan: _Plan, grows: np.ndarray) -> None:
+        """The specs' values of the messages `arr` (one per row, one layout) into rows `grows`."""
         for spec in self.specs:
-            leaves = matched[spec.key]
+            leaves = plan.matched[spec.key]
             if spec.kind == "str":
                 value = tuple(
                     bytes(arr[0, slice(*_string_span(lf))]).decode("utf-8", "replace")
@@ -258,7 +379,15 @@ class TopicDecoder:
                 )
                 table = self._str_values[spec.key]
                 code = table.setdefault(value, len(table))
-                self._pieces[spec.key].append(_Piece(grows, np.full(len(grows), code)))
+                self._put(spec.key, grows, np.full(len(grows), code), "str")
+                continue
+            gather = plan.gathers[spec.key]
+            if gather is not None:  # every leaf of one dtype: one gather for all of them
+                bidx, dtype, count = gather
+                block = np.ascontiguousarray(arr[:, bidx])
+                values = block.view(dtype).reshape(len(arr), count).astype(
+                    dtype.newbyteorder("="), copy=False)
+                self._put(spec.key, grows, values.astype(self._dtype[spec.key], copy=False))
                 continue
             cols = [self._column(arr, lf) for lf in leaves]
             if self._scalar[spec.key]:
@@ -267,10 +396,7 @@ class TopicDecoder:
                 values = np.concatenate(cols, axis=1) if len(cols) > 1 else cols[0]
             else:
                 values = np.zeros((len(grows), 0), dtype=self._dtype[spec.key])
-            self._pieces[spec.key].append(
-                _Piece(grows, values.astype(self._dtype[spec.key], copy=False))
-            )
-        return bad
+            self._put(spec.key, grows, values.astype(self._dtype[spec.key], copy=False))
 
     @staticmethod
     def _column(arr: np.ndarray, leaf: Leaf) -> np.ndarray:
@@ -282,14 +408,15 @@ class TopicDecoder:
             block.view(dtype).reshape(len(arr), count).astype(dtype.newbyteorder("="), copy=False)
         )
 
-    def _slow(self, raws: list[bytes], rows: np.ndarray, base: int) -> None:
-        """Decode rows with rosbags, one message at a time."""
+    def _slow(self, raws: list[Any], rows: np.ndarray, base: int,
+              where: np.ndarray | None = None) -> None:
+        """Decode rows with rosbags, one message at a time (rows as in `_fast`)."""
         decode = self.store.deserialize_cdr if self.cdr else self.store.deserialize_ros1
         parts = {spec.key: spec.pattern.split(".") for spec in self.specs}
         num: dict[str, list[np.ndarray]] = {s.key: [] for s in self.specs if s.kind == "num"}
         for i in rows:
             try:
-                msg = decode(raws[i], self.msgtype)
+                msg = decode(bytes(raws[i]), self.msgtype)
             except Exception as err:
                 raise LogFormatError(
                     f"{self.topic}: message {base + int(i)} does not decode as {self.msgtype}: "
@@ -301,16 +428,15 @@ class TopicDecoder:
                     value = tuple(str(v) for v in resolved)
                     table = self._str_values[spec.key]
                     code = table.setdefault(value, len(table))
-                    self._pieces[spec.key].append(
-                        _Piece(np.array([base + int(i)]), np.array([code]))
-                    )
+                    at = int(where[i]) if where is not None else base + int(i)
+                    self._put(spec.key, np.array([at]), np.array([code]), "str")
                 else:
                     dtype = self._dtype[spec.key]
                     flat = [np.atleast_1d(np.asarray(v)).astype(dtype) for v in resolved]
                     row = np.concatenate(flat) if flat else np.zeros(0, dtype=dtype)
                     num[spec.key].append(row)
         self._fallback += len(rows)
-        grows = rows + base
+        grows = where[rows] if where is not None else rows + base
         for key, rowvals in num.items():
             dtype = self._dtype[key]
             fill: Any = np.nan if dtype.kind == "f" else 0
@@ -321,4 +447,4 @@ class TopicDecoder:
                 values = np.full((len(rowvals), width), fill, dtype=dtype)
                 for j, r in enumerate(rowvals):
                     values[j, : len(r)] = r
-            self._pieces[key].append(_Piece(grows, values))
+            self._put(key, grows, values)

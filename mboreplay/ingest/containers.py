@@ -61,12 +61,16 @@ def open_source(
     allow_partial: bool = False,
     msg_dirs: Iterable[Path] = (),
     distro: str | None = None,
+    own_index: bool = True,
 ) -> Source:
-    """Open a bag, rosbag2 directory or MCAP file for raw reading."""
+    """Open a bag, rosbag2 directory or MCAP file for raw reading.
+
+    `own_index`: read a ROS 1 bag's index with numpy (`bagindex`), not through rosbags.
+    """
     kind = detect(path)
     dirs = list(msg_dirs)
     if kind == "bag":
-        return open_rosbag1(path, allow_partial, dirs, distro)
+        return open_rosbag1(path, allow_partial, dirs, distro, own_index=own_index)
     if kind == "rosbag2":
         return open_rosbag2(path, allow_partial, dirs, distro)
     if kind == "mcap":
@@ -110,11 +114,16 @@ def survey(
             {
                 "name": name,
                 "type": info.msgtype,
+                "encoding": info.encoding or ("cdr" if info.cdr else "ros1"),
                 "count": c.count,
                 "rate_hz": c.rate_hz,
                 "decodes": decodes,
             }
         )
+    for name, info in source.undecodable.items():
+        if name not in source.topics:  # a topic in another encoding: listed, never decoded
+            topics.append({"name": name, "type": info.msgtype, "encoding": info.encoding,
+                           "count": info.count, "rate_hz": 0.0, "decodes": False})
     return {
         "path": str(path),
         "format": source.format,

@@ -150,6 +150,7 @@ class TopicInfo:
     msgtype: str
     count: int | None  # from the container's index; None where it keeps none
     cdr: bool
+    encoding: str = ""  # the container's message encoding ("ros1", "cdr", "json", ...)
 
 
 @dataclass
@@ -192,10 +193,15 @@ class Source(ABC):
     partial: Partial | None = None
     size: int = 0  # bytes of the container's data files
     repairs: list[Repair] = field(default_factory=list)  # damaged parts skipped
+    #: topics in message encodings this tool does not decode (MCAP json, protobuf, ...)
+    undecodable: dict[str, TopicInfo] = field(default_factory=dict)
 
     @abstractmethod
     def messages(self) -> Iterator[Message]:
         """Every message, as (topic, log time ns, serialized bytes), in file order."""
+
+    def close(self) -> None:  # noqa: B027 - most sources hold no open file
+        """Release the file when the messages were read another way (`direct`)."""
 
     def refuse_repairs(self) -> None:
         """Raise a LogFormatError naming the first damaged part read past (`--strict`)."""
@@ -243,6 +249,10 @@ class ReaderSource(Source):
     """
 
     reader: ConnectionReader = field(repr=False)
+
+    def close(self) -> None:
+        """Close the reader (`messages` closes it itself when it has run)."""
+        self.reader.close()
 
     @abstractmethod
     def read_errors(self) -> tuple[type[Exception], ...]:
