@@ -36,6 +36,7 @@ INFO_KEYS = {
     "legs",
     "streams",
     "time_base",
+    "written_by",
     "warnings",
 }
 

@@ -49,6 +49,10 @@ import numpy as np
 from mboreplay.ingest import ingest
 from mboreplay.log import JointLog
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the checkout, for tests.*
+
+from tests.benchmarks.peak_memory import peak_memory_line
+
 FORMS = ("ros1-none", "ros1-lz4", "mcap-zstd", "rosbag2-mcap")
 READ_BUFFER = 16 << 20
 
@@ -350,6 +354,7 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 1
     print(f"correctness: joints, t, q, qd and tau equal across {', '.join(logs)}")
+    print(peak_memory_line())  # this process (the timings); the memory runs are above
     return 0
 
 
