@@ -49,9 +49,9 @@ if TYPE_CHECKING:
 #: obstacles give no gap to choose from: over logs/ the touched swings' raw peaks run on from
 #: 0.5 Nm (the wire: 0.52, 0.67 and 1.17 Nm) to 40 Nm, while a cord pressed 8 cm (250 N/m on a
 #: ~0.2 m lever) gives ~4 Nm, so 1 Nm keeps every contact the reaction should answer. Measured
-#: on logs/ at the 2 Nm threshold, truth_nm 0.5, 1, 2 and 3 Nm give 137, 117, 98 and 87
-#: entanglements and a recall of 0.59–0.66 (over the rules), 0.69–0.76, 0.83–0.87 and
-#: 0.86–0.91, the three reset rules in the same order at every one.
+#: on logs/ at the 2 Nm threshold, truth_nm 0.5, 1, 2 and 3 Nm give 163, 143, 119 and 105
+#: entanglements and a recall of 0.60–0.66 (over the rules), 0.69–0.74, 0.82–0.85 and
+#: 0.88–0.90, the three reset rules in the same order at every one.
 TRUTH_NM = 1.0
 #: The joints whose truth torque makes an entanglement (DOMAIN §4: the reaction watches these).
 TRUTH_KINDS = ("hip", "knee")
