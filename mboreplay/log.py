@@ -68,6 +68,16 @@ class LogMeta:
     #: 'joint_1.effort')"); `JointLog.require_effort` refuses such a log.
     missing_effort: list[str] = field(default_factory=list)
 
+    @property
+    def written_by(self) -> dict[str, str] | None:
+        """The software a bench log records as having written it, or None.
+
+        Its truth parameters' `software`: the mboreplay, Python, mujoco and numpy versions.
+        """
+        params = self.truth_params
+        made = params.get("software") if isinstance(params, dict) else None
+        return dict(made) if isinstance(made, dict) else None
+
     def to_dict(self) -> dict[str, Any]:
         """Plain data for JSON (the order of the fields)."""
         return {f.name: copy.deepcopy(getattr(self, f.name)) for f in fields(self)}
@@ -196,8 +206,6 @@ class JointLog:
         log records as having written it (None when it records none). The log is not modified.
         """
         meta = self.meta
-        params = meta.truth_params
-        made = params.get("software") if isinstance(params, dict) else None
         return {
             "path": meta.path,
             "format": meta.format,
@@ -216,7 +224,7 @@ class JointLog:
                 },
             },
             "time_base": meta.time_base,
-            "written_by": dict(made) if isinstance(made, dict) else None,
+            "written_by": meta.written_by,
             "warnings": [*meta.warnings, *warnings],
         }
 

@@ -99,7 +99,7 @@ def test_a_sample_regenerates_identically(tmp_path: Path) -> None:
         text=True,
     )
     old, new = ingest(LOGS / "wire.bag", use_cache=False), ingest(tmp_path / "wire.bag")
-    made_by = old.meta.truth_params.get("software") or {}
+    made_by = old.meta.written_by or {}
     installed = software(SIM_PACKAGES)
     assert new.meta.truth_params["software"] == installed  # what wrote the new one
     assert made_by, "logs/wire.bag does not record the software that wrote it"

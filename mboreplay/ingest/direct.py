@@ -62,6 +62,18 @@ def scan_direct(
         return None
 
 
+def _decoders(source: Source, roles: list[Role],
+              log_ns: dict[str, np.ndarray]) -> dict[str, list[tuple[Role, TopicDecoder]]]:
+    """Per topic, a decoder for each role read from it, sized by the index's message count."""
+    decoders: dict[str, list[tuple[Role, TopicDecoder]]] = {}
+    for role in roles:
+        info = source.topics[role.topic]
+        dec = TopicDecoder(source.store, role.msgtype, info.cdr, role.specs, topic=role.topic,
+                           expected=len(log_ns[role.topic]))
+        decoders.setdefault(role.topic, []).append((role, dec))
+    return decoders
+
+
 def _scan_bag(
     source: Bag1Source, roles: list[Role]
 ) -> tuple[dict[str, TopicData], dict[str, TopicCount]]:
@@ -101,12 +113,7 @@ def _scan_bag(
                 rows_of[i] = rows
                 at += len(o)
             log_ns[topic] = merged[perm]
-        decoders: dict[str, list[tuple[Role, TopicDecoder]]] = {}
-        for role in roles:
-            info = source.topics[role.topic]
-            dec = TopicDecoder(source.store, role.msgtype, info.cdr, role.specs, topic=role.topic,
-                               expected=len(log_ns[role.topic]))
-            decoders.setdefault(role.topic, []).append((role, dec))
+        decoders = _decoders(source, roles, log_ns)
         topic_of = {c.id: c.topic for c in conns if c.id in rows_of}
         done = dict.fromkeys(rows_of, 0)
         needed = [c for c in index.chunks if any(i in topic_of for i in c.entries)]
@@ -260,12 +267,7 @@ def _scan_mcap(
                 sl = slice(at, at + len(a))
                 where[cid, n] = (offs[sl], times[sl], rank[sl])
                 at += len(a)
-        decoders: dict[str, list[tuple[Role, TopicDecoder]]] = {}
-        for role in roles:
-            info = source.topics[role.topic]
-            dec = TopicDecoder(source.store, role.msgtype, info.cdr, role.specs, topic=role.topic,
-                               expected=len(log_ns[role.topic]))
-            decoders.setdefault(role.topic, []).append((role, dec))
+        decoders = _decoders(source, roles, log_ns)
         by_chunk: dict[int, list[int]] = {}
         for cid, k in where:
             by_chunk.setdefault(k, []).append(cid)

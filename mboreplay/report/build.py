@@ -323,9 +323,8 @@ def _config(cfg: Mapping[str, Any]) -> dict[str, Any]:
 
 def _written_by(a: LogAnalysis) -> str | None:
     """The software a bench log records as having written it (None: not recorded)."""
-    params = a.log.meta.truth_params
-    made = params.get("software") if isinstance(params, dict) else None
-    return describe(made) if isinstance(made, dict) else None
+    made = a.log.meta.written_by
+    return None if made is None else describe(made)
 
 
 def _log_record(a: LogAnalysis) -> dict[str, Any]:
