@@ -3,10 +3,15 @@
 A second run on the same log skips decoding. The key changes when the file's bytes, the
 profile or its options, or the JointLog layout change, so a stale entry is never read.
 
-The content hash is a full SHA-256 pass, always: no entry is served on anything less. It
-need not cost its own pass, though: a log never seen before (`seen`, by its path and
-stat) is hashed in a thread while it is decoded (`digest_in_background`); only a log seen
-before is hashed first, to look its entry up.
+The content hash is a full pass of XXH3-128 over the bytes, always: no entry is served on
+anything less. XXH3 rather than SHA-256 because it runs near memory speed (about 20 GB/s
+here, against SHA-256's 1.6 GB/s, which alone took longer than decoding an uncompressed bag);
+128 bits make an accidental collision negligible (about 2^-64 after 2^32 logs), and a cache
+key needs no defence against a forger. It need not cost its own pass either: a log never seen
+before (`seen`, by its path and stat) is hashed in a thread while it is decoded
+(`digest_in_background`); only a log seen before is hashed first, to look its entry up.
+The hash is also the log's provenance (`LogMeta.content_hash`): `xxh3-128:` and 32 hex digits,
+which `xxh128sum` (xxHash's command-line tool) prints for a file too.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
+import xxhash
 import yaml
 
 from mboreplay import __version__
@@ -26,8 +32,8 @@ from mboreplay import __version__
 #: Bump when ingestion changes what it produces from the same bytes.
 # 2: truth_tau_ground; 3: local_plan, contact_plan from it, contact_grfs, toe forces,
 # LogMeta.missing_effort; 4: both of 3 at once; 5: chunk recovery, rates from the earliest and
-# latest message, MCAP channels resolved after the scan
-INGEST_VERSION = 5
+# latest message, MCAP channels resolved after the scan; 6: XXH3-128 content hash
+INGEST_VERSION = 6
 
 
 def cache_dir() -> Path:
@@ -51,30 +57,51 @@ def files_of(path: Path) -> list[Path]:
     return [f for f in files if f.is_file()]
 
 
-def content_sha256(path: Path) -> str:
-    """SHA-256 of a log file, or of a directory log's files in order."""
+#: the content hash's name, which prefixes its hex digest
+HASH_NAME = "xxh3-128"
+
+
+def _named(digest: xxhash.xxh3_128) -> str:
+    return f"{HASH_NAME}:{digest.hexdigest()}"
+
+
+def _file_digest(path: Path, stop: threading.Event | None = None,
+                 progress: list[int] | None = None) -> xxhash.xxh3_128:
+    """XXH3-128 of one file's bytes, read in 4 MiB pieces (`stop` ends it early)."""
+    digest = xxhash.xxh3_128()
+    buf = bytearray(4 << 20)  # few GIL hand-overs (each costs up to a switch interval)
+    view = memoryview(buf)
+    with path.open("rb", buffering=0) as fh:
+        while (n := fh.readinto(view)) and not (stop is not None and stop.is_set()):
+            digest.update(view[:n])
+            if progress is not None:
+                progress[0] += n
+    return digest
+
+
+def content_hash(path: Path) -> str:
+    """The content hash of a log file, or of a directory log's files in order."""
     if not path.is_dir():
-        with path.open("rb") as fh:
-            return hashlib.file_digest(fh, "sha256").hexdigest()
+        return _named(_file_digest(path))
     return digest_files(files_of(path))
 
 
-def digest_files(files: list[Path]) -> str:
-    """SHA-256 over several files' names and contents, in the given order."""
-    digest = hashlib.sha256()
+def digest_files(files: list[Path], stop: threading.Event | None = None,
+                 progress: list[int] | None = None) -> str:
+    """The content hash over several files' names and contents, in the given order."""
+    digest = xxhash.xxh3_128()
     for f in files:
-        with f.open("rb") as fh:
-            digest.update(f.name.encode() + hashlib.file_digest(fh, "sha256").digest())
-    return digest.hexdigest()
+        digest.update(f.name.encode() + _file_digest(f, stop, progress).digest())
+    return _named(digest)
 
 
-def entry(sha256: str, profile_key: str, options: dict[str, Any]) -> Path:
+def entry(content: str, profile_key: str, options: dict[str, Any]) -> Path:
     """The cache file for one (log content, profile, options) triple."""
     opts = json.dumps(options, sort_keys=True, default=str)
     key = hashlib.sha256(
         f"{INGEST_VERSION}|{__version__}|{profile_key}|{opts}".encode()
     ).hexdigest()[:16]
-    return cache_dir() / f"{sha256[:32]}-{key}.npz"
+    return cache_dir() / f"{content.partition(':')[2][:32]}-{key}.npz"
 
 
 def _stat_marker(path: Path) -> Path:
@@ -109,7 +136,7 @@ def remember(path: Path) -> None:
 
 
 class BackgroundDigest:
-    """`content_sha256(path)` computed in a thread (hashlib releases the GIL while hashing).
+    """`content_hash(path)` computed in a thread (xxhash releases the GIL while hashing).
 
     `cancel` stops it within 4 MiB, so a failed read does not keep the process alive
     hashing a large file it will not cache.
@@ -117,26 +144,20 @@ class BackgroundDigest:
 
     def __init__(self, path: Path) -> None:
         self._stop = threading.Event()
-        self.hashed = 0  # bytes hashed so far
-        pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="mboreplay-sha256")
+        self._progress = [0]
+        pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="mboreplay-hash")
         self._future: Future[str] = pool.submit(self._digest, path)
         pool.shutdown(wait=False)
 
+    @property
+    def hashed(self) -> int:
+        """Bytes hashed so far."""
+        return self._progress[0]
+
     def _digest(self, path: Path) -> str:
-        digest = hashlib.sha256()
-        files = files_of(path) if path.is_dir() else [path]
-        buf = bytearray(4 << 20)  # few GIL hand-overs (each costs up to a switch interval)
-        view = memoryview(buf)
-        for f in files:
-            inner = hashlib.sha256()
-            with f.open("rb", buffering=0) as fh:
-                while (n := fh.readinto(view)) and not self._stop.is_set():
-                    inner.update(view[:n])
-                    self.hashed += n
-            if not path.is_dir():
-                return inner.hexdigest()
-            digest.update(f.name.encode() + inner.digest())
-        return digest.hexdigest()
+        if path.is_dir():
+            return digest_files(files_of(path), self._stop, self._progress)
+        return _named(_file_digest(path, self._stop, self._progress))
 
     def result(self) -> str:
         """The hex digest (waits for the thread)."""

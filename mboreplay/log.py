@@ -52,7 +52,7 @@ class LogMeta:
     path: str | None = None
     format: str | None = None
     profile: str | None = None
-    sha256: str | None = None
+    content_hash: str | None = None  # `mboreplay.cache.content_hash`: xxh3-128:<hex>
     cache: str | None = None  # "hit", "miss", or None when the cache was not used
     definitions: str | None = None  # "embedded", "fallback" or "mixed" message definitions
     topics: list[dict[str, Any]] = field(default_factory=list)

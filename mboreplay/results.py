@@ -71,7 +71,7 @@ class Provenance:
     version: str
     command: str
     input_path: str | None
-    input_sha256: str | None
+    input_hash: str | None  # the log's content hash (LogMeta.content_hash)
     config: dict[str, Any] = field(default_factory=dict)
     options: dict[str, Any] = field(default_factory=dict)
     tool: str = "mboreplay"
@@ -81,7 +81,7 @@ def provenance_of(log: JointLog, command: str, config: Mapping[str, Any],
                   options: Mapping[str, Any]) -> Provenance:
     """The provenance of a result computed by `command` on `log` (JSON copies of the inputs)."""
     sections = {k: v for k, v in config.items() if isinstance(v, dict)}
-    return Provenance(__version__, command, log.meta.path, log.meta.sha256 or None,
+    return Provenance(__version__, command, log.meta.path, log.meta.content_hash or None,
                       json.loads(json.dumps(sections, default=str)),
                       json.loads(json.dumps(dict(options), default=str)))
 

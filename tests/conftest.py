@@ -21,10 +21,11 @@ SUFFIX = {"bag": ".bag", "mcap-ros1": ".mcap", "mcap-ros2": ".mcap"}
 @pytest.fixture(scope="session")
 def _shipped_cache(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Path]]:
     """A session's decoded entries of the shipped sample logs, and those logs by hash prefix."""
-    from mboreplay.cache import content_sha256
+    from mboreplay.cache import content_hash
 
     logs = [p for p in (ROOT / "logs").iterdir() if p.suffix == ".bag" or p.is_dir()]
-    return tmp_path_factory.mktemp("shipped-cache"), {content_sha256(p)[:32]: p for p in logs}
+    return tmp_path_factory.mktemp("shipped-cache"), {
+        content_hash(p).partition(":")[2][:32]: p for p in logs}
 
 
 @pytest.fixture(autouse=True)

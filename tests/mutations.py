@@ -343,7 +343,7 @@ def run(command: str, log: Path, workdir: Path, *extra: str) -> Outcome:
 
 def _results(outcome: Outcome) -> object:
     """The comparable part of a command's JSON: everything but paths, hashes and timings."""
-    drop = {"path", "sha256", "seconds", "source", "out", "outputs", "warnings", "partial",
+    drop = {"path", "content_hash", "seconds", "source", "out", "outputs", "warnings", "partial",
             "gaps", "log"}
 
     def strip(x: object) -> object:

@@ -103,7 +103,7 @@ def test_an_index_that_disagrees_takes_the_general_path(tmp_path: Path) -> None:
         index = bagindex.read_index(mm)
         chunk = index.chunks[0]
         entries = max(chunk.entries.values(), key=len)
-        at = chunk.data_pos + int(entries["offset"][-1])
+        at = chunk.data_pos + int(entries[-1, 2])  # sec, nsec, offset
         del index, chunk, entries
         head = bytes(mm[at + 4 : at + 64])
     time_at = at + 4 + head.index(b"time=") + 5

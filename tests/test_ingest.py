@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import xxhash
 from rosbags.highlevel import AnyReader
 
 from mboreplay.errors import ModelMismatchError
@@ -40,6 +41,11 @@ INFO_KEYS = {
     "warnings",
 }
 
+
+
+def _xxh3(path: Path) -> str:
+    """The content hash by xxHash's one-shot function, not the cache's streaming one."""
+    return "xxh3-128:" + xxhash.xxh3_128_hexdigest(path.read_bytes())
 
 def _sha(path: Path) -> str:
     files = sorted(path.rglob("*")) if path.is_dir() else [path]
@@ -183,7 +189,7 @@ def test_cache_hit_skips_decoding_and_keys_on_profile(synthetic_logs) -> None:
         for f, arr in s.fields.items():
             np.testing.assert_array_equal(second.streams[name].fields[f], arr)
     assert ingest(path, "quad-sdk").meta.cache == "miss"  # another profile, another key
-    assert second.meta.sha256 == hashlib.sha256(path.read_bytes()).hexdigest()
+    assert second.meta.content_hash == _xxh3(path)
 
 
 def test_cache_misses_after_the_file_changes(tmp_path: Path) -> None:
@@ -210,7 +216,7 @@ def test_a_changed_file_is_never_served_even_when_its_stat_is_forged(tmp_path: P
     write_synthetic_log(path, "bag", duration_s=0.2, seed=1)
     first = ingest(path)
     assert first.meta.cache == "miss" and cache.seen(path)
-    assert first.meta.sha256 == hashlib.sha256(path.read_bytes()).hexdigest()  # hashed alongside
+    assert first.meta.content_hash == _xxh3(path)  # hashed alongside
     assert ingest(path).meta.cache == "hit"
     before = path.stat()
     data = bytearray(path.read_bytes())
@@ -502,8 +508,9 @@ def test_csv_blank_cells_are_missing_and_become_gaps(tmp_path: Path) -> None:
 
 
 def test_the_background_hash_is_the_content_hash_and_stops_on_cancel(tmp_path: Path) -> None:
-    """The digest computed alongside decoding equals `content_sha256`; a cancelled one (the
-    read failed) ends within 4 MiB instead of reading the rest of a large file."""
+    """The digest computed alongside decoding equals `content_hash` and xxHash's one-shot
+    XXH3-128; a cancelled one (the read failed) ends within 4 MiB instead of reading the rest
+    of a large file."""
 
     from mboreplay import cache
 
@@ -512,8 +519,8 @@ def test_the_background_hash_is_the_content_hash_and_stops_on_cancel(tmp_path: P
         f.truncate(512 << 20)  # sparse: 512 MiB of zeros, no disk used
     small = tmp_path / "small.bin"
     small.write_bytes(b"abc" * 1000)
-    assert cache.digest_in_background(small).result() == hashlib.sha256(small.read_bytes()
-                                                                          ).hexdigest()
+    expected = "xxh3-128:" + xxhash.xxh3_128_hexdigest(small.read_bytes())
+    assert cache.digest_in_background(small).result() == expected == cache.content_hash(small)
     done = cache.digest_in_background(small)
     done.result()
     assert done.hashed == small.stat().st_size

@@ -26,7 +26,7 @@ def summary() -> dict[str, Any]:
                   "mismatches": [{"swing": 5, "kind": "offline only", "tick_s": 2.0}]},
         "tau_ext": {"swing": {"knee": {"swing": {"p5": -1.0, "p50": 0.0, "p95": 2.0}}}},
     }
-    return {"sha256": "ab", "duration_s": 6.0, "preset": "exact", "agreement": 0.9,
+    return {"content_hash": "ab", "duration_s": 6.0, "preset": "exact", "agreement": 0.9,
             "notes": [], "legs": {"FL": leg}}
 
 
@@ -87,13 +87,13 @@ def test_check_and_whole_log_changes() -> None:
     def edit(leg: dict[str, Any], s: dict[str, Any]) -> None:
         leg["check"]["agree"] = 10
         leg["check"]["mismatches"] = []
-        s["sha256"] = "cd"
+        s["content_hash"] = "cd"
         s["agreement"] = 1.0
     got = changed(edit)
     assert ("check.agree", 9, 10, 1) in got
     assert ("check.mismatch", {"swing": 5, "kind": "offline only", "tick_s": 2.0}, None,
             "gone") in got
-    assert ("log.sha256", "ab", "cd", "changed") in got
+    assert ("log.content_hash", "ab", "cd", "changed") in got
     assert ("check.agreement", 0.9, 1.0, pytest.approx(0.1)) in got
     # a log new in the corpus, one of the baseline that was not run
     changes = compare_logs({"a": summary()}, {"b": summary()}, TOL)

@@ -8,7 +8,6 @@ fields), so a field added later is covered without touching the test.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import math
 import subprocess
@@ -20,6 +19,7 @@ from typing import Any, Literal, Union, get_args, get_origin
 
 import numpy as np
 import pytest
+import xxhash
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
@@ -205,9 +205,10 @@ def test_cli_save_records_version_config_and_the_inputs_hash(tmp_path: Path) -> 
     done = _cli("replay", LOGS / "wire.bag", "--save", tmp_path / "r.npz", cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     res = ReplayResult.load(tmp_path / "r.npz")
-    sha = hashlib.sha256((LOGS / "wire.bag").read_bytes()).hexdigest()
+    # the independent truth: xxHash's own one-shot XXH3-128 of the file's bytes
+    sha = "xxh3-128:" + xxhash.xxh3_128_hexdigest((LOGS / "wire.bag").read_bytes())
     prov = res.provenance
-    assert prov is not None and prov.input_sha256 == sha and prov.command == "replay"
+    assert prov is not None and prov.input_hash == sha and prov.command == "replay"
     assert prov.config["replay"]["window_ms"] == 20.0 and prov.options["window_ms"] == 20.0
     assert res.estimate.config.window_s == 0.02
     # several logs: a directory, one NAME.KIND.npz per log

@@ -72,11 +72,11 @@ def ingest(
     if files_layout:
         sha = cache.digest_files(sorted(p for p in path.iterdir() if p.is_file()))
     elif hashed and pending is None:
-        sha = cache.content_sha256(path)
+        sha = cache.content_hash(path)
     options = {
         "allow_partial": allow_partial,
         "distro": distro,
-        "msg_dirs": [cache.content_sha256(f) for d in dirs for f in sorted(d.rglob("*.msg"))],
+        "msg_dirs": [cache.content_hash(f) for d in dirs for f in sorted(d.rglob("*.msg"))],
     }
     if strict:
         options["strict"] = True
@@ -115,7 +115,7 @@ def ingest(
         if use_cache:
             key = cache.entry(sha, profile_key, options)
     log.meta.path = str(path)
-    log.meta.sha256 = sha
+    log.meta.content_hash = sha
     log.meta.cache = "miss"
     if key is not None:
         try:

@@ -15,9 +15,10 @@ import bz2
 import contextlib
 import mmap
 import struct
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 
@@ -27,8 +28,9 @@ OP_MSGDATA, OP_BAGHEADER, OP_INDEX, OP_CHUNK, OP_CHUNK_INFO, OP_CONNECTION = 2, 
 ENTRY = np.dtype([("sec", "<u4"), ("nsec", "<u4"), ("offset", "<u4")])
 #: chunks decompressed ahead of the one being decoded (each worker holds one)
 LOOKAHEAD = 2
-#: bytes of uncompressed chunks decoded together (fewer, larger numpy operations; resident)
-PLAIN_RUN = 8 << 20
+#: bytes of chunks decoded together (fewer, larger numpy operations; resident while decoded)
+PLAIN_RUN = 32 << 20
+T = TypeVar("T")
 
 
 class UnexpectedLayoutError(Exception):
@@ -79,7 +81,7 @@ class Chunk:
     data_len: int
     compression: str
     size: int
-    entries: dict[int, np.ndarray]  # connection id → ENTRY array
+    entries: dict[int, np.ndarray]  # connection id → (count, 3) u32: sec, nsec, offset
 
 
 @dataclass
@@ -102,13 +104,58 @@ class BagIndex:
         """How many messages of `conn` the index lists."""
         return sum(len(c.entries[conn]) for c in self.chunks if conn in c.entries)
 
+    def placed(self, conn: int) -> tuple[np.ndarray, np.ndarray]:
+        """(chunk number, offset in the chunk) of `conn`'s messages, in index order."""
+        parts = [(c.number, c.entries[conn]) for c in self.chunks if conn in c.entries]
+        if not parts:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        numbers = np.repeat([n for n, _ in parts], [len(e) for _, e in parts]).astype(np.int64)
+        return numbers, np.concatenate([e[:, 2] for _, e in parts]).astype(np.int64)
+
     def times(self, conn: int) -> np.ndarray:
         """Log times (ns) of `conn`'s messages, in index order (chunk by chunk)."""
         parts = [c.entries[conn] for c in self.chunks if conn in c.entries]
         if not parts:
             return np.zeros(0, np.int64)
         e = np.concatenate(parts)
-        return e["sec"].astype(np.int64) * 1_000_000_000 + e["nsec"].astype(np.int64)
+        return e[:, 0].astype(np.int64) * 1_000_000_000 + e[:, 1].astype(np.int64)
+
+
+class _IndexHeader:
+    """Reads index data records, parsing a header only when it differs from the last parsed.
+
+    Every index data record of a bag has the same header but for its conn and count values, so
+    after one parse the others are checked against it byte for byte and their two values read
+    in place: a few thousand records without a field parser each.
+    """
+
+    def __init__(self) -> None:
+        self.raw = b""
+        self.spans: list[tuple[int, int]] = []  # the fixed parts
+        self.conn_at = self.count_at = 0
+
+    def read(self, mm: mmap.mmap, pos: int) -> tuple[int, int, int]:
+        """(conn, count, where its entries start) of the index data record at `pos`."""
+        (length,) = struct.unpack_from("<I", mm, pos)
+        raw = mm[pos + 4 : pos + 4 + length]
+        if len(raw) != len(self.raw) or any(raw[a:b] != self.raw[a:b] for a, b in self.spans):
+            self._learn(mm, pos, raw)
+        conn, = struct.unpack_from("<I", raw, self.conn_at)
+        count, = struct.unpack_from("<I", raw, self.count_at)
+        (data_len,) = struct.unpack_from("<I", mm, pos + 4 + length)
+        if data_len != count * ENTRY.itemsize or pos + 8 + length + data_len > len(mm):
+            raise UnexpectedLayoutError(f"index data record at byte {pos}")
+        return int(conn), int(count), pos + 8 + length
+
+    def _learn(self, mm: mmap.mmap, pos: int, raw: bytes) -> None:
+        ix, _, _ = _record(mm, pos, OP_INDEX)
+        if _u32(ix["ver"]) != 1 or len(ix["conn"]) != 4 or len(ix["count"]) != 4:
+            raise UnexpectedLayoutError(f"index data record at byte {pos}")
+        self.conn_at = raw.index(b"conn=") + 5
+        self.count_at = raw.index(b"count=") + 6
+        cuts = sorted((self.conn_at, self.count_at))
+        self.spans = [(0, cuts[0]), (cuts[0] + 4, cuts[1]), (cuts[1] + 4, len(raw))]
+        self.raw = raw
 
 
 def read_index(mm: mmap.mmap) -> BagIndex:
@@ -138,6 +185,7 @@ def read_index(mm: mmap.mmap) -> BagIndex:
             infos.append((struct.unpack("<Q", info["chunk_pos"])[0], _u32(info["count"])))
             pos = data_pos + length
         chunks = []
+        index_header = _IndexHeader()
         for number, (chunk_pos, n_conns) in enumerate(infos):
             ch, data_pos, length = _record(mm, chunk_pos, OP_CHUNK)
             compression = ch["compression"].decode("latin-1")
@@ -146,15 +194,11 @@ def read_index(mm: mmap.mmap) -> BagIndex:
             entries: dict[int, np.ndarray] = {}
             pos = data_pos + length
             for _ in range(n_conns):
-                ix, ix_pos, ix_len = _record(mm, pos, OP_INDEX)
-                count = _u32(ix["count"])
-                if _u32(ix["ver"]) != 1 or ix_len != count * ENTRY.itemsize:
-                    raise UnexpectedLayoutError(f"index data record at byte {pos}")
-                conn = _u32(ix["conn"])
-                arr = np.frombuffer(mm, ENTRY, count, ix_pos)
+                conn, count, ix_pos = index_header.read(mm, pos)
+                arr = np.frombuffer(mm, "<u4", 3 * count, ix_pos).reshape(count, 3)
                 entries[conn] = (np.concatenate([entries[conn], arr]) if conn in entries
                                  else arr.copy())
-                pos = ix_pos + ix_len
+                pos = ix_pos + count * ENTRY.itemsize
             chunks.append(Chunk(number, data_pos, length, compression, _u32(ch["size"]),
                                 entries))
     except (struct.error, KeyError, UnicodeDecodeError) as err:
@@ -201,88 +245,154 @@ def inflated(
 ) -> Iterator[tuple[list[Chunk], np.ndarray, list[int]]]:
     """Chunks with their records in one buffer, and where each chunk's records start in it.
 
-    Uncompressed chunks come as runs of about `PLAIN_RUN` bytes of the file itself (no copy);
-    compressed ones one by one, decompressed `LOOKAHEAD` ahead in worker threads.
+    Uncompressed chunks come as runs of about `PLAIN_RUN` bytes of the mapped file itself (no
+    copy: measured faster than reading them into a reused buffer, whose copy costs more than
+    the page faults it saves); compressed ones as runs of as many bytes, decompressed
+    `LOOKAHEAD` ahead in worker threads and joined (`joined_runs`).
     """
     if all(c.compression == "none" for c in chunks):
-        whole = np.frombuffer(mm, np.uint8)
-        run: list[Chunk] = []
         for c in chunks:
             if c.size != c.data_len:
                 raise UnexpectedLayoutError(f"chunk {c.number}: size {c.size} != {c.data_len}")
-            run.append(c)
-            if sum(r.data_len for r in run) >= PLAIN_RUN:
-                yield run, whole, [r.data_pos for r in run]
-                release(mm, run[0].data_pos, run[-1].data_pos + run[-1].data_len
-                        - run[0].data_pos)
-                run = []
-        if run:
+        whole = np.frombuffer(mm, np.uint8)
+        for run in (chunks[r] for r in runs_of([c.data_len for c in chunks])):
             yield run, whole, [r.data_pos for r in run]
-            release(mm, run[0].data_pos, run[-1].data_pos + run[-1].data_len - run[0].data_pos)
+            release(mm, run[0].data_pos, _span(run))
         return
+    yield from _joined(mm, chunks)
+
+
+def _span(run: list[Chunk]) -> int:
+    """Bytes from a run's first chunk data to its last one's end (index records between)."""
+    return run[-1].data_pos + run[-1].data_len - run[0].data_pos
+
+
+def runs_of(sizes: list[int], limit: int = PLAIN_RUN) -> list[slice]:
+    """Consecutive items grouped until each group holds at least `limit` bytes (the last less)."""
+    out, begin, total = [], 0, 0
+    for i, size in enumerate(sizes):
+        total += size
+        if total >= limit:
+            out.append(slice(begin, i + 1))
+            begin, total = i + 1, 0
+    if begin < len(sizes):
+        out.append(slice(begin, len(sizes)))
+    return out
+
+
+def joined_runs(inflate: Callable[[T], np.ndarray], items: list[T], sizes: list[int]
+                ) -> Iterator[tuple[slice, np.ndarray, list[int]]]:
+    """Items inflated in threads, joined in runs: (which items, one buffer, their starts in it).
+
+    Inflated `LOOKAHEAD` ahead in worker threads, joined into runs of about `PLAIN_RUN` bytes.
+    Decoding a run at a time takes per-topic numpy operations per run instead of per chunk;
+    each inflated chunk is dropped once copied into its run.
+    """
     with ThreadPoolExecutor(max_workers=LOOKAHEAD) as pool:
-        pending: list[Future[np.ndarray]] = []
-        ahead = iter(chunks)
-        queued: list[Chunk] = []
-        for c in ahead:
-            queued.append(c)
-            pending.append(pool.submit(_inflate, mm, c))
-            if len(pending) > LOOKAHEAD:
-                break
-        while pending:
-            c, fut = queued.pop(0), pending.pop(0)
-            nxt = next(ahead, None)
-            if nxt is not None:
-                queued.append(nxt)
-                pending.append(pool.submit(_inflate, mm, nxt))
-            yield [c], fut.result(), [0]
+        pending: dict[int, Future[np.ndarray]] = {}
+        submitted = 0
+
+        def top_up(upto: int) -> None:
+            nonlocal submitted
+            while submitted < min(len(items), upto):
+                pending[submitted] = pool.submit(inflate, items[submitted])
+                submitted += 1
+
+        for run in runs_of(sizes):
+            top_up(run.stop + LOOKAHEAD)
+            buf = np.empty(sum(sizes[run]), np.uint8)
+            bases, at = [], 0
+            for i in range(run.start, run.stop):
+                part = pending.pop(i).result()
+                if len(part) != sizes[i]:
+                    raise UnexpectedLayoutError(f"chunk {i} inflates to {len(part)} bytes, "
+                                                f"not {sizes[i]}")
+                buf[at : at + len(part)] = part
+                bases.append(at)
+                at += len(part)
+                del part
+            yield run, buf, bases
 
 
-def _gather_u32(buf: np.ndarray, at: np.ndarray) -> np.ndarray:
-    idx = at[:, None] + np.arange(4)[None, :]
-    return np.ascontiguousarray(buf[idx]).view("<u4").reshape(-1).astype(np.int64)
+def _joined(mm: mmap.mmap, chunks: list[Chunk]
+            ) -> Iterator[tuple[list[Chunk], np.ndarray, list[int]]]:
+    for run, buf, bases in joined_runs(lambda c: _inflate(mm, c), chunks,
+                                       [c.size for c in chunks]):
+        yield chunks[run], buf, bases
+
+
+def _rows(buf: np.ndarray, at: np.ndarray, width: int) -> np.ndarray:
+    """The `width` bytes at each offset `at` of `buf`, one row each (one copy per row)."""
+    return windows(buf, width)[at]
+
+
+def windows(buf: np.ndarray, width: int) -> np.ndarray:
+    """Every `width`-byte window of a uint8 buffer, as rows of a view (no copy)."""
+    n = max(len(buf) - width + 1, 0)
+    return np.ndarray((n, width), np.uint8, buffer=buf, offset=0, strides=(1, 1))
+
+
+def _u32_column(rows: np.ndarray, col: int) -> np.ndarray:
+    return np.ascontiguousarray(rows[:, col : col + 4]).view("<u4").reshape(-1)
+
+
+@dataclass(frozen=True)
+class _HeaderTemplate:
+    """A message record header's bytes, and where its conn and time values sit in them."""
+
+    raw: np.ndarray
+    fixed: np.ndarray  # bool per byte: must equal `raw` in every record of the connection
+    conn_at: int
+    time_at: int
+
+    @classmethod
+    def parse(cls, header: bytes) -> _HeaderTemplate:
+        fields, _ = _fields(len(header).to_bytes(4, "little") + header, 0)
+        if fields.get("op") != bytes([OP_MSGDATA]) or len(fields.get("conn", b"")) != 4 or len(
+                fields.get("time", b"")) != 8:
+            raise UnexpectedLayoutError("not a plain message record")
+        conn_at = header.index(b"conn=") + 5
+        time_at = header.index(b"time=") + 5
+        fixed = np.ones(len(header), bool)
+        fixed[conn_at : conn_at + 4] = False
+        fixed[time_at : time_at + 8] = False
+        return cls(np.frombuffer(header, np.uint8), fixed, conn_at, time_at)
 
 
 def message_spans(
-    buf: np.ndarray, offsets: np.ndarray, ends: np.ndarray, conn: int, times_ns: np.ndarray
+    buf: np.ndarray, offsets: np.ndarray, ends: np.ndarray, conn: int, times_ns: np.ndarray,
+    templates: dict[tuple[int, int], _HeaderTemplate] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Where each message's data starts in `buf`, and its length, for record `offsets`.
 
     `ends`: where each record's chunk ends in `buf` (no record may run past it). Every record
     must be a message of connection `conn` at the index's time, with the header layout of the
-    first (checked byte for byte outside the conn and time values).
+    first (checked byte for byte outside the conn and time values); `templates` keeps that
+    layout per connection and header length from one call to the next.
     """
     offsets = offsets.astype(np.int64)
     if len(offsets) == 0:
         return offsets, offsets
     if (offsets + 4 > ends).any():
         raise UnexpectedLayoutError("an index offset runs past its chunk")
-    hl = _gather_u32(buf, offsets)
-    first = int(offsets[0])
+    hl = _u32_column(_rows(buf, offsets, 4), 0)
     head_len = int(hl[0])
     if (hl != head_len).any() or (offsets + 8 + head_len > ends).any():
         raise UnexpectedLayoutError("message headers differ in length")
-    fields, _ = _fields(buf[first : first + 4 + head_len].tobytes(), 0)
-    if fields.get("op") != bytes([OP_MSGDATA]) or len(fields.get("conn", b"")) != 4 or len(
-            fields.get("time", b"")) != 8:
-        raise UnexpectedLayoutError("not a plain message record")
-    template = buf[first + 4 : first + 4 + head_len].tobytes()
-    conn_at = template.index(b"conn=") + 5
-    time_at = template.index(b"time=") + 5
-    values = np.zeros(head_len, bool)
-    values[conn_at : conn_at + 4] = True
-    values[time_at : time_at + 8] = True
-    idx = offsets[:, None] + 4 + np.arange(head_len)[None, :]
-    heads = buf[idx]
-    tmpl = np.frombuffer(template, np.uint8)
-    if (heads[:, ~values] != tmpl[~values]).any():
+    rec = _rows(buf, offsets, 8 + head_len)  # header length, header, data length
+    heads = rec[:, 4 : 4 + head_len]
+    templates = {} if templates is None else templates
+    tmpl = templates.get((conn, head_len))
+    if tmpl is None:
+        tmpl = templates[conn, head_len] = _HeaderTemplate.parse(heads[0].tobytes())
+    if ((heads != tmpl.raw) & tmpl.fixed).any():
         raise UnexpectedLayoutError("message header fields differ")
-    conns = np.ascontiguousarray(heads[:, conn_at : conn_at + 4]).view("<u4").reshape(-1)
-    stamp = np.ascontiguousarray(heads[:, time_at : time_at + 8]).view("<u4").reshape(-1, 2)
+    conns = _u32_column(heads, tmpl.conn_at)
+    stamp = np.ascontiguousarray(heads[:, tmpl.time_at : tmpl.time_at + 8]).view("<u4")
     ns = stamp[:, 0].astype(np.int64) * 1_000_000_000 + stamp[:, 1].astype(np.int64)
     if (conns != conn).any() or (ns != times_ns).any():
         raise UnexpectedLayoutError("message headers disagree with the index")
-    lengths = _gather_u32(buf, offsets + 4 + head_len)
+    lengths = _u32_column(rec, 4 + head_len).astype(np.int64)
     starts = offsets + 8 + head_len
     if (starts + lengths > ends).any():
         raise UnexpectedLayoutError("a message runs past its chunk")

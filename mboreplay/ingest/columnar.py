@@ -18,6 +18,7 @@ import numpy as np
 from rosbags.interfaces import Nodetype
 
 from mboreplay.errors import LogFormatError, MessageTypeError
+from mboreplay.ingest.bagindex import windows
 from mboreplay.msglayout import BASE_TYPES, Layout, LayoutError, Leaf, match_leaves
 
 if TYPE_CHECKING:
@@ -135,6 +136,44 @@ class _Plan:
     idx: np.ndarray
     tmpl: np.ndarray
     gathers: dict[str, tuple[np.ndarray, np.dtype, int] | None]
+    #: the checked bytes as 4-byte words of the message: word index, byte mask, template
+    words: np.ndarray = field(default_factory=lambda: np.zeros(0, np.intp))
+    word_mask: np.ndarray = field(default_factory=lambda: np.zeros(0, "<u4"))
+    word_tmpl: np.ndarray = field(default_factory=lambda: np.zeros(0, "<u4"))
+    tail: np.ndarray = field(default_factory=lambda: np.zeros(0, np.intp))  # past the words
+
+    @classmethod
+    def build(cls, matched: dict[str, list[Leaf]], idx: np.ndarray, head: np.ndarray,
+              gathers: dict[str, tuple[np.ndarray, np.dtype, int] | None]) -> _Plan:
+        """The plan, with its checked bytes also grouped into words (`agrees`)."""
+        whole = len(head) // 4 * 4
+        inside, tail = idx[idx < whole], idx[idx >= whole]
+        words = np.unique(inside // 4)
+        mask = np.zeros((len(words), 4), np.uint8)
+        mask[np.searchsorted(words, inside // 4), inside % 4] = 0xFF
+        word_mask = mask.view("<u4").reshape(-1)
+        word_tmpl = head[:whole].view("<u4")[words] & word_mask
+        return cls(matched, idx, head[idx].copy(), gathers, words, word_mask, word_tmpl, tail)
+
+    def agrees(self, arr: np.ndarray) -> np.ndarray:
+        """Per message (a row of `arr`: a whole message), whether its checked bytes match.
+
+        Compared a 4-byte word at a time: a quarter of the byte-wise gathers.
+        """
+        length = arr.shape[1]
+        good = np.ones(len(arr), dtype=bool)
+        if len(self.words):
+            w = arr[:, : length // 4 * 4].view("<u4")[:, self.words]
+            good &= ((w & self.word_mask) == self.word_tmpl).all(axis=1)
+        if len(self.tail):
+            good &= (arr[:, self.tail] == np.take(self.tmpl, np.searchsorted(self.idx,
+                                                                             self.tail))).all(1)
+        return good
+
+
+#: bytes of messages copied and read at a time on the fast path: a block stays in the CPU's
+#: cache between its copy, its check and its columns (a 16 MB run of 14 kB plans does not)
+BLOCK_BYTES = 1 << 20
 
 
 @dataclass
@@ -192,22 +231,57 @@ class TopicDecoder:
                   rows: np.ndarray) -> None:
         """Decode messages that sit in `buf` (bytes `starts`..+`lengths`) into rows `rows`.
 
-        For a decoder with `expected` rows: the fast path's entry, a chunk at a time, with no
-        copy of a message kept after this returns.
+        For a decoder with `expected` rows: the fast path's entry, a run of chunks at a time,
+        with no copy of a message kept after this returns.
         """
         if self.expected is None:
             raise ValueError("add_block needs a decoder with an expected row count")
-        view = memoryview(buf)  # type: ignore[arg-type]  # numpy arrays are buffers
-        raws = [view[a : a + n] for a, n in zip(starts.tolist(), lengths.tolist(), strict=True)]
         distinct = np.unique(lengths)
         slow: list[int] = []
         for length in distinct:
-            local = (np.arange(len(raws)) if len(distinct) == 1
+            local = (np.arange(len(starts)) if len(distinct) == 1
                      else np.flatnonzero(lengths == length))
-            slow.extend(self._fast(raws, local, int(length), 0, where=rows))
+            slow.extend(self._gathered(buf, starts, local, int(length), rows))
         if slow:
+            view = memoryview(buf)  # type: ignore[arg-type]  # numpy arrays are buffers
+            raws = [view[a : a + n] for a, n in zip(starts.tolist(), lengths.tolist(),
+                                                    strict=True)]
             self._slow(raws, np.asarray(sorted(slow)), 0, where=rows)
-        self._done += len(raws)
+        self._done += len(starts)
+
+    def _gathered(self, buf: np.ndarray, starts: np.ndarray, local: np.ndarray, length: int,
+                  where: np.ndarray, retry: bool = True) -> list[int]:
+        """`_fast` for messages in `buf`; returns those that need rosbags.
+
+        Messages `local` (all `length` bytes) go into rows `where[local]`. The length's plan is
+        kept for the next block; messages it does not fit are tried once on their own plan.
+        """
+        plan = self._plans.get(length)
+        cached = plan is not None
+        if plan is None:
+            first = int(starts[local[0]])
+            plan = self._plan(buf[first : first + length].tobytes(), length)
+            if plan is None:
+                return list(local)
+            self._plans[length] = plan
+        check = bool(len(plan.idx)) and (len(local) > 1 or cached)
+        rows_of = windows(buf, length)
+        bad: list[int] = []
+        step = max(1, BLOCK_BYTES // length)
+        for at in range(0, len(local), step):  # a block stays in cache while it is read
+            part = local[at : at + step]
+            arr = rows_of[starts[part]]  # one copy per message, no join
+            if check:
+                good = plan.agrees(arr)
+                if not good.all():
+                    bad.extend(part[~good].tolist())
+                    arr, part = arr[good], part[good]
+            if len(part):
+                self._columns(arr, plan, where[part])
+        if bad and cached and retry:
+            del self._plans[length]
+            return self._gathered(buf, starts, np.asarray(bad), length, where, retry=False)
+        return bad
 
     def finish_block(self, log_ns: np.ndarray) -> TopicData:
         """The columns `add_block` filled, with the rows' log times (ns)."""
@@ -334,38 +408,27 @@ class TopicDecoder:
                      for lf in leaves]
             count = sum(1 if lf.count is None else lf.count for lf in leaves)
             gathers[spec.key] = (np.concatenate(parts), dtype, count)
-        return _Plan(matched, idx, head[idx].copy(), gathers)
+        return _Plan.build(matched, idx, head, gathers)
 
-    def _fast(self, raws: list[Any], rows: np.ndarray, length: int, base: int,
-              where: np.ndarray | None = None, retry: bool = True) -> list[int]:
-        """Decode the rows of one message length; return the rows that need rosbags.
+    def _fast(self, raws: list[Any], rows: np.ndarray, length: int, base: int) -> list[int]:
+        """Decode the rows of one message length into rows `base + i`.
 
-        A message `i` goes to row `base + i`, or to `where[i]` when `where` is given; then
-        (the fast path, a chunk at a time) the layout is kept for the next block of this
-        length, and rows whose length prefixes differ from it are tried on their own layout.
+        Returns the rows that need rosbags (their length prefixes differ from the first's).
         """
-        plan = self._plans.get(length) if where is not None else None
-        cached = plan is not None
+        plan = self._plan(raws[rows[0]], length)
         if plan is None:
-            plan = self._plan(raws[rows[0]], length)
-            if plan is None:
-                return list(rows)
-            if where is not None:
-                self._plans[length] = plan
+            return list(rows)
         blob = raws[rows[0]] if len(rows) == 1 else b"".join(raws[i] for i in rows)
         arr = np.frombuffer(blob, dtype=np.uint8).reshape(len(rows), length)
         good = np.ones(len(rows), dtype=bool)
-        if len(plan.idx) and (len(rows) > 1 or cached):
-            good = (arr[:, plan.idx] == plan.tmpl).all(axis=1)
+        if len(plan.idx) and len(rows) > 1:
+            good = plan.agrees(arr)
         bad = list(rows[~good])
         if not good.all():
             arr = arr[good]
-        grows = where[rows[good]] if where is not None else rows[good] + base
+        grows = rows[good] + base
         if len(grows):
             self._columns(arr, plan, grows)
-        if bad and cached and retry:
-            del self._plans[length]
-            return self._fast(raws, np.asarray(bad), length, base, where, retry=False)
         return bad
 
     def _columns(self, arr: np.ndarray, plan: _Plan, grows: np.ndarray) -> None:

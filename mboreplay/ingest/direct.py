@@ -18,7 +18,6 @@ from __future__ import annotations
 import contextlib
 import logging
 import mmap
-from collections.abc import Iterator
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -27,6 +26,7 @@ from mboreplay.errors import LogFormatError
 from mboreplay.ingest.bagindex import (
     UnexpectedLayoutError,
     inflated,
+    joined_runs,
     message_spans,
     read_index,
     release,
@@ -116,21 +116,26 @@ def _scan_bag(
         decoders = _decoders(source, roles, log_ns)
         topic_of = {c.id: c.topic for c in conns if c.id in rows_of}
         done = dict.fromkeys(rows_of, 0)
+        templates: dict[tuple[int, int], Any] = {}
         needed = [c for c in index.chunks if any(i in topic_of for i in c.entries)]
+        placed = {conn: index.placed(conn) for conn in topic_of}
+        base_of = np.zeros(len(index.chunks), np.int64)  # per chunk number, in the run's buffer
+        end_of = np.zeros(len(index.chunks), np.int64)
         for run, buf, bases in inflated(mm, needed):
-            for conn in {i for c in run for i in c.entries if i in topic_of}:
-                parts = [(c, b) for c, b in zip(run, bases, strict=True) if conn in c.entries]
-                offsets = np.concatenate([c.entries[conn]["offset"].astype(np.int64) + b
-                                          for c, b in parts])
-                ends = np.concatenate([np.full(len(c.entries[conn]), b + c.size, np.int64)
-                                       for c, b in parts])
+            numbers = [c.number for c in run]
+            base_of[numbers] = bases
+            end_of[numbers] = np.asarray(bases) + np.asarray([c.size for c in run])
+            for conn in sorted({i for c in run for i in c.entries if i in topic_of}):
+                chunk_no, in_chunk = placed[conn]
                 k = done[conn]
-                done[conn] = k + len(offsets)
-                t = times[conn][k : k + len(offsets)]
-                starts, lengths = message_spans(buf, offsets, ends, conn, t)
-                rows = rows_of[conn][k : k + len(offsets)]
+                stop = int(np.searchsorted(chunk_no, numbers[-1], side="right"))
+                done[conn] = stop
+                numbered = chunk_no[k:stop]
+                starts, lengths = message_spans(buf, in_chunk[k:stop] + base_of[numbered],
+                                                end_of[numbered],
+                                                conn, times[conn][k:stop], templates)
                 for _role, dec in decoders[topic_of[conn]]:
-                    dec.add_block(buf, starts, lengths, rows)
+                    dec.add_block(buf, starts, lengths, rows_of[conn][k:stop])
             del buf
         data = {r.role: d.finish_block(log_ns[r.topic])
                 for pairs in decoders.values() for r, d in pairs}
@@ -178,20 +183,24 @@ def _mcap_chunk(mm: mmap.mmap, at: int) -> np.ndarray:
     return np.frombuffer(data, np.uint8)
 
 
-def _prefetched(run: Any, items: list[Any]) -> Iterator[tuple[Any, np.ndarray]]:
-    """(item, run(item)) in order, `LOOKAHEAD` computed ahead in worker threads."""
-    from concurrent.futures import ThreadPoolExecutor
+def _mcap_spans(buf: np.ndarray, offs: np.ndarray, ends: np.ndarray, cid: int,
+                times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where the data of the message records at `offs` starts in `buf`, and its length.
 
-    from mboreplay.ingest.bagindex import LOOKAHEAD
-
-    with ThreadPoolExecutor(max_workers=LOOKAHEAD) as pool:
-        futures = [pool.submit(run, it) for it in items[:LOOKAHEAD + 1]]
-        for i, item in enumerate(items):
-            result = futures[i].result()
-            futures[i] = None  # type: ignore[call-overload]  # drop the buffer once taken
-            if i + LOOKAHEAD + 1 < len(items):
-                futures.append(pool.submit(run, items[i + LOOKAHEAD + 1]))
-            yield item, result
+    Every record must be a message of channel `cid` at the index's log time, inside its chunk
+    (which ends at `ends`).
+    """
+    if (offs + 31 > ends).any():
+        raise UnexpectedLayoutError("a message index offset runs past its chunk")
+    head = buf[offs[:, None] + np.arange(31)[None, :]]
+    op = head[:, 0]
+    reclen = np.ascontiguousarray(head[:, 1:9]).view("<u8").reshape(-1).astype(np.int64)
+    ch_id = np.ascontiguousarray(head[:, 9:11]).view("<u2").reshape(-1)
+    stamp = np.ascontiguousarray(head[:, 15:23]).view("<u8").reshape(-1)
+    if ((op != 0x05).any() or (ch_id != cid).any() or (stamp.astype(np.int64) != times).any()
+            or (reclen < 22).any() or (offs + 9 + reclen > ends).any()):
+        raise UnexpectedLayoutError("message records disagree with the index")
+    return offs + 31, reclen - 22
 
 
 def _scan_mcap(
@@ -272,22 +281,19 @@ def _scan_mcap(
         for cid, k in where:
             by_chunk.setdefault(k, []).append(cid)
         needed = sorted(by_chunk)
-        for n, buf in _prefetched(lambda k: _mcap_chunk(mm, cis[k].chunk_start_offset), needed):
-            for cid in by_chunk[n]:
-                offs, times, rows = where[cid, n]
-                if int(offs.max()) + 31 > len(buf):
-                    raise UnexpectedLayoutError("a message index offset runs past its chunk")
-                head = buf[offs[:, None] + np.arange(31)[None, :]]
-                op = head[:, 0]
-                reclen = np.ascontiguousarray(head[:, 1:9]).view("<u8").reshape(-1)
-                ch_id = np.ascontiguousarray(head[:, 9:11]).view("<u2").reshape(-1)
-                stamp = np.ascontiguousarray(head[:, 15:23]).view("<u8").reshape(-1)
-                if ((op != 0x05).any() or (ch_id != cid).any()
-                        or (stamp.astype(np.int64) != times).any() or (reclen < 22).any()
-                        or (offs + 9 + reclen.astype(np.int64) > len(buf)).any()):
-                    raise UnexpectedLayoutError("message records disagree with the index")
-                starts = offs + 31
-                lengths = reclen.astype(np.int64) - 22
+        sizes = [cis[k].uncompressed_size for k in needed]
+        for run, buf, bases in joined_runs(lambda k: _mcap_chunk(mm, cis[k].chunk_start_offset),
+                                           needed, sizes):
+            in_run = list(zip(needed[run], bases, sizes[run], strict=True))
+            for cid in sorted({c for n, _, _ in in_run for c in by_chunk[n]}):
+                mine = [(where[cid, n], base, size) for n, base, size in in_run
+                        if (cid, n) in where]
+                offs = np.concatenate([w[0] + base for w, base, _ in mine])
+                times = np.concatenate([w[1] for w, _, _ in mine])
+                rows = np.concatenate([w[2] for w, _, _ in mine])
+                ends = np.repeat([base + size for _, base, size in mine],
+                                 [len(w[0]) for w, _, _ in mine]).astype(np.int64)
+                starts, lengths = _mcap_spans(buf, offs, ends, cid, times)
                 for _role, dec in decoders[channels[cid].topic]:
                     dec.add_block(buf, starts, lengths, rows)
             del buf

@@ -93,9 +93,11 @@ def compare_log(name: str, base: Mapping[str, Any], now: Mapping[str, Any],
                 tol: Tolerances) -> list[Change]:
     """The changes of one log's summary."""
     out: list[Change] = []
-    if base.get("sha256") != now.get("sha256"):
-        out.append(Change(name, WHOLE_LOG, "log.sha256", base.get("sha256"),
-                          now.get("sha256"), "changed"))
+    # a baseline from before the content hash (its "sha256" key) cannot say whether the bytes
+    # changed: no change is claimed on it
+    if "content_hash" in base and base.get("content_hash") != now.get("content_hash"):
+        out.append(Change(name, WHOLE_LOG, "log.content_hash", base.get("content_hash"),
+                          now.get("content_hash"), "changed"))
     for key, metric in (("preset", "log.preset"), ("duration_s", "log.duration_s"),
                         ("agreement", "check.agreement")):
         if base.get(key) != now.get(key):

@@ -170,7 +170,7 @@ def summarise(log: JointLog, stages: Stages) -> dict[str, Any]:
                                for s in mine if not s.agree]}
         out_legs[leg] = rec
     return {
-        "sha256": log.meta.sha256 or None,
+        "content_hash": log.meta.content_hash or None,
         "duration_s": rounded(float(log.t[-1] - log.t[0])) if len(log.t) else 0.0,
         "preset": res.estimate.config.preset,
         "agreement": None if check is None else rounded(check.agreement),

@@ -250,7 +250,7 @@ def _write(tmp: Path, analyses: list[LogAnalysis], errors: list[dict[str, str]],
     made_with = software(REPORT_PACKAGES)
     options = _options(opts, params_name)
     log_rows = [[a.name, a.log.meta.format, a.log.meta.profile, round(a.log.duration_s, 3),
-                 a.log.meta.sha256, _written_by(a), a.walking,
+                 a.log.meta.content_hash, _written_by(a), a.walking,
                  None if a.walking else "not a walking log (no leg has both planned stance "
                  "and swing): listed here only"] for a in analyses]
     log_rows += [[e["log"], None, None, None, None, None, None, f"error: {e['error']}"]
@@ -330,7 +330,7 @@ def _written_by(a: LogAnalysis) -> str | None:
 def _log_record(a: LogAnalysis) -> dict[str, Any]:
     truth = a.truth
     return {"name": a.name, "format": a.log.meta.format, "profile": a.log.meta.profile,
-            "duration_s": round(a.log.duration_s, 3), "sha256": a.log.meta.sha256,
+            "duration_s": round(a.log.duration_s, 3), "content_hash": a.log.meta.content_hash,
             "written_by": _written_by(a),
             "walking": a.walking, "scenario": None if truth is None else truth["scenario"],
             "controller": None if truth is None else truth.get("controller")}

@@ -327,7 +327,7 @@ def identification_section(provenance: dict[str, Any], rows: Sequence[Sequence[A
 def provenance_section(tool: str, made_with: str, logs: Sequence[Sequence[Any]],
                        options: dict[str, Any], config_text: str) -> tuple[Section, DataTable]:
     """Tool and software, configuration, and every log's identity and maker."""
-    data = DataTable(["log", "format", "profile", "duration_s", "sha256", "written_by",
+    data = DataTable(["log", "format", "profile", "duration_s", "content_hash", "written_by",
                       "walking", "note"], [list(r) for r in logs])
     sec = Section("provenance", "Provenance")
     sec.parts.append(definitions([("tool", tool), ("computed and drawn with", made_with)]
