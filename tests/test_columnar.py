@@ -353,6 +353,42 @@ def decode(
     return dec.finish()
 
 
+def decode_blocks(
+    flavor: str, msgtype: str, raws: list[bytes], specs: tuple[FieldSpec, ...], batch: int
+) -> TopicData:
+    """The fast path's entry (`add_block`): the messages in one buffer, 1-7 bytes apart (a
+    chunk's record headers), `batch` messages a call, rows filled out of order, and blocks of
+    at most 3 messages' bytes (so the cache-sized blocks split every call)."""
+    from mboreplay.ingest import columnar
+
+    gaps = [1 + (7 * i) % 7 for i in range(len(raws))]
+    starts = np.cumsum([0] + [len(r) + g for r, g in zip(raws, gaps, strict=True)])[:-1] + gaps
+    buf = np.zeros(int(starts[-1]) + len(raws[-1]) + 3 if raws else 0, np.uint8)
+    for at, raw in zip(starts, raws, strict=True):
+        buf[at : at + len(raw)] = np.frombuffer(raw, np.uint8)
+    lengths = np.array([len(r) for r in raws], np.int64)
+    rows = np.arange(len(raws))[::-1].copy()  # the last message into row 0, and so on
+    dec = TopicDecoder(store_of(flavor), msgtype, flavor == "ros2", specs,
+                       expected=len(raws))
+    saved = columnar.BLOCK_BYTES
+    columnar.BLOCK_BYTES = 3 * max(map(len, raws), default=1)
+    try:
+        for k in range(0, len(raws), batch):
+            sl = slice(k, k + batch)
+            dec.add_block(buf, starts[sl].astype(np.int64), lengths[sl], rows[sl])
+    finally:
+        columnar.BLOCK_BYTES = saved
+    data = dec.finish_block(1000 + rows[::-1])
+    # back into message order, for the same checks as `decode`'s
+    order = rows
+    fields = {k: v[order] for k, v in data.fields.items()}
+    strings = {k: (vals, codes[order]) for k, (vals, codes) in data.strings.items()}
+    return TopicData(1000 + np.arange(len(raws)), fields, strings, data.fallback_messages)
+
+
+DECODERS = (decode, decode_blocks)
+
+
 def bits(a: np.ndarray) -> np.ndarray:
     """Bit patterns, compared at float64 width (float32 widens exactly)."""
     a = np.asarray(a)
@@ -411,11 +447,12 @@ def check_all(flavor: str, msgtype: str, raws: list[bytes], data: TopicData) -> 
 
 def _run(flavor: str, msgtype: str, b: Batch) -> None:
     specs = tuple(c.spec for c in CASES[msgtype])
-    data = decode(flavor, msgtype, b.raws, specs, b.batch)
-    lengths = len(set(map(len, b.raws)))
-    event(f"distinct byte lengths in the batch: {lengths if lengths < 3 else '3+'}")
-    event(f"decoded by rosbags: {'some' if data.fallback_messages else 'none'}")
-    check_all(flavor, msgtype, b.raws, data)
+    for run in DECODERS:
+        data = run(flavor, msgtype, b.raws, specs, b.batch)
+        lengths = len(set(map(len, b.raws)))
+        event(f"distinct byte lengths in the batch: {lengths if lengths < 3 else '3+'}")
+        event(f"decoded by rosbags: {'some' if data.fallback_messages else 'none'}")
+        check_all(flavor, msgtype, b.raws, data)
 
 
 @pytest.mark.parametrize("flavor", FLAVORS)
@@ -437,9 +474,10 @@ def test_one_layout_never_falls_back(flavor: str, msgtype: str, data: st.DataObj
     b = data.draw(batches(flavor, msgtype, single=layout))
     assert len(set(map(len, b.raws))) == 1
     specs = tuple(c.spec for c in CASES[msgtype])
-    decoded = decode(flavor, msgtype, b.raws, specs, b.batch)
-    assert decoded.fallback_messages == 0
-    check_all(flavor, msgtype, b.raws, decoded)
+    for run in DECODERS:
+        decoded = run(flavor, msgtype, b.raws, specs, b.batch)
+        assert decoded.fallback_messages == 0
+        check_all(flavor, msgtype, b.raws, decoded)
 
 
 # --- deterministic cases --------------------------------------------------------------------------
@@ -476,11 +514,12 @@ def test_layout_collision_is_caught(flavor: str) -> None:
     raws = _joint_states(flavor, names)
     assert len({len(r) for r in raws}) == 1
     specs = tuple(c.spec for c in CASES[JOINT_STATE])
-    data = decode(flavor, JOINT_STATE, raws, specs, batch=8192)
-    assert data.fallback_messages >= 1  # the rows whose layout differs from the template
-    check_all(flavor, JOINT_STATE, raws, data)
-    sets, codes = data.strings["names"]
-    assert [sets[c] for c in codes] == [tuple(n) for n in names]
+    for run in DECODERS:
+        data = run(flavor, JOINT_STATE, raws, specs, 8192)
+        assert data.fallback_messages >= 1  # the rows whose layout differs from the template
+        check_all(flavor, JOINT_STATE, raws, data)
+        sets, codes = data.strings["names"]
+        assert [sets[c] for c in codes] == [tuple(n) for n in names]
 
 
 @pytest.mark.parametrize("flavor", FLAVORS)
@@ -494,9 +533,10 @@ def test_swapped_array_sizes_are_caught(flavor: str) -> None:
     ]
     assert len({len(r) for r in raws}) == 1
     specs = tuple(c.spec for c in CASES[LEG_COMMANDS])
-    data = decode(flavor, LEG_COMMANDS, raws, specs, batch=8192)
-    assert data.fallback_messages >= 1
-    check_all(flavor, LEG_COMMANDS, raws, data)
+    for run in DECODERS:
+        data = run(flavor, LEG_COMMANDS, raws, specs, 8192)
+        assert data.fallback_messages >= 1
+        check_all(flavor, LEG_COMMANDS, raws, data)
 
 
 @pytest.mark.parametrize("flavor", FLAVORS)

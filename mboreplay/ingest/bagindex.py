@@ -29,7 +29,7 @@ ENTRY = np.dtype([("sec", "<u4"), ("nsec", "<u4"), ("offset", "<u4")])
 #: chunks decompressed ahead of the one being decoded (each worker holds one)
 LOOKAHEAD = 2
 #: bytes of chunks decoded together (fewer, larger numpy operations; resident while decoded)
-PLAIN_RUN = 32 << 20
+PLAIN_RUN = 16 << 20
 T = TypeVar("T")
 
 
@@ -299,10 +299,10 @@ def joined_runs(inflate: Callable[[T], np.ndarray], items: list[T], sizes: list[
                 submitted += 1
 
         for run in runs_of(sizes):
-            top_up(run.stop + LOOKAHEAD)
             buf = np.empty(sum(sizes[run]), np.uint8)
             bases, at = [], 0
             for i in range(run.start, run.stop):
+                top_up(i + LOOKAHEAD + 1)  # no more than LOOKAHEAD inflated chunks wait
                 part = pending.pop(i).result()
                 if len(part) != sizes[i]:
                     raise UnexpectedLayoutError(f"chunk {i} inflates to {len(part)} bytes, "

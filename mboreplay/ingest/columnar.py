@@ -141,6 +141,7 @@ class _Plan:
     word_mask: np.ndarray = field(default_factory=lambda: np.zeros(0, "<u4"))
     word_tmpl: np.ndarray = field(default_factory=lambda: np.zeros(0, "<u4"))
     tail: np.ndarray = field(default_factory=lambda: np.zeros(0, np.intp))  # past the words
+    tail_tmpl: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint8))
 
     @classmethod
     def build(cls, matched: dict[str, list[Leaf]], idx: np.ndarray, head: np.ndarray,
@@ -153,7 +154,8 @@ class _Plan:
         mask[np.searchsorted(words, inside // 4), inside % 4] = 0xFF
         word_mask = mask.view("<u4").reshape(-1)
         word_tmpl = head[:whole].view("<u4")[words] & word_mask
-        return cls(matched, idx, head[idx].copy(), gathers, words, word_mask, word_tmpl, tail)
+        return cls(matched, idx, head[idx].copy(), gathers, words, word_mask, word_tmpl, tail,
+                   head[tail].copy())
 
     def agrees(self, arr: np.ndarray) -> np.ndarray:
         """Per message (a row of `arr`: a whole message), whether its checked bytes match.
@@ -166,8 +168,7 @@ class _Plan:
             w = arr[:, : length // 4 * 4].view("<u4")[:, self.words]
             good &= ((w & self.word_mask) == self.word_tmpl).all(axis=1)
         if len(self.tail):
-            good &= (arr[:, self.tail] == np.take(self.tmpl, np.searchsorted(self.idx,
-                                                                             self.tail))).all(1)
+            good &= (arr[:, self.tail] == self.tail_tmpl).all(axis=1)
         return good
 
 
