@@ -18,6 +18,11 @@ from __future__ import annotations
 import contextlib
 import logging
 import mmap
+import os
+import time
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from functools import partial
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -74,6 +79,52 @@ def _decoders(source: Source, roles: list[Role],
     return decoders
 
 
+class _Split:
+    """Decodes a run's connections in two groups at once, one group on a worker thread.
+
+    numpy releases the GIL in its copies, gathers and comparisons, which are most of the
+    decoding, so the two groups use both cores. Each connection (and so each decoder) is
+    decoded by one thread only; the groups are balanced by each connection's time on the
+    previous run. One core: everything on the calling thread.
+    """
+
+    def __init__(self) -> None:
+        self.cost: dict[int, float] = {}
+        self.pool: ThreadPoolExecutor | None = None
+
+    def __enter__(self) -> _Split:
+        if (os.cpu_count() or 1) > 1:
+            self.pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="mboreplay-decode")
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.pool is not None:
+            self.pool.shutdown()
+
+    def _timed(self, conns: list[int], decode: Callable[[int], None]) -> None:
+        for conn in conns:
+            t0 = time.perf_counter()
+            decode(conn)
+            self.cost[conn] = time.perf_counter() - t0
+
+    def run(self, conns: list[int], decode: Callable[[int], None]) -> None:
+        """`decode(conn)` for every connection, on two threads; returns when all are done."""
+        if self.pool is None or len(conns) < 2:
+            self._timed(conns, decode)
+            return
+        groups: tuple[list[int], list[int]] = ([], [])
+        load = [0.0, 0.0]
+        for conn in sorted(conns, key=lambda c: -self.cost.get(c, 1.0)):
+            g = 0 if load[0] <= load[1] else 1
+            groups[g].append(conn)
+            load[g] += self.cost.get(conn, 1.0)
+        other = self.pool.submit(self._timed, groups[1], decode)
+        try:
+            self._timed(groups[0], decode)
+        finally:
+            other.result()  # the run's buffer must outlive the worker's use of it
+
+
 def _scan_bag(
     source: Bag1Source, roles: list[Role]
 ) -> tuple[dict[str, TopicData], dict[str, TopicCount]]:
@@ -121,22 +172,27 @@ def _scan_bag(
         placed = {conn: index.placed(conn) for conn in topic_of}
         base_of = np.zeros(len(index.chunks), np.int64)  # per chunk number, in the run's buffer
         end_of = np.zeros(len(index.chunks), np.int64)
-        for run, buf, bases in inflated(mm, needed):
-            numbers = [c.number for c in run]
-            base_of[numbers] = bases
-            end_of[numbers] = np.asarray(bases) + np.asarray([c.size for c in run])
-            for conn in sorted({i for c in run for i in c.entries if i in topic_of}):
-                chunk_no, in_chunk = placed[conn]
-                k = done[conn]
-                stop = int(np.searchsorted(chunk_no, numbers[-1], side="right"))
-                done[conn] = stop
-                numbered = chunk_no[k:stop]
-                starts, lengths = message_spans(buf, in_chunk[k:stop] + base_of[numbered],
-                                                end_of[numbered],
-                                                conn, times[conn][k:stop], templates)
-                for _role, dec in decoders[topic_of[conn]]:
-                    dec.add_block(buf, starts, lengths, rows_of[conn][k:stop])
-            del buf
+        def decode(conn: int, buf: np.ndarray, last: int) -> None:
+            """One connection's messages in the run whose last chunk is `last`."""
+            chunk_no, in_chunk = placed[conn]
+            k = done[conn]
+            stop = int(np.searchsorted(chunk_no, last, side="right"))
+            done[conn] = stop
+            numbered = chunk_no[k:stop]
+            starts, lengths = message_spans(buf, in_chunk[k:stop] + base_of[numbered],
+                                            end_of[numbered], conn, times[conn][k:stop],
+                                            templates)
+            for _role, dec in decoders[topic_of[conn]]:
+                dec.add_block(buf, starts, lengths, rows_of[conn][k:stop])
+
+        with _Split() as split:
+            for run, buf, bases in inflated(mm, needed):
+                numbers = [c.number for c in run]
+                base_of[numbers] = bases
+                end_of[numbers] = np.asarray(bases) + np.asarray([c.size for c in run])
+                conns_in = sorted({i for c in run for i in c.entries if i in topic_of})
+                split.run(conns_in, partial(decode, buf=buf, last=numbers[-1]))
+                del buf
         data = {r.role: d.finish_block(log_ns[r.topic])
                 for pairs in decoders.values() for r, d in pairs}
         return data, counters
@@ -282,21 +338,25 @@ def _scan_mcap(
             by_chunk.setdefault(k, []).append(cid)
         needed = sorted(by_chunk)
         sizes = [cis[k].uncompressed_size for k in needed]
-        for run, buf, bases in joined_runs(lambda k: _mcap_chunk(mm, cis[k].chunk_start_offset),
-                                           needed, sizes):
-            in_run = list(zip(needed[run], bases, sizes[run], strict=True))
-            for cid in sorted({c for n, _, _ in in_run for c in by_chunk[n]}):
-                mine = [(where[cid, n], base, size) for n, base, size in in_run
-                        if (cid, n) in where]
-                offs = np.concatenate([w[0] + base for w, base, _ in mine])
-                times = np.concatenate([w[1] for w, _, _ in mine])
-                rows = np.concatenate([w[2] for w, _, _ in mine])
-                ends = np.repeat([base + size for _, base, size in mine],
-                                 [len(w[0]) for w, _, _ in mine]).astype(np.int64)
-                starts, lengths = _mcap_spans(buf, offs, ends, cid, times)
-                for _role, dec in decoders[channels[cid].topic]:
-                    dec.add_block(buf, starts, lengths, rows)
-            del buf
+        def decode(cid: int, buf: np.ndarray, in_run: list[tuple[int, int, int]]) -> None:
+            """One channel's messages in a run of (chunk number, base, size)."""
+            mine = [(where[cid, n], base, size) for n, base, size in in_run if (cid, n) in where]
+            offs = np.concatenate([w[0] + base for w, base, _ in mine])
+            times = np.concatenate([w[1] for w, _, _ in mine])
+            rows = np.concatenate([w[2] for w, _, _ in mine])
+            ends = np.repeat([base + size for _, base, size in mine],
+                             [len(w[0]) for w, _, _ in mine]).astype(np.int64)
+            starts, lengths = _mcap_spans(buf, offs, ends, cid, times)
+            for _role, dec in decoders[channels[cid].topic]:
+                dec.add_block(buf, starts, lengths, rows)
+
+        with _Split() as split:
+            for run, buf, bases in joined_runs(
+                    lambda k: _mcap_chunk(mm, cis[k].chunk_start_offset), needed, sizes):
+                in_run = list(zip(needed[run], bases, sizes[run], strict=True))
+                cids = sorted({c for n, _, _ in in_run for c in by_chunk[n]})
+                split.run(cids, partial(decode, buf=buf, in_run=in_run))
+                del buf
         data = {r.role: d.finish_block(log_ns[r.topic])
                 for pairs in decoders.values() for r, d in pairs}
         return data, counters
