@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from mboreplay.observer.config import DEFAULT_GAIN
-from mboreplay.obstacle_class import CLASSES, UNCLASSIFIED, classify
+from mboreplay.obstacle_class import CLASSES, LEAD_S, NO_CROSSING, UNCLASSIFIED, classify
 from mboreplay.obstacle_class import features as class_features
 from mboreplay.results import Provenance, SavedResult
 from mboreplay.timegrid import TOL_S
@@ -86,8 +86,11 @@ class Event:
     early: bool | None = None  # entangled, and the first trigger came before the truth onset
     class_reason: str | None = None  # why the class is unclassified
     class_slope_nm_s: float | None = None  # the recovered torque's rise at its crossing
-    class_peak_nm: float | None = None  # τ̂'s peak from that crossing on
-    class_speed_rad_s: float | None = None  # the leg's joint speed as it met the obstacle
+    class_peak_nm: float | None = None  # the recovered torque's peak from that crossing on
+    class_speed_rad_s: float | None = None  # the leg's lowest joint speed just after it
+    class_knee_peak_nm: float | None = None  # the knee's recovered peak from that crossing on
+    class_contact_s: float | None = None  # how long the recovered torque stays up
+    class_held_knee_nm: float | None = None  # the knee's recovered torque on a still leg
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data (JSON and CSV rows); `class` for the class."""
@@ -372,14 +375,16 @@ def find_events(
     phases: Phases, *, threshold_nm: float = 2.0, kinds: Sequence[str] = ("hip", "knee"),
     window_s: float = 0.030, source: str = "", truth: SwingTruth | None = None,
     gain: np.ndarray | None = None, qd: np.ndarray | None = None,
+    tau_class: np.ndarray | None = None,
 ) -> Events:
     """Events of every leg's swings from τ̂ (M × J on times `t`, observer convention).
 
     `kinds` picks the leg joints (abad, hip, knee by position in each leg). With `truth` (the
     log's SwingTruth on the same grid), each swing is matched to it and the events carry
     `detection_summary` at this threshold. `gain` (J: K_O, 1/s) is the observer's, for the
-    class (mboreplay.obstacle_class); None: the exact preset's. `qd` (M × J, rad/s, on `t`) is
-    the joints' velocity, for the class's stiffness.
+    class (mboreplay.obstacle_class); None: the exact preset's. The class is read from
+    `tau_class` (M × J on `t`: the un-reset estimate, the `none` policy's τ̂) and `qd` (M × J,
+    rad/s: the joints' velocity); without both, events are unclassified.
     """
     gains = np.broadcast_to(np.asarray(DEFAULT_GAIN if gain is None else gain, dtype=float),
                             (tau.shape[1],))
@@ -401,9 +406,15 @@ def find_events(
         pooled = np.concatenate(samples) if samples else np.zeros(1)
         floor_by_kind[kind] = float(np.quantile(pooled, FLOOR_QUANTILE))
     floors = np.array([floor_by_kind[k] for k in kinds])
-    events = [_event(t, tau, leg, si, a, b, lo, td, cols[leg], kinds, floors, threshold_nm,
-                     gains, qd)
+    class_cols = {leg: [list(joint_names).index(js[JOINT_KINDS.index(k)])
+                        for k in ("hip", "knee")] for leg, js in legs.items() if leg in cols}
+    lead = round(LEAD_S / float(np.median(np.diff(t)))) if len(t) > 1 else 0
+    events = [_event(t, tau, leg, si, a, b, lo, td, cols[leg], kinds, floors, threshold_nm)
               for leg, si, _s0, a, b, lo, td in spans]
+    for ev, (leg, _si, s0, _a, b, lo, _td) in zip(events, spans, strict=True):
+        if ev.obstructed:
+            _classify(ev, t, tau_class, qd, max(0, s0 - lead), b, lo, class_cols[leg],
+                      gains, threshold_nm)
     summary = None
     if truth is not None:
         det = detection(t, tau, joint_names, {leg: legs[leg] for leg in cols}, truth,
@@ -431,9 +442,28 @@ def _match(ev: Event, t: np.ndarray, truth: SwingTruth, det: Detection, s: int) 
         ev.t_truth_contact = round(float(truth.first_contact_s[s]), 9)
 
 
+def _classify(ev: Event, t: np.ndarray, tau_class: np.ndarray | None, qd: np.ndarray | None,
+              s0: int, b: int, lo: float, cols: list[int], gains: np.ndarray,
+              threshold: float) -> None:
+    """An obstructed event's class from the un-reset estimate on [s0, b) (lead-in included)."""
+    if tau_class is None or qd is None:
+        ev.cls, ev.confidence = UNCLASSIFIED, None
+        ev.class_reason = "no un-reset estimate (the none policy) to read the class from"
+        return
+    f = (class_features(t[s0:b], tau_class[s0:b][:, cols], gains[cols], threshold,
+                        qd[s0:b][:, cols], lo) if b > s0 else NO_CROSSING)
+    ev.cls, ev.confidence, ev.class_reason = classify(f)
+    ev.class_slope_nm_s = None if f.slope_nm_s is None else round(f.slope_nm_s, 3)
+    ev.class_peak_nm = None if f.peak_nm is None else round(f.peak_nm, 6)
+    ev.class_speed_rad_s = None if f.speed_rad_s is None else round(f.speed_rad_s, 6)
+    ev.class_knee_peak_nm = None if f.knee_peak_nm is None else round(f.knee_peak_nm, 6)
+    ev.class_contact_s = None if f.contact_s is None else round(f.contact_s, 6)
+    ev.class_held_knee_nm = None if f.held_knee_nm is None else round(f.held_knee_nm, 6)
+
+
 def _event(t: np.ndarray, tau: np.ndarray, leg: str, si: int, a: int, b: int, lo: float,
            td: float, cols: list[int], kinds: Sequence[str], floors: np.ndarray,
-           threshold: float, gains: np.ndarray, qd: np.ndarray | None) -> Event:
+           threshold: float) -> Event:
     seg = tau[a:b][:, cols] if b > a else np.zeros((0, len(cols)))
     above = seg > threshold
     peak = float(seg.max()) if seg.size else 0.0
@@ -455,12 +485,6 @@ def _event(t: np.ndarray, tau: np.ndarray, leg: str, si: int, a: int, b: int, lo
         ev.joint = kinds[j]
         ev.duration_s = round(float(np.sum(dt[above.any(axis=1)])), 6)
         ev.cleared = bool(not above[-1].any())
-        f = class_features(t[a:b], seg, tuple(kinds), gains[cols], threshold,
-                           None if qd is None else qd[a:b][:, cols])
-        ev.cls, ev.confidence, ev.class_reason = classify(f)
-        ev.class_slope_nm_s = None if f.slope_nm_s is None else round(f.slope_nm_s, 3)
-        ev.class_peak_nm = None if f.peak_nm is None else round(f.peak_nm, 6)
-        ev.class_speed_rad_s = None if f.speed_rad_s is None else round(f.speed_rad_s, 6)
     return ev
 
 
@@ -502,6 +526,8 @@ class Prepared:
     truth_nm: float = TRUTH_NM
     gain: np.ndarray | None = None  # K_O per joint (1/s): the replay's
     qd: np.ndarray | None = None  # M × J joint velocity (rad/s) on `t`
+    # M × J on `t`: the un-reset (`none`) estimate the classes are read from (None: not replayed)
+    tau_class: np.ndarray | None = None
     _truth: SwingTruth | None = field(default=None, repr=False, compare=False)
 
     def swing_truth(self) -> SwingTruth | None:
@@ -523,26 +549,33 @@ class Prepared:
         return find_events(self.t, self.tau[policy], self.joints, self.legs, self.phases,
                            threshold_nm=threshold_nm, kinds=kinds, window_s=self.window_s,
                            source=f"{self.source}:{policy}", truth=self.swing_truth(),
-                           gain=self.gain, qd=self.qd)
+                           gain=self.gain, qd=self.qd, tau_class=self.tau_class)
 
 
 def prepare(log: JointLog, *, estimates: str = "replayed", policies: Sequence[str] = ("swing",),
             truth_nm: float = TRUTH_NM, **replay_options: Any) -> Prepared:
-    """Replay (or read the logged estimate) once, for events at any threshold and policy."""
+    """Replay (or read the logged estimate) once, for events at any threshold and policy.
+
+    The `none` policy is replayed too (the classes are read from it), whether asked or not.
+    """
     from mboreplay.replay import replay
 
-    res = replay(log, policies=list(policies), **replay_options)
+    res = replay(log, policies=list(dict.fromkeys(("none", *policies))), **replay_options)
     return prepared_from(log, res, estimates=estimates, policies=policies, truth_nm=truth_nm)
 
 
 def prepared_from(log: JointLog, res: ReplayResult, *, estimates: str = "replayed",
                   policies: Sequence[str] = ("swing",),
                   truth_nm: float = TRUTH_NM) -> Prepared:
-    """`prepare` on a replay already made (`res`, of `log`, with every policy of `policies`)."""
+    """`prepare` on a replay already made (`res`, of `log`, with every policy of `policies`).
+
+    Without the `none` policy in `res`, events are unclassified (no un-reset estimate).
+    """
     from mboreplay.errors import ReplayError
     from mboreplay.metrics import filtered_truth, held_truth
 
     est, phases = res.estimate, res.phases
+    tau_class = est.tau_ext.get("none")
     if phases is None:
         raise ReplayError(f"{log.meta.path or 'the log'}: events need gait phases (legs)")
     truth_stream = log.stream("truth_tau_ext")
@@ -560,8 +593,9 @@ def prepared_from(log: JointLog, res: ReplayResult, *, estimates: str = "replaye
         t = np.asarray(logged.t, dtype=float)
         cols = [logged.columns.index(j) for j in est.joints]
         tau = {"logged": np.asarray(logged.fields["tau"], dtype=float)[:, cols]}
+        idx = np.clip(np.searchsorted(est.t, t + TOL_S, side="right") - 1, 0, len(est.t) - 1)
+        tau_class = None if tau_class is None else tau_class[idx]
         if truth_tau is not None and raw is not None:
-            idx = np.clip(np.searchsorted(est.t, t + TOL_S, side="right") - 1, 0, len(est.t) - 1)
             robot = truth_tau.get("swing", next(iter(truth_tau.values())))  # the robot's rule
             truth_tau = {"logged": robot[idx]}
             raw = raw[idx]
@@ -577,7 +611,7 @@ def prepared_from(log: JointLog, res: ReplayResult, *, estimates: str = "replaye
     qd = np.asarray(log.qd, dtype=float)[idx][:, cols]
     return Prepared(log, t, est.joints, {k: tuple(v) for k, v in est.legs.items()}, phases,
                     tau, truth_tau, est.config.window_s, source, raw, truth_nm,
-                    gain=est.config.gain, qd=qd)
+                    gain=est.config.gain, qd=qd, tau_class=tau_class)
 
 
 def sweep(prepared: Sequence[Prepared], thresholds: Sequence[float],

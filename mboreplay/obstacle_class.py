@@ -1,32 +1,44 @@
-"""The obstacle class of an event (rigid, rope, soft, or unclassified), from τ̂ alone.
+"""The obstacle class of an event (rigid, rope, soft, or unclassified), from the estimate alone.
 
-τ̂ is a first-order lag of the external torque (r' = K_O·(τ_ext − r) between resets, DOMAIN
-§3), so the torque itself is recovered as τ_ext ≈ τ̂ + τ̂′/K_O, with τ̂ and τ̂′ from one
-quadratic Savitzky–Golay fit over SMOOTH_S (the derivative amplifies the estimate's noise; 16 ms
-keeps the rise of a rigid contact, which the 40 ms filter spreads over ~100 ms, and averages
-the noise of 8 samples at 500 Hz). The features are read where that recovered torque crosses
-the threshold, not where τ̂ does:
-    slope_nm_s      the steepest rise of the recovered torque, hip or knee, from the reset
-                    window's end to RISE_AFTER_S after that crossing (Nm/s): the obstacle's
-                    stiffness at the joints times the leg's speed into it;
-    speed_rad_s     the leg's joint speed |(q̇_hip, q̇_knee)| SPEED_BEFORE_S before that
-                    crossing, as it meets the obstacle (rad/s);
-    stiffness_nm_rad  slope / speed (the speed at least MIN_SPEED_RAD_S): the obstacle's
-                    stiffness as the joints feel it, which a fast leg meeting a cord does
-                    not fake as a slope alone does (a high step's bungee rises at 700 Nm/s);
-    peak_nm         τ̂'s peak (hip or knee) from that crossing to the swing's end (Nm): a
-                    rigid beam stops the leg and the torque climbs, a cord gives.
-The first RESTART_SKIP_S after the reset window are skipped: the swing policy's restart
-(p̂ = 0 against p ≠ 0) makes τ̂ jump there, which the recovered torque shows as one spike.
-When the recovered torque never crosses the threshold in the swing, τ̂'s crossing came from
-the restart transient or noise, not from a rising external torque: unclassified.
+The class is read from the torque recovered from the *un-reset* estimate (the `none` policy's
+τ̂, whatever policy triggered the event). τ̂ is a first-order lag of the external torque
+(r' = K_O·(τ_ext − r), DOMAIN §3), so τ_ext ≈ τ̂ + τ̂′/K_O, with τ̂ and τ̂′ from one quadratic
+Savitzky–Golay fit over SMOOTH_S (16 ms keeps the rise of a rigid contact, which the 40 ms
+filter spreads over ~100 ms, and averages the noise of 8 samples at 500 Hz). Without resets that
+recovered torque is continuous through the reset window: the stance torque's decay through the
+filter (τ̂′ = −K_O·τ̂) cancels in it, and there is no restart transient (p̂ = 0 against p ≠ 0), so a
+contact that already presses at the window's end, or starts inside it, keeps its rise. The
+features are read from LIFTOFF_SKIP_S after lift-off to touchdown, most of them where the
+recovered torque (hip or knee) first crosses the threshold:
+    slope_nm_s        its steepest rise (hip or knee) from SLOPE_BEFORE_S before that crossing
+                      to AFTER_S after it (Nm/s);
+    peak_nm           its peak (hip or knee) from the crossing to touchdown (Nm);
+    knee_peak_nm      the knee's own peak over the same span (Nm);
+    speed_rad_s       the leg's lowest joint speed |(q̇_hip, q̇_knee)| within AFTER_S of the
+                      crossing (rad/s): whether the obstacle stopped the leg;
+    contact_s         how long the recovered torque stays above half the threshold (s);
+    held_knee_nm      the most the knee's recovered torque keeps for HOLD_S while the leg's
+                      joint speed stays under MOVING_RAD_S, up to TOUCHDOWN_GUARD_S before
+                      touchdown (Nm): a load on a leg that does not move.
 
-The candidate rule: rigid when stiffness ≥ RIGID_STIFFNESS_NM_RAD and peak ≥ RIGID_PEAK_NM;
-soft (a bungee cord counts as soft) when slope < SOFT_SLOPE_NM_S and peak < SOFT_PEAK_NM; rope
-in between. A candidate is reported only when its precision against the bench's obstacle type,
-measured on fresh runs (MEASURED, from `tests/measure_classes.py`), is at least MIN_PRECISION;
-otherwise the event is `unclassified`, with the reason. The confidence is that measured
-precision: the fraction of the measured events given this class that were right.
+The candidate rule (its bars measured on the bench's obstacles, tests/measure_classes.py):
+    rigid when the leg is held: held_knee ≥ RIGID_KNEE_NM, or knee_peak ≥ RIGID_KNEE_NM with
+        the leg halted at the crossing (speed < HALTED_RAD_S). A beam stops the leg and takes
+        what the actuators push (the swing's position control, or the reaction's
+        retraction); a cord yields: a bungee gives ~4 Nm at the joints at its 8 cm knee and
+        softens past it, so it cannot hold 8 Nm on a leg that stays put;
+    rigid on an impact: slope ≥ IMPACT_SLOPE_NM_S and contact < IMPACT_S: a short hit on a
+        fixed body (a swing that starts in a retraction and brushes the beam, a touchdown on
+        it). A cord's rise is its stiffness times the leg's speed, and it lasts as long as
+        the leg presses on;
+    soft (a bungee cord counts as soft) when slope < SOFT_SLOPE_NM_S and peak < SOFT_PEAK_NM;
+    rope otherwise.
+A candidate is reported only when its precision against the bench's obstacle type, measured
+on fresh runs (MEASURED), is at least MIN_PRECISION; otherwise the event is `unclassified`,
+with the reason. The confidence is that measured precision: the fraction of the measured
+events given this class that were right. When the recovered torque never crosses the
+threshold in the swing, τ̂'s crossing came from the reset's restart transient or noise, not
+from a rising external torque: unclassified.
 """
 
 from __future__ import annotations
@@ -48,16 +60,30 @@ UNCLASSIFIED = "unclassified"
 SCENARIO_CLASS = {"rigid": "rigid", "rope": "rope", "soft": "soft", "bungee": "soft"}
 
 SMOOTH_S = 0.016
-RESTART_SKIP_S = 0.010
-RISE_AFTER_S = 0.060
-# a bungee's 250 N/m is ~10 Nm/rad at the joints and a taut rope's 4000 N/m ~160, but noise
-# and the 16 ms fit blur both. First set at 130 Nm/rad (rigid precision 0.93 on the measured
-# runs); fresh runs (seeds 6 and 7) gave 12 of 16 there, so it was raised to 200, where the
-# measured cords stop (MEASURED: 57 of 58; tests/test_obstacle_class.py checks seeds 8, 9)
-RIGID_STIFFNESS_NM_RAD = 200.0
-RIGID_PEAK_NM = 4.0
-SPEED_BEFORE_S = 0.010
-MIN_SPEED_RAD_S = 0.3  # the joint-speed noise of a leg at rest is ~0.1 rad/s
+LEAD_S = 0.040  # the estimate read before lift-off, so the fit has no edge at the swing
+# the ground's reaction leaves the foot within ~4 ms of a planned lift-off, and the fit spreads
+# its fall over half its width on each side: 16 ms clears both (on the bench the recovered
+# torque of a free swing is back at its noise there)
+LIFTOFF_SKIP_S = 0.016
+SLOPE_BEFORE_S = 0.010  # the rise that makes the crossing starts just before it
+AFTER_S = 0.020  # half a filter time constant: the contact's first response, before a reaction
+# A bungee holds ~4 Nm at the joints at its 8 cm knee (250 N/m on a ~0.2 m lever) and softens
+# past it; 8 Nm is twice that.
+RIGID_KNEE_NM = 8.0
+# A free swing's joints move at 5-20 rad/s; a leg pinned on the beam reads 0.1-1 rad/s (the
+# velocity's noise and the foot rolling on the bar), one pressing a cord keeps moving. At the
+# crossing, where the leg is decelerating, the bar is 1 rad/s; over a hold, 2.5 rad/s.
+HALTED_RAD_S = 1.0
+MOVING_RAD_S = 2.5
+HOLD_S = 0.006  # 3 intervals at 500 Hz: one noisy sample is no hold
+# touchdown: the ground's reaction comes back up to ~20 ms before the planned touchdown
+TOUCHDOWN_GUARD_S = 0.020
+# A hit on the beam rises 5-15 Nm within ~10 ms (600-2000 Nm/s through the fit) and is over
+# within 10-35 ms; a bungee's rise is ~10 Nm/rad times 5-20 rad/s (50-200 Nm/s), a taut
+# rope's reaches several hundred but lasts while the leg presses on. 600 Nm/s and 35 ms: the
+# measured runs' impacts (MEASURED) against the cords' long rises.
+IMPACT_SLOPE_NM_S = 600.0
+IMPACT_S = 0.035
 SOFT_SLOPE_NM_S = 110.0
 SOFT_PEAK_NM = 4.0
 MIN_PRECISION = 0.8
@@ -65,12 +91,14 @@ MIN_PRECISION = 0.8
 #: Candidate class → (right, given) on the measured runs: rigid, rope, soft and bungee, 8 s
 #: each, truth seed = seed + 1, under the underbrush controller with seeds 1–5, the default one
 #: with seeds 1 and 3, and high-step, always-retract and knee-forward with seed 1 (40 runs,
-#: 426 detected entanglements); replayed as the report does (the model's own parameters, exact
-#: preset, swing policy, 2 Nm); events detected at or after the truth contact. Reproduce:
+#: 440 detected entanglements); replayed as the report does (the model's own parameters,
+#: exact preset, swing policy, 2 Nm); events detected at or after the truth contact. Reproduce:
 #: `python tests/measure_classes.py --seeds 1 2 3 4 5 --controllers underbrush`, `--seeds 1 3
 #: --controllers default` and `--seeds 1 --controllers high-step always-retract knee-forward`
-#: (the `candidates` counts, added up); tests/test_obstacle_class.py checks seeds 6 and 7.
-MEASURED: dict[str, tuple[int, int]] = {"rigid": (57, 58), "rope": (68, 267), "soft": (55, 80)}
+#: (the `candidates` counts, added up). The rule's bars were chosen on these runs and on
+#: underbrush seeds 6 and 7; tests/test_obstacle_class.py checks seeds 8 and 9, used for
+#: nothing else.
+MEASURED: dict[str, tuple[int, int]] = {"rigid": (91, 107), "rope": (68, 266), "soft": (43, 64)}
 
 
 @dataclass(frozen=True)
@@ -82,13 +110,12 @@ class ClassFeatures:
     slope_nm_s: float | None
     peak_nm: float | None
     speed_rad_s: float | None = None
+    knee_peak_nm: float | None = None
+    contact_s: float | None = None
+    held_knee_nm: float | None = None
 
-    @property
-    def stiffness_nm_rad(self) -> float | None:
-        """Slope over the leg's speed as it met the obstacle (Nm/rad; None: unknown)."""
-        if self.slope_nm_s is None or self.speed_rad_s is None:
-            return None
-        return self.slope_nm_s / max(self.speed_rad_s, MIN_SPEED_RAD_S)
+
+NO_CROSSING = ClassFeatures(None, None, None, None)
 
 
 def precision(cls: str, measured: Mapping[str, tuple[int, int]] = MEASURED) -> float | None:
@@ -109,39 +136,59 @@ def recovered(tau: np.ndarray, dt_s: float, gain: np.ndarray) -> np.ndarray:
     return out
 
 
-def features(t: np.ndarray, tau: np.ndarray, kinds: tuple[str, ...], gain: np.ndarray,
-             threshold_nm: float, qd: np.ndarray | None = None) -> ClassFeatures:
-    """The class features of one swing's τ̂ (N × k: the columns `kinds`, after the window).
+def features(t: np.ndarray, tau: np.ndarray, gain: np.ndarray, threshold_nm: float,
+             qd: np.ndarray, t_liftoff_s: float) -> ClassFeatures:
+    """The class features of one swing (see the module's docstring).
 
-    `qd` (N × k, rad/s) is the same joints' velocity on the same times (None: no stiffness).
+    `tau` (N × 2: hip, knee; Nm) is the un-reset estimate on the times `t`, from a little
+    before lift-off (the fit's lead-in) to touchdown; `qd` (N × 2, rad/s) the same joints'
+    velocity on the same times; `gain` (2: K_O, 1/s).
     """
     if len(t) < 3:
-        return ClassFeatures(None, None, None, None)
+        return NO_CROSSING
     dt = float(np.median(np.diff(t)))
     rec = recovered(tau, dt, gain)
-    skip = round(RESTART_SKIP_S / dt)
-    above = rec[skip:] > threshold_nm
+    start = int(np.searchsorted(t, t_liftoff_s + LIFTOFF_SKIP_S - 1e-9))
+    x = np.max(rec, axis=1)
+    above = x[start:] > threshold_nm
     if not above.any():
-        return ClassFeatures(None, None, None, None)
-    first = np.where(above.any(axis=0), np.argmax(above, axis=0), len(above))
-    j = int(np.argmin(first))
-    k = skip + int(first[j])
-    hi = min(len(t), k + round(RISE_AFTER_S / dt) + 1)
-    rise = np.gradient(rec, dt, axis=0)[skip:hi]
-    speed = None
-    if qd is not None:
-        before = max(skip, k - round(SPEED_BEFORE_S / dt))
-        speed = float(np.linalg.norm(qd[before]))
-    return ClassFeatures(float(t[k]), kinds[j], float(np.max(rise)), float(np.max(tau[k:])),
-                         speed)
+        return NO_CROSSING
+    k = start + int(np.argmax(above))
+    j = int(np.argmax(rec[k]))
+    rise = np.gradient(rec, dt, axis=0)
+    after = min(len(t), k + round(AFTER_S / dt) + 1)
+    before = max(start, k - round(SLOPE_BEFORE_S / dt))
+    below = np.flatnonzero(x[k:] < threshold_nm / 2)
+    contact = below[0] * dt if len(below) else (len(x) - k) * dt
+    speed = np.linalg.norm(qd, axis=1)
+    return ClassFeatures(float(t[k]), ("hip", "knee")[j], float(np.max(rise[before:after])),
+                         float(np.max(x[k:])), float(np.min(speed[k:after])),
+                         float(np.max(rec[k:, 1])), float(contact),
+                         _held(rec[:, 1], speed, start, len(t) - round(TOUCHDOWN_GUARD_S / dt),
+                               round(HOLD_S / dt)))
+
+
+def _held(knee: np.ndarray, speed: np.ndarray, lo: int, hi: int, n: int) -> float | None:
+    """The most `knee` keeps over n + 1 samples within [lo, hi) while `speed` < MOVING_RAD_S."""
+    if hi - lo <= n:
+        return None
+    windows = np.lib.stride_tricks.sliding_window_view
+    still = windows(speed[lo:hi], n + 1).max(axis=1) < MOVING_RAD_S
+    if not still.any():
+        return None
+    return float(windows(knee[lo:hi], n + 1).min(axis=1)[still].max())
 
 
 def candidate(f: ClassFeatures) -> str | None:
     """The rule's class before its measured precision is consulted (None: no crossing)."""
     if f.slope_nm_s is None or f.peak_nm is None:
         return None
-    stiffness = f.stiffness_nm_rad
-    if stiffness is not None and stiffness >= RIGID_STIFFNESS_NM_RAD and f.peak_nm >= RIGID_PEAK_NM:
+    held = ((f.held_knee_nm is not None and f.held_knee_nm >= RIGID_KNEE_NM)
+            or (f.knee_peak_nm is not None and f.speed_rad_s is not None
+                and f.knee_peak_nm >= RIGID_KNEE_NM and f.speed_rad_s < HALTED_RAD_S))
+    impact = (f.contact_s is not None and f.slope_nm_s >= IMPACT_SLOPE_NM_S
+              and f.contact_s < IMPACT_S)
+    if held or impact:
         return "rigid"
     if f.slope_nm_s < SOFT_SLOPE_NM_S and f.peak_nm < SOFT_PEAK_NM:
         return "soft"
@@ -157,17 +204,20 @@ def classify(f: ClassFeatures, measured: Mapping[str, tuple[int, int]] = MEASURE
     """
     cls = candidate(f)
     if cls is None:
-        return (UNCLASSIFIED, None, "the torque recovered from τ̂ (τ̂ + τ̂′/K_O) never crosses "
-                "the threshold in this swing: τ̂'s crossing is the reset's restart transient or "
-                "noise, not a rising obstacle torque")
+        return (UNCLASSIFIED, None, "the torque recovered from the un-reset τ̂ (τ̂ + τ̂′/K_O) "
+                "never crosses the threshold in this swing: the crossing is the reset's "
+                "restart transient or noise, not a rising obstacle torque")
     p = precision(cls, measured)
     right, given = measured.get(cls, (0, 0))
     if p is None or p < MIN_PRECISION:
         found = f"{right} of {given} right ({p:.2f})" if p is not None else "never measured"
-        stiff = f.stiffness_nm_rad
-        seen = (f"slope {f.slope_nm_s:.0f} Nm/s, "
-                + ("" if stiff is None else f"stiffness {stiff:.0f} Nm/rad, ")
-                + f"peak {f.peak_nm:.1f} Nm")
+        seen = f"rise {f.slope_nm_s:.0f} Nm/s, peak {f.peak_nm:.1f} Nm"
+        if f.knee_peak_nm is not None:
+            seen += f", knee peak {f.knee_peak_nm:.1f} Nm"
+        if f.speed_rad_s is not None:
+            seen += f", leg speed {f.speed_rad_s:.1f} rad/s"
+        if f.held_knee_nm is not None:
+            seen += f", knee held at {f.held_knee_nm:.1f} Nm"
         return (UNCLASSIFIED, None, f"reads as {cls} ({seen}), but {cls} is {found} on the "
                 f"measured bench runs, under the {MIN_PRECISION:.2f} this tool requires")
     return cls, round(p, 3), None
@@ -225,4 +275,5 @@ def counts_in(event: Event) -> bool:
 def event_candidate(event: Event) -> str | None:
     """The candidate rule on an event's recorded features (what MEASURED counts)."""
     return candidate(ClassFeatures(None, None, event.class_slope_nm_s, event.class_peak_nm,
-                                   event.class_speed_rad_s))
+                                   event.class_speed_rad_s, event.class_knee_peak_nm,
+                                   event.class_contact_s, event.class_held_knee_nm))
