@@ -5,10 +5,12 @@
 
 Simulates rigid, rope, soft and bungee (a bungee cord counts as soft) for each controller and
 seed (truth seed = seed + 1; logs/ ships seed 0, truth seed 1), replays each log as the report
-does (the model's own parameters, exact preset, swing policy, 2 Nm), and prints JSON on stdout:
-the confusion matrix of the reported classes, and `candidates`, that of the rule before the
-measured-precision gate (what mboreplay.obstacle_class.MEASURED records). The table goes to
-stderr.
+does (the model's own parameters, exact preset, swing policy, 2 Nm; the classes are read from
+the un-reset `none` estimate, replayed with it), and prints JSON on stdout: the confusion matrix
+of the reported classes over the detected entanglements, `candidates`, that of the rule before
+the measured-precision gate (what mboreplay.obstacle_class.MEASURED records), and
+`entanglements`, every truth-entangled swing per obstacle type (detected or not). The tables go
+to stderr.
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ def measure(paths: list[Path]) -> dict[str, object]:
     from mboreplay.obstacle_class import SCENARIO_CLASS, Confusion, counts_in, event_candidate
 
     reported, candidates = Confusion.empty(), Confusion.empty()
+    entanglements = dict.fromkeys(SCENARIO_CLASS.values(), 0)
     logs = []
     for path in paths:
         log = ingest(path)
@@ -49,6 +52,7 @@ def measure(paths: list[Path]) -> dict[str, object]:
         truth = SCENARIO_CLASS[scenario]
         ev = prepare(log, policies=("swing",)).events("swing", THRESHOLD_NM, ("hip", "knee"))
         n = 0
+        entanglements[truth] += int((ev.truth or {}).get("entanglements", 0))
         for e in ev.events:
             if counts_in(e):
                 n += 1
@@ -56,7 +60,8 @@ def measure(paths: list[Path]) -> dict[str, object]:
                 candidates.add(truth, event_candidate(e) or "unclassified")
         logs.append({"log": path.name, "scenario": scenario,
                      "controller": log.meta.truth_params.get("controller"), "events": n})
-    return {"logs": logs, "reported": reported.to_dict(), "candidates": candidates.to_dict()}
+    return {"logs": logs, "reported": reported.to_dict(), "candidates": candidates.to_dict(),
+            "entanglements": entanglements}
 
 
 def _table(name: str, m: dict[str, object]) -> str:
@@ -98,6 +103,10 @@ def main() -> None:
         m = result[name]
         assert isinstance(m, dict)
         print(_table(name, m), file=sys.stderr)
+    ent = result["entanglements"]
+    assert isinstance(ent, dict)
+    print("entanglements (detected or not): " + ", ".join(f"{k} {v}" for k, v in ent.items()),
+          file=sys.stderr)
     print(json.dumps(result, sort_keys=True))
 
 

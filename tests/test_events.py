@@ -162,10 +162,10 @@ def test_a_rigid_obstacle_is_classed_rigid(rigid_log: Path) -> None:
     classed rigid and none is given another class, with the report's replay (the model's own
     parameters, which the class rule was measured with).
 
-    Measured: 7 of 9 rigid; the other two read 170 and 99 Nm/rad, under the rule's 200
-    (the issue's 80 % is met on the measured default-controller runs, 32 of 40, not here).
+    Measured: 8 of 9 rigid; the other's knee peaks at 7.9 Nm on a still leg, just under the
+    rule's 8 (which a bungee at its 8 cm knee, ~4 Nm, is kept well clear of).
     """
-    from mboreplay.obstacle_class import RIGID_STIFFNESS_NM_RAD, precision
+    from mboreplay.obstacle_class import event_candidate, precision
 
     ev = prepare(ingest(rigid_log), policies=("swing",)).events(
         "swing", THRESHOLD_NM, ("hip", "knee"))
@@ -174,10 +174,9 @@ def test_a_rigid_obstacle_is_classed_rigid(rigid_log: Path) -> None:
     assert len(hits) >= 5
     assert {e.cls for e in hits} <= {"rigid", "unclassified"}
     rigid = [e for e in hits if e.cls == "rigid"]
-    assert len(rigid) >= 0.7 * len(hits)
-    for e in rigid:
-        assert e.class_slope_nm_s is not None and e.class_speed_rad_s is not None
-        assert e.class_slope_nm_s / max(e.class_speed_rad_s, 0.3) >= RIGID_STIFFNESS_NM_RAD
+    assert len(rigid) >= 0.8 * len(hits)
+    for e in rigid:  # the rule's own reading of the features the event records
+        assert event_candidate(e) == "rigid"
         assert e.confidence == round(precision("rigid") or 0.0, 3)
 
 

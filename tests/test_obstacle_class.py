@@ -11,10 +11,13 @@ import numpy as np
 import pytest
 
 from mboreplay.obstacle_class import (
+    IMPACT_S,
+    IMPACT_SLOPE_NM_S,
     MEASURED,
     MIN_PRECISION,
     UNCLASSIFIED,
     ClassFeatures,
+    candidate,
     classify,
     features,
     recovered,
@@ -51,37 +54,79 @@ def test_the_recovered_torque_undoes_the_observer_lag() -> None:
     assert np.median(tau_ext[inner] - tau_hat[inner]) == pytest.approx(1.6, abs=0.05)
 
 
-def test_a_step_is_steep_and_a_soft_ramp_is_not() -> None:
-    """A rigid step (10 Nm) and a soft cord's ramp (10 Nm/s), both through the filter."""
+def _swing(tau_ext: np.ndarray, speed: np.ndarray, dt: float) -> tuple[np.ndarray, ...]:
+    """The un-reset observer's output for a knee torque, and the hip/knee velocities."""
+    tau_hat = _lagged(tau_ext, dt, GAIN)
+    tau = np.stack([0 * tau_hat, tau_hat], axis=1)
+    qd = np.stack([0 * speed, speed], axis=1)
+    return tau, qd
+
+
+def test_a_beam_that_stops_the_leg_is_rigid_and_a_yielding_cord_is_not() -> None:
+    """The knee meets an obstacle at 0.1 s, swinging at 8 rad/s, through the 40 ms filter.
+
+    Beam: the torque rises to 10 Nm over 20 ms and stays while the leg stops (0.2 rad/s).
+    Cord: the same 10 Nm, reached over 200 ms, with the leg still moving at 6 rad/s.
+    """
     dt = 1 / RATE_HZ
-    t = np.arange(0, 0.5, dt)
+    t = np.arange(-0.04, 0.3, dt)  # lift-off at 0, with the fit's lead-in
+    contact = t > 0.1
+    beam = np.clip(500.0 * (t - 0.1), 0.0, 10.0)
+    cord = np.clip(50.0 * (t - 0.1), 0.0, 10.0)
     out = {}
-    for name, tau_ext in (("step", np.where(t > 0.1, 10.0, 0.0)),
-                          ("ramp", np.clip(10.0 * (t - 0.1), 0.0, None))):
-        tau_hat = _lagged(tau_ext, dt, GAIN)
-        out[name] = features(t, np.stack([tau_hat, 0 * tau_hat], axis=1), ("hip", "knee"),
-                             np.array([GAIN, GAIN]), 2.0)
-    # the step's recovered torque crosses 2 Nm at the step itself; τ̂ would 9 ms later
-    assert out["step"].t_cross_s == pytest.approx(0.1, abs=0.01)
-    assert out["step"].slope_nm_s > 300.0  # 10 Nm over the 16 ms fit: ~600 Nm/s
-    # the ramp's recovered slope is the ramp's own 10 Nm/s (a ±5 Nm/s band: the fit's corner)
-    assert out["ramp"].slope_nm_s == pytest.approx(10.0, abs=5.0)
-    assert out["ramp"].t_cross_s == pytest.approx(0.3, abs=0.01)
+    for name, tau_ext, speed in (("beam", beam, np.where(contact, 0.2, 8.0)),
+                                 ("cord", cord, np.where(contact, 6.0, 8.0))):
+        tau, qd = _swing(tau_ext, speed, dt)
+        out[name] = features(t, tau, np.array([GAIN, GAIN]), 2.0, qd, 0.0)
+    # the recovered torque crosses 2 Nm where the beam's torque does (4 ms in), not 9 ms later
+    assert out["beam"].t_cross_s == pytest.approx(0.104, abs=0.004)
+    assert out["beam"].held_knee_nm == pytest.approx(10.0, abs=0.3)
+    assert out["beam"].speed_rad_s == pytest.approx(0.2)
+    assert candidate(out["beam"]) == "rigid"
+    # the cord's rise reads as its own 50 Nm/s (±10: the fit's corner), on a moving leg
+    assert out["cord"].slope_nm_s == pytest.approx(50.0, abs=10.0)
+    assert out["cord"].held_knee_nm is None
+    assert candidate(out["cord"]) == "rope"  # 10 Nm is more than a bungee gives
 
 
-def test_a_fast_leg_on_a_cord_is_not_stiff() -> None:
-    """The same 600 Nm/s rise is a stiff obstacle for a leg at 1 rad/s (600 Nm/rad) and a
-    compliant one for a leg swinging at 8 rad/s (75 Nm/rad, under the rigid bar)."""
-    slow = ClassFeatures(0.1, "knee", 600.0, 8.0, 1.0)
-    fast = ClassFeatures(0.1, "knee", 600.0, 8.0, 8.0)
-    assert slow.stiffness_nm_rad == pytest.approx(600.0)
-    assert fast.stiffness_nm_rad == pytest.approx(75.0)
-    assert classify(slow)[0] == "rigid"
-    assert classify(fast)[0] == UNCLASSIFIED
+def test_a_contact_in_the_reset_window_is_seen() -> None:
+    """The un-reset estimate keeps a contact that starts inside the 30 ms window and a stance
+    torque's decay through the filter: the recovered torque crosses at the contact itself,
+    while the stance torque (−12 Nm on the knee, decaying through the filter) cancels out."""
+    dt = 1 / RATE_HZ
+    t = np.arange(-0.1, 0.3, dt)
+    tau_ext = np.where(t < 0.0, -12.0, 0.0) + np.clip(600.0 * (t - 0.02), 0.0, 12.0)
+    tau, qd = _swing(tau_ext, np.where(t > 0.02, 0.3, 8.0), dt)
+    lo = int(np.searchsorted(t, -0.04))
+    f = features(t[lo:], tau[lo:], np.array([GAIN, GAIN]), 2.0, qd[lo:], 0.0)
+    assert f.t_cross_s == pytest.approx(0.0233, abs=0.004)
+    assert tau[np.searchsorted(t, f.t_cross_s), 1] < 0.0  # τ̂ itself is still below zero
+    assert candidate(f) == "rigid"
+
+
+def test_a_short_steep_hit_is_an_impact() -> None:
+    """A 10 Nm hit lasting 20 ms on a leg that bounces off (still 10 rad/s): rigid; the same
+    hit spread over 200 ms: not."""
+    dt = 1 / RATE_HZ
+    t = np.arange(-0.04, 0.3, dt)
+    speed = np.full_like(t, 10.0)
+    hit = np.clip(10.0 - 1000.0 * np.abs(t - 0.11), 0.0, None)
+    slow = np.clip(10.0 - 100.0 * np.abs(t - 0.2), 0.0, None)
+    f_hit = features(t, *_swap(_swing(hit, speed, dt)), 0.0)
+    f_slow = features(t, *_swap(_swing(slow, speed, dt)), 0.0)
+    assert f_hit.contact_s is not None and f_hit.contact_s < IMPACT_S
+    assert f_hit.slope_nm_s is not None and f_hit.slope_nm_s > IMPACT_SLOPE_NM_S
+    assert candidate(f_hit) == "rigid"
+    assert candidate(f_slow) == "rope"
+
+
+def _swap(pair: tuple[np.ndarray, ...]) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+    tau, qd = pair
+    return tau, np.array([GAIN, GAIN]), 2.0, qd
 
 
 def test_a_class_under_the_measured_precision_is_unclassified() -> None:
-    rigid = ClassFeatures(0.1, "knee", 900.0, 9.0, 1.0)  # 900 Nm/rad
+    rigid = _reads_as("rigid")
     cls, conf, reason = classify(rigid, {"rigid": (9, 10)})
     assert (cls, conf, reason) == ("rigid", 0.9, None)
     cls, conf, reason = classify(rigid, {"rigid": (7, 10)})
@@ -92,18 +137,20 @@ def test_a_class_under_the_measured_precision_is_unclassified() -> None:
     # the shipped measurement: every class reported is one measured at 0.8 or better
     for name, (right, given) in MEASURED.items():
         assert given > 0, name
+        assert candidate(_reads_as(name)) == name
         if right / given < MIN_PRECISION:
             assert classify(_reads_as(name))[0] == UNCLASSIFIED, name
 
 
 def _reads_as(name: str) -> ClassFeatures:
-    return {"rigid": ClassFeatures(0.1, "knee", 900.0, 9.0, 1.0),
-            "rope": ClassFeatures(0.1, "knee", 200.0, 5.0, 4.0),
-            "soft": ClassFeatures(0.1, "knee", 50.0, 3.0, 4.0)}[name]
+    return {"rigid": ClassFeatures(0.1, "knee", 300.0, 9.0, 0.5, 9.0, 0.2, 9.0),
+            "rope": ClassFeatures(0.1, "knee", 200.0, 5.0, 4.0, 5.0, 0.2, 1.0),
+            "soft": ClassFeatures(0.1, "knee", 50.0, 3.0, 4.0, 3.0, 0.2, None)}[name]
 
 
-# neither logs/'s seed 0, nor the seeds 1-5 that MEASURED came from, nor 6 and 7, on which
-# the rule's first bar (130 Nm/rad) gave rigid 12 of 16 right and was raised to 200
+# used for nothing else: not logs/'s seed 0, nor the seeds MEASURED came from (1-5, with 1 and
+# 3 for the default controller), nor the underbrush seeds 6, 7 and 12-21 the rule's bars were
+# chosen on (mboreplay/obstacle_class.py)
 FRESH_SEEDS = (8, 9)
 
 
@@ -133,13 +180,17 @@ def fresh_runs(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
 
 
 def test_classes_on_fresh_runs_are_right_or_unclassified(fresh_runs: list[Path]) -> None:
-    """On fresh runs, every class given is right at least 80 % of the time (the issue's bound).
+    """On fresh underbrush runs, every class given is right at least 80 % of the time, and at
+    least 80 % of the rigid beam's detected entanglements are classed rigid.
 
-    And at least 30 % of the rigid beam's detected entanglements are classed rigid. The issue
-    asks 80 %; under the underbrush controller this bench gives about 43 % (23 of 54 on the
-    measured underbrush runs, against 32 of 40 under the default controller): the rest are
-    contacts already pressing when the reset window ends (no rise to read) or met by a leg the
-    reaction has slowed, whose stiffness reads under the rule's 200 Nm/rad.
+    The count is over the rigid beam's *detected* entanglements (truth-entangled swings whose
+    τ̂ crossed the threshold at or after the truth onset, as the confusion matrix counts them):
+    a class belongs to an event, and a swing the observer never flagged has none. Measured on
+    these seeds: 19 of 23 classed rigid (0.83), rigid right 19 of 22 (0.86); the 23 are of
+    29 entangled swings (detection, the sweep's recall, misses 6 at 2 Nm), so 19 of 29 of all
+    the beam's entanglements. The 4 missed are all contacts already on the beam at lift-off
+    and over within 14 ms (the truth's), before the recovered torque is read (LIFTOFF_SKIP_S:
+    until then it still carries the ground's reaction leaving the foot, the same fall).
     """
     from tests.measure_classes import measure
 
@@ -151,4 +202,6 @@ def test_classes_on_fresh_runs_are_right_or_unclassified(fresh_runs: list[Path])
         if n:
             assert counts[cls][cls] / n >= MIN_PRECISION, (cls, counts)
     rigid = counts["rigid"]
-    assert rigid["rigid"] >= 0.3 * sum(rigid.values()), rigid
+    assert rigid["rigid"] >= 0.8 * sum(rigid.values()), rigid
+    # what the detected entanglements are of: every truth-entangled swing of the beam
+    assert sum(rigid.values()) <= result["entanglements"]["rigid"]

@@ -67,10 +67,11 @@ def classes_section(walking: Sequence[LogAnalysis]) -> tuple[Section, DataTable,
         "Each detected entanglement of the swing policy (a swing with a truth obstacle "
         "contact, triggered at or after it) on the logs whose bench scenario is one obstacle "
         "type, by that type (rows; a bungee cord counts as soft) and by the class the events "
-        "gave it (columns). The class is read from the torque recovered from τ̂ "
-        "(τ̂ + τ̂′/K_O, smoothed over 16 ms) where it crosses the threshold: its steepest rise "
-        "over the leg's joint speed as it met the obstacle (a stiffness, Nm/rad) and the peak "
-        "after it (mboreplay/obstacle_class.py). A class whose precision, "
+        "gave it (columns). The class is read from the torque recovered from the un-reset "
+        "estimate (the none policy's τ̂ + τ̂′/K_O, smoothed over 16 ms), which runs on through "
+        "the reset window: rigid when the knee keeps 8 Nm or more on a leg that barely moves "
+        "(a beam stops the leg; a bungee gives ~4 Nm), or on a short steep impact "
+        "(mboreplay/obstacle_class.py). A class whose precision, "
         f"measured on fresh bench runs, is under {MIN_PRECISION:.2f} is reported as "
         "unclassified."))
     if not used:
