@@ -96,8 +96,11 @@ MIN_PRECISION = 0.8
 #: `python tests/measure_classes.py --seeds 1 2 3 4 5 --controllers underbrush`, `--seeds 1 3
 #: --controllers default` and `--seeds 1 --controllers high-step always-retract knee-forward`
 #: (the `candidates` counts, added up). The rule's bars were chosen on these runs and on
-#: underbrush seeds 6 and 7; tests/test_obstacle_class.py checks seeds 8 and 9, used for
-#: nothing else.
+#: underbrush seeds 6, 7 and 12-15 (rigid: 70 of 85 detected entanglements found, right 70 of
+#: 84 times), then checked on underbrush seeds 16-21, held out: 54 of 69 found (0.78), right 54
+#: of 65 (0.83); 8 of the 15 missed are contacts on the beam at lift-off that are over within
+#: 16 ms (LIFTOFF_SKIP_S). tests/test_obstacle_class.py checks seeds 8 and 9, used for nothing
+#: else: 19 of 23 found, right 19 of 22.
 MEASURED: dict[str, tuple[int, int]] = {"rigid": (91, 107), "rope": (68, 266), "soft": (43, 64)}
 
 
