@@ -17,9 +17,10 @@ A swing's first trigger before the onset is an early trigger, counted on its own
 free swing is a false trigger. `detection` gives all of this for every threshold in one pass.
 
 The class (Fig. 8) is mboreplay.obstacle_class's: rigid, rope or soft from the torque
-recovered from τ̂ (τ̂ + τ̂′/K_O) where it crosses the threshold, or `unclassified` with the
-reason when the features do not tell or the class's measured precision is under 0.8; the
-confidence is that measured precision.
+recovered from the un-reset estimate (the `none` policy's τ̂ + τ̂′/K_O, whichever policy
+triggered) and the leg's joint speed, or `unclassified` with the reason when the features do
+not tell or the class's measured precision is under 0.8; the confidence is that measured
+precision.
 """
 
 from __future__ import annotations

@@ -165,7 +165,7 @@ def _simulate(job: tuple[str, int, str]) -> str:
 
 @pytest.fixture(scope="module")
 def fresh_runs(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
-    """The underbrush controller on rigid, rope, soft and bungee, seeds 6 and 7, 8 s each.
+    """The underbrush controller on rigid, rope, soft and bungee, FRESH_SEEDS, 8 s each.
 
     8 s reaches every obstacle of each scenario (4 s would see the first cord only); the 8
     independent runs go two at a time.
