@@ -377,6 +377,15 @@ def test_the_classes_section_counts_the_events_it_shows(generated: Path) -> None
     for c in given - {"unclassified"}:
         m = record["tables"]["classes"]["measured"][c]
         assert m["right"] / m["given"] >= 0.8, c
+    # a class these logs give right less often than 0.8 is said so, with events.csv's counts
+    text = " ".join(_page_text(html))
+    for c in given - {"unclassified"}:
+        n_given = sum(row.get(c, 0) for row in expected.values())
+        n_right = expected.get(c, {}).get(c, 0)
+        wrong = record["tables"]["classes"]["wrong_by_log"][c]
+        assert sum(wrong.values()) == n_given - n_right, c
+        claim = f"On these logs {c} is right {n_right} of {n_given}"
+        assert (claim in text) == (n_right / n_given < 0.8), (c, n_right, n_given)
 
 
 def test_the_page_prints_no_long_floats_and_no_reprs(generated: Path) -> None:

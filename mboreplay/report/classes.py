@@ -34,10 +34,15 @@ COLUMNS = ["obstacle", *CLASSES, UNCLASSIFIED, "events", "recall"]
 POLICY = "swing"
 
 
-def confusion(walking: Sequence[LogAnalysis]) -> tuple[Confusion, list[str]]:
-    """The confusion matrix over the logs with a single-type scenario; the logs it used."""
+def confusion(walking: Sequence[LogAnalysis]) -> tuple[Confusion, list[str],
+                                                     dict[str, dict[str, int]]]:
+    """The confusion matrix over the logs with a single-type scenario, and the logs it used.
+
+    Also, per class, how many of its wrong events each log gave.
+    """
     m = Confusion.empty()
     used = []
+    wrong: dict[str, dict[str, int]] = {c: {} for c in CLASSES}
     for a in sorted(walking, key=lambda a: a.name):
         scenario = (a.truth or {}).get("scenario")
         events = a.events.get(POLICY)
@@ -46,14 +51,35 @@ def confusion(walking: Sequence[LogAnalysis]) -> tuple[Confusion, list[str]]:
         used.append(a.name)
         for e in events.events:
             if counts_in(e):
-                m.add(SCENARIO_CLASS[str(scenario)], e.cls or UNCLASSIFIED)
-    return m, used
+                truth, cls = SCENARIO_CLASS[str(scenario)], e.cls or UNCLASSIFIED
+                m.add(truth, cls)
+                if cls in wrong and cls != truth:
+                    wrong[cls][a.name] = wrong[cls].get(a.name, 0) + 1
+    return m, used, wrong
+
+
+def below_bar(m: Confusion, wrong: dict[str, dict[str, int]]) -> list[str]:
+    """Sentences for each class these logs give right less often than the bar asks."""
+    out = []
+    for c in CLASSES:
+        p, given = m.precision(c), m.given(c)
+        if p is None or p >= MIN_PRECISION:
+            continue
+        right, (m_right, m_given) = m.counts[c][c], MEASURED[c]
+        where = ", ".join(f"{n} in {name}" for name, n in sorted(wrong[c].items()))
+        out.append(f"On these logs {c} is right {right} of {given} ({cell(p, 'ratio')}), under "
+                   f"the {MIN_PRECISION:.2f} bar. It is still reported because the bar is "
+                   f"applied to the bench runs that measured it, where it was right {m_right} "
+                   f"of {m_given} ({cell(m_right / m_given, 'ratio')}), pooled over "
+                   f"controllers: a log does not say which controller ran. The wrong ones here: "
+                   f"{where}.")
+    return out
 
 
 def classes_section(walking: Sequence[LogAnalysis]) -> tuple[Section, DataTable,
                                                               dict[str, Any]]:
     """The section, its data table and its record (report.json)."""
-    m, used = confusion(walking)
+    m, used, wrong = confusion(walking)
     data = DataTable(COLUMNS)
     for t in CLASSES:
         row = m.counts[t]
@@ -86,6 +112,7 @@ def classes_section(walking: Sequence[LogAnalysis]) -> tuple[Section, DataTable,
     sec.parts.append(table(["obstacle \\ class", *CLASSES, UNCLASSIFIED, "events",
                             "recall"], shown, numeric=tuple(range(1, len(COLUMNS))),
                            row_classes=[None] * len(CLASSES) + ["total"]))
+    sec.parts.extend(para(text, "note") for text in below_bar(m, wrong))
     notes = [f"logs: {', '.join(used)}" if used else "logs: none"]
     for c in CLASSES:
         right, given = MEASURED[c]
@@ -95,7 +122,7 @@ def classes_section(walking: Sequence[LogAnalysis]) -> tuple[Section, DataTable,
         notes.append(f"{c}: {right} of {given} right on the measured bench runs (precision "
                      f"{cell(p, 'ratio')}; mboreplay.obstacle_class.MEASURED): {verdict}")
     sec.parts.append(bullets(notes, "note"))
-    record = {"policy": POLICY, "logs": used, **m.to_dict(),
+    record = {"policy": POLICY, "logs": used, **m.to_dict(), "wrong_by_log": wrong,
               "measured": {c: {"right": MEASURED[c][0], "given": MEASURED[c][1]}
                            for c in CLASSES}, "min_precision": MIN_PRECISION}
     return sec, data, record
