@@ -104,14 +104,6 @@ class BagIndex:
         """How many messages of `conn` the index lists."""
         return sum(len(c.entries[conn]) for c in self.chunks if conn in c.entries)
 
-    def placed(self, conn: int) -> tuple[np.ndarray, np.ndarray]:
-        """(chunk number, offset in the chunk) of `conn`'s messages, in index order."""
-        parts = [(c.number, c.entries[conn]) for c in self.chunks if conn in c.entries]
-        if not parts:
-            return np.zeros(0, np.int64), np.zeros(0, np.int64)
-        numbers = np.repeat([n for n, _ in parts], [len(e) for _, e in parts]).astype(np.int64)
-        return numbers, np.concatenate([e[:, 2] for _, e in parts]).astype(np.int64)
-
     def times(self, conn: int) -> np.ndarray:
         """Log times (ns) of `conn`'s messages, in index order (chunk by chunk)."""
         parts = [c.entries[conn] for c in self.chunks if conn in c.entries]
@@ -286,7 +278,8 @@ def joined_runs(inflate: Callable[[T], np.ndarray], items: list[T], sizes: list[
 
     Inflated `LOOKAHEAD` ahead in worker threads, joined into runs of about `PLAIN_RUN` bytes.
     Decoding a run at a time takes per-topic numpy operations per run instead of per chunk;
-    each inflated chunk is dropped once copied into its run.
+    each inflated chunk is dropped once copied into its run. The buffer is reused: a run is
+    valid until the next one is asked for.
     """
     with ThreadPoolExecutor(max_workers=LOOKAHEAD) as pool:
         pending: dict[int, Future[np.ndarray]] = {}
@@ -298,8 +291,12 @@ def joined_runs(inflate: Callable[[T], np.ndarray], items: list[T], sizes: list[
                 pending[submitted] = pool.submit(inflate, items[submitted])
                 submitted += 1
 
-        for run in runs_of(sizes):
-            buf = np.empty(sum(sizes[run]), np.uint8)
+        runs = runs_of(sizes)
+        # one buffer for every run, allocated once: a large block freed and allocated again
+        # raises glibc's mmap threshold, and the heap then keeps what smaller blocks leave
+        whole = np.empty(max((sum(sizes[r]) for r in runs), default=0), np.uint8)
+        for run in runs:
+            buf = whole[: sum(sizes[run])]
             bases, at = [], 0
             for i in range(run.start, run.stop):
                 top_up(i + LOOKAHEAD + 1)  # no more than LOOKAHEAD inflated chunks wait

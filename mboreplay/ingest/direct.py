@@ -29,6 +29,7 @@ import numpy as np
 
 from mboreplay.errors import LogFormatError
 from mboreplay.ingest.bagindex import (
+    Chunk,
     UnexpectedLayoutError,
     inflated,
     joined_runs,
@@ -169,29 +170,23 @@ def _scan_bag(
         done = dict.fromkeys(rows_of, 0)
         templates: dict[tuple[int, int], Any] = {}
         needed = [c for c in index.chunks if any(i in topic_of for i in c.entries)]
-        placed = {conn: index.placed(conn) for conn in topic_of}
-        base_of = np.zeros(len(index.chunks), np.int64)  # per chunk number, in the run's buffer
-        end_of = np.zeros(len(index.chunks), np.int64)
-        def decode(conn: int, buf: np.ndarray, last: int) -> None:
-            """One connection's messages in the run whose last chunk is `last`."""
-            chunk_no, in_chunk = placed[conn]
+        def decode(conn: int, buf: np.ndarray, run: list[Chunk], bases: list[int]) -> None:
+            """One connection's messages in a run of chunks (`bases`: where each starts)."""
+            parts = [(c.entries[conn], b, b + c.size) for c, b in zip(run, bases, strict=True)
+                     if conn in c.entries]
+            offsets = np.concatenate([e[:, 2].astype(np.int64) + b for e, b, _ in parts])
+            ends = np.repeat([end for _, _, end in parts], [len(e) for e, _, _ in parts])
             k = done[conn]
-            stop = int(np.searchsorted(chunk_no, last, side="right"))
-            done[conn] = stop
-            numbered = chunk_no[k:stop]
-            starts, lengths = message_spans(buf, in_chunk[k:stop] + base_of[numbered],
-                                            end_of[numbered], conn, times[conn][k:stop],
-                                            templates)
+            stop = done[conn] = k + len(offsets)
+            starts, lengths = message_spans(buf, offsets, ends.astype(np.int64), conn,
+                                            times[conn][k:stop], templates)
             for _role, dec in decoders[topic_of[conn]]:
                 dec.add_block(buf, starts, lengths, rows_of[conn][k:stop])
 
         with _Split() as split:
             for run, buf, bases in inflated(mm, needed):
-                numbers = [c.number for c in run]
-                base_of[numbers] = bases
-                end_of[numbers] = np.asarray(bases) + np.asarray([c.size for c in run])
                 conns_in = sorted({i for c in run for i in c.entries if i in topic_of})
-                split.run(conns_in, partial(decode, buf=buf, last=numbers[-1]))
+                split.run(conns_in, partial(decode, buf=buf, run=run, bases=bases))
                 del buf
         data = {r.role: d.finish_block(log_ns[r.topic])
                 for pairs in decoders.values() for r, d in pairs}
