@@ -372,11 +372,13 @@ def message_spans(
         return offsets, offsets
     if (offsets + 4 > ends).any():
         raise UnexpectedLayoutError("an index offset runs past its chunk")
-    hl = _u32_column(_rows(buf, offsets, 4), 0)
-    head_len = int(hl[0])
-    if (hl != head_len).any() or (offsets + 8 + head_len > ends).any():
+    first = int(offsets[0])
+    head_len = int(buf[first : first + 4].view("<u4")[0])
+    if (offsets + 8 + head_len > ends).any():
         raise UnexpectedLayoutError("message headers differ in length")
     rec = _rows(buf, offsets, 8 + head_len)  # header length, header, data length
+    if (_u32_column(rec, 0) != head_len).any():
+        raise UnexpectedLayoutError("message headers differ in length")
     heads = rec[:, 4 : 4 + head_len]
     templates = {} if templates is None else templates
     tmpl = templates.get((conn, head_len))

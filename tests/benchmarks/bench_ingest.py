@@ -11,7 +11,8 @@ unchanged: an uncompressed ROS 1 bag, an LZ4 ROS 1 bag, a zstd-chunked MCAP (ROS
 and a rosbag2 directory with MCAP storage (CDR, converted by rosbags). `--tiny` uses a 1.5 s
 synthetic Quad-SDK log instead of a simulation, to finish in seconds.
 
-For each form, in the same run, interleaved, best of `--repeats` (load average beside each):
+For each form, in the same run, best of `--repeats` (load average beside each), the read, the
+decoding and both ingests taken in turn, round after round, so each sees the same page cache:
 - `read()` of every byte of the file(s) into one reused buffer: the read limit;
 - rosbags' `AnyReader` + `deserialize` of every message (for the ROS 1 MCAP, which AnyReader
   refuses, mcap's reader + `deserialize_ros1`): the per-message baseline (run once: it is slow);
@@ -209,14 +210,23 @@ def rosbags_baseline(path: Path, form: str) -> int:
 
 def timed(run: Callable[[], object], repeats: int) -> tuple[float, float, object]:
     """Best wall time of `repeats` runs, the 1-min load average after the best, its result."""
-    best, load, result = float("inf"), 0.0, None
+    return interleaved({"run": run}, repeats)["run"]
+
+
+def interleaved(runs: dict[str, Callable[[], object]], repeats: int
+                ) -> dict[str, tuple[float, float, object]]:
+    """`timed` of several runs taken in turn, round after round, so that each sees the same
+    page-cache and machine state as the others (this VM's page cache is trimmed in the
+    background: a read of the same file ran at 1.5 to 14 GB/s in one session)."""
+    best: dict[str, tuple[float, float, object]] = {k: (float("inf"), 0.0, None) for k in runs}
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        result = run()
-        dt = time.perf_counter() - t0
-        if dt < best:
-            best, load = dt, os.getloadavg()[0]
-    return best, load, result
+        for name, run in runs.items():
+            t0 = time.perf_counter()
+            result = run()
+            dt = time.perf_counter() - t0
+            if dt < best[name][0]:
+                best[name] = (dt, os.getloadavg()[0], result)
+    return best
 
 
 def log_bytes(log: JointLog) -> int:
@@ -261,7 +271,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--seconds", type=float, default=60.0, help="log length for the timings")
     p.add_argument("--memory-seconds", type=float, default=300.0,
                    help="log length for the memory figure")
-    p.add_argument("--repeats", type=int, default=3, help="timed runs per case (best of)")
+    p.add_argument("--repeats", type=int, default=5, help="timed runs per case (best of)")
     p.add_argument("--forms", default=",".join(FORMS), help="comma-separated subset of forms")
     p.add_argument("--dir", type=Path, default=Path(tempfile.gettempdir()) / "mboreplay-bench",
                    help="where the simulated logs and their forms are kept between runs")
@@ -283,7 +293,6 @@ def main(argv: list[str] | None = None) -> int:
     for form, path in paths.items():
         size = size_of(path)
         plain_read(path)  # untimed: the page cache is warm for every case alike
-        read_s, read_load, _ = timed(partial(plain_read, path), args.repeats)
         base_s, base_load, count = timed(partial(rosbags_baseline, path, form), 1)
 
         def cold(p: Path = path) -> JointLog:
@@ -302,9 +311,12 @@ def main(argv: list[str] | None = None) -> int:
 
             return read_container(p, None)[0]
 
-        decode_s, _, _ = timed(decode, args.repeats)
-        cold_s, cold_load, log = timed(cold, args.repeats)
-        miss_s, miss_load, _ = timed(empty_cache, args.repeats)
+        best = interleaved({"read": partial(plain_read, path), "decode": decode, "cold": cold,
+                            "miss": empty_cache}, args.repeats)
+        read_s, read_load, _ = best["read"]
+        decode_s = best["decode"][0]
+        cold_s, cold_load, log = best["cold"]
+        miss_s, miss_load, _ = best["miss"]
         assert isinstance(log, JointLog)
         logs[form] = log
         rows.append((form, size, decompressed_bytes(path, form), count, read_s, read_load,
@@ -324,7 +336,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{cold_s:9.3f} {size / cold_s / 1e9:6.2f} {dec_gbs} {base_s / cold_s:9.1f} "
               f"{cold_s / read_s:8.1f} {miss_s:8.3f} {decode_s:8.3f} {load:5.1f}"
               + (f"  ({slow} messages decoded by rosbags)" if slow else ""))
-    print("ingest s: ingest(path, use_cache=False), which still hashes the file (SHA-256 in a"
+    print("ingest s: ingest(path, use_cache=False), which still hashes the file (XXH3-128 in a"
           " thread, for the log's provenance); +cache s: ingest(path) into an empty cache (entry"
           " written); decode s: the decoding alone (assemble.read_container, no hash);"
           " x read t: ingest time / plain read() time; load: the highest 1-min load average"
