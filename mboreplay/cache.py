@@ -4,9 +4,9 @@ A second run on the same log skips decoding. The key changes when the file's byt
 profile or its options, or the JointLog layout change, so a stale entry is never read.
 
 The content hash is a full pass of XXH3-128 over the bytes, always: no entry is served on
-anything less. XXH3 rather than SHA-256 because it runs near memory speed (about 20 GB/s
+anything less. XXH3 rather than SHA-256 because it runs near memory speed (about 18 GB/s
 here, against SHA-256's 1.6 GB/s, which alone took longer than decoding an uncompressed bag);
-128 bits make an accidental collision negligible (about 2^-64 after 2^32 logs), and a cache
+128 bits make an accidental collision negligible (about 2^-65 after 2^32 logs), and a cache
 key needs no defence against a forger. It need not cost its own pass either: a log never seen
 before (`seen`, by its path and stat) is hashed in a thread while it is decoded
 (`digest_in_background`); only a log seen before is hashed first, to look its entry up.
