@@ -168,6 +168,42 @@ class BackgroundDigest:
         self._stop.set()
 
 
+class InlineDigest:
+    """`content_hash(path)` of one file, fed in file order by the reader that maps its bytes.
+
+    The fast path of a ROS 1 bag touches every byte of the file run by run; hashing each run
+    there, from the same mapped pages, costs no second read of the file. Whatever was not fed
+    (the reader stopped early, or took the general path) is read and hashed by `result`, so
+    the hash is always of the whole file.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.upto = 0  # bytes hashed, from the file's start
+        self._digest = xxhash.xxh3_128()
+
+    def feed(self, data: memoryview, start: int) -> None:
+        """Bytes of the file from offset `start`; only what extends the hashed prefix counts."""
+        end = start + len(data)
+        if start <= self.upto < end:
+            self._digest.update(data[self.upto - start :])
+            self.upto = end
+
+    def result(self) -> str:
+        """The hex digest, after hashing what was not fed."""
+        buf = bytearray(4 << 20)
+        view = memoryview(buf)
+        with self.path.open("rb", buffering=0) as fh:
+            fh.seek(self.upto)
+            while n := fh.readinto(view):
+                self._digest.update(view[:n])
+                self.upto += n
+        return _named(self._digest)
+
+    def cancel(self) -> None:
+        """Nothing runs in the background: nothing to stop."""
+
+
 def digest_in_background(path: Path) -> BackgroundDigest:
     """Start hashing `path` in a thread (see `BackgroundDigest`)."""
     return BackgroundDigest(path)

@@ -120,3 +120,49 @@ def test_clean_mcap_and_bag_forms_go_the_fast_way_and_agree(tmp_path: Path) -> N
         path = mut.write_clean(tmp_path, fmt)
         assert _ran_fast(path), fmt
         assert_same(_outcome(path, True), _outcome(path, False), fmt)
+
+
+def test_the_hash_fed_while_reading_is_the_whole_files(tmp_path: Path) -> None:
+    """The content hash the fast path computes from the mapped runs (cache.InlineDigest) is
+    xxHash's one-shot XXH3-128 of the file: for a clean bag, and for every damaged one, whether
+    the fast path read it all, stopped part way for the general path, or the read failed."""
+    import xxhash
+
+    from mboreplay.ingest import ingest
+
+    def truth(p: Path) -> str:
+        return "xxh3-128:" + xxhash.xxh3_128_hexdigest(p.read_bytes())
+
+    clean = mut.write_clean(tmp_path, "bag")
+    assert ingest(clean, use_cache=False).meta.content_hash == truth(clean)
+    checked = 0
+    for _, damage, seed, path in mut.corpus(tmp_path, ["bag"], range(3)):
+        try:
+            log = ingest(path, use_cache=False, allow_partial=True)
+        except MboreplayError:
+            continue
+        assert log.meta.content_hash == truth(path), f"{damage}-{seed}"
+        checked += 1
+    assert checked >= 10
+
+
+def test_an_inline_digest_takes_pieces_in_any_order_and_reads_the_rest(tmp_path: Path) -> None:
+    """Pieces that overlap, repeat, or skip ahead only count where they extend the hashed
+    prefix; what was never fed is read from the file."""
+    import random
+
+    import xxhash
+
+    from mboreplay.cache import InlineDigest
+
+    rng = random.Random(7)
+    data = rng.randbytes(300_000)
+    path = tmp_path / "f.bin"
+    path.write_bytes(data)
+    for _ in range(20):
+        digest = InlineDigest(path)
+        for _ in range(rng.randrange(8)):
+            a = rng.randrange(len(data))
+            b = min(len(data), a + rng.randrange(1, 60_000))
+            digest.feed(memoryview(data)[a:b], a)
+        assert digest.result() == "xxh3-128:" + xxhash.xxh3_128_hexdigest(data)

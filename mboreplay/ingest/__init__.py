@@ -66,8 +66,11 @@ def ingest(
     hashed = path.is_file() or kind == "rosbag2"
     # A log seen before is hashed first, to find its entry; any other is hashed while it is
     # decoded (the entry is looked up by the full hash either way).
-    pending = (cache.digest_in_background(path)
-               if hashed and not files_layout and not (use_cache and cache.seen(path)) else None)
+    pending: cache.BackgroundDigest | cache.InlineDigest | None = None
+    if hashed and not files_layout and not (use_cache and cache.seen(path)):
+        # a ROS 1 bag's fast path maps every byte anyway: it hashes them as it goes
+        pending = (cache.InlineDigest(path) if kind == "bag"
+                   else cache.digest_in_background(path))
     sha = ""
     if files_layout:
         sha = cache.digest_files(sorted(p for p in path.iterdir() if p.is_file()))
@@ -105,6 +108,7 @@ def ingest(
                 distro=distro,
                 progress=progress,
                 strict=strict,
+                digest=pending if isinstance(pending, cache.InlineDigest) else None,
             )
     except BaseException:
         if pending is not None:

@@ -31,6 +31,8 @@ from mboreplay.timegrid import find_gaps
 if TYPE_CHECKING:
     from collections.abc import Iterable
 
+    from mboreplay.cache import InlineDigest
+
 Progress = Callable[[int, int | None], None]
 
 
@@ -382,12 +384,14 @@ def read_container(
     progress: Progress | None = None,
     strict: bool = False,
     fast_path: bool = True,
+    digest: InlineDigest | None = None,
 ) -> tuple[JointLog, Profile]:
     """Ingest a ROS 1 bag, rosbag2 directory or MCAP file.
 
     `strict`: a log with damaged parts that reading skipped is an error, not a warning.
     `fast_path`: decode straight from the container's bytes where `direct` knows the
     container (the result is the same; False forces the general path, for comparison).
+    `digest`: fed the file's bytes where the fast path maps them (see `cache.InlineDigest`).
     """
     source = open_source(path, allow_partial=allow_partial, msg_dirs=msg_dirs, distro=distro,
                          own_index=fast_path)
@@ -400,7 +404,7 @@ def read_container(
             f"{path}: no definition for {r.msgtype} (topic {r.topic}): the log embeds none and no"
             " standard or --msg-dir type matches"
         )
-    direct = scan_direct(source, roles) if fast_path else None
+    direct = scan_direct(source, roles, digest) if fast_path else None
     if direct is not None:
         data, counters = direct
         source.close()

@@ -43,6 +43,7 @@ from mboreplay.ingest.rosbag1 import Bag1Source
 from mboreplay.ingest.source import TopicCount, reader_faults
 
 if TYPE_CHECKING:
+    from mboreplay.cache import InlineDigest
     from mboreplay.ingest.profiles import Role
     from mboreplay.ingest.source import Source
 
@@ -50,9 +51,12 @@ _log = logging.getLogger(__name__)
 
 
 def scan_direct(
-    source: Source, roles: list[Role]
+    source: Source, roles: list[Role], digest: InlineDigest | None = None
 ) -> tuple[dict[str, TopicData], dict[str, TopicCount]] | None:
-    """What `assemble.scan` returns, read from the index; None where this path does not apply."""
+    """What `assemble.scan` returns, read from the index; None where this path does not apply.
+
+    A ROS 1 bag's bytes are fed to `digest` as they are mapped, run by run.
+    """
     if not isinstance(source, (Bag1Source, McapSource)) or source.partial or source.repairs:
         return None
     faults: tuple[type[Exception], ...] = (UnexpectedLayoutError, LogFormatError,
@@ -60,7 +64,7 @@ def scan_direct(
     try:
         if isinstance(source, McapSource):
             return _scan_mcap(source, roles)
-        return _scan_bag(source, roles)
+        return _scan_bag(source, roles, digest)
     except faults as err:
         # damaged bytes the index does not show (a chunk that does not inflate, a length
         # past its chunk): the general path finds, reports and recovers them
@@ -78,6 +82,17 @@ def _decoders(source: Source, roles: list[Role],
                            expected=len(log_ns[role.topic]))
         decoders.setdefault(role.topic, []).append((role, dec))
     return decoders
+
+
+#: the pseudo-connection that hashes a run's bytes in `_Split.run`
+HASH_TASK = -1
+
+
+def _or_hash(conn: int, decode: Callable[[int], None], hash_to: Callable[[], None]) -> None:
+    if conn == HASH_TASK:
+        hash_to()
+    else:
+        decode(conn)
 
 
 class _Split:
@@ -127,7 +142,7 @@ class _Split:
 
 
 def _scan_bag(
-    source: Bag1Source, roles: list[Role]
+    source: Bag1Source, roles: list[Role], digest: InlineDigest | None = None
 ) -> tuple[dict[str, TopicData], dict[str, TopicCount]]:
     conns = list(source.reader.connections)
     with source.path.open("rb") as f:
@@ -183,10 +198,20 @@ def _scan_bag(
             for _role, dec in decoders[topic_of[conn]]:
                 dec.add_block(buf, starts, lengths, rows_of[conn][k:stop])
 
+        def hashed(end: int) -> None:
+            """The file's bytes up to `end` fed to the digest, from the mapped pages."""
+            if digest is not None and end > digest.upto:
+                with memoryview(mm) as view:
+                    digest.feed(view[digest.upto : end], digest.upto)
+
         with _Split() as split:
             for run, buf, bases in inflated(mm, needed):
                 conns_in = sorted({i for c in run for i in c.entries if i in topic_of})
-                split.run(conns_in, partial(decode, buf=buf, run=run, bases=bases))
+                end = run[-1].data_pos + run[-1].data_len
+                # HASH_TASK: the run's bytes hashed beside its topics (xxhash releases the GIL)
+                split.run([*conns_in, HASH_TASK], partial(
+                    _or_hash, decode=partial(decode, buf=buf, run=run, bases=bases),
+                    hash_to=partial(hashed, end)))
                 del buf
         data = {r.role: d.finish_block(log_ns[r.topic])
                 for pairs in decoders.values() for r, d in pairs}
