@@ -123,7 +123,11 @@ def main() -> int:
     print(f"ratio full / reduced: {full_best / reduced_best:.1f}×")
 
     same_gamma = abs(np.log10(reduced[0]) - np.log10(full[0])) < 1e-9
-    same_f = abs(reduced[1] - full[1]) <= 1e-6 * max(1.0, abs(full[1]))
+    # Clarabel stops at a relative gap of 1e-7 on the objective (data term + γ·regulariser,
+    # O(1)); the data term alone may move along the regulariser's near-flat directions by more
+    # (measured: 2e-8 on one machine, 1.4e-6 on another, same versions). 1e-5 is still 10x
+    # under the γ rule's slack (rank/rows ≥ 1e-4), the coarsest thing the result depends on.
+    same_f = abs(reduced[1] - full[1]) <= 1e-5 * max(1.0, abs(full[1]))
     dtheta = float(np.abs(reduced[2] - full[2]).max() / np.abs(full[2]).max())
     print(
         f"same solution: γ {same_gamma}, data term {same_f} "
