@@ -84,8 +84,9 @@ def _rms(a: np.ndarray, b: np.ndarray) -> float:
 
 def test_a_sample_regenerates_identically(tmp_path: Path) -> None:
     """logs/make_logs.py reproduces the committed arrays (here for the shortest bench log):
-    bit for bit when the installed engine and numerics are those that wrote the log, else
-    within ENGINE_CHANGE_RMS, with a warning that says so (never a silent skip)."""
+    bit for bit when the installed engine and numerics are those that wrote the log and the
+    CPU takes the same floating-point paths, else within ENGINE_CHANGE_RMS, with a warning that
+    says which (never a silent skip)."""
     import subprocess
     import sys
     import warnings
@@ -108,15 +109,28 @@ def test_a_sample_regenerates_identically(tmp_path: Path) -> None:
     for stream in ("observer_logged", "truth_tau_ext", "command"):
         for key, arr in old.streams[stream].fields.items():
             pairs.append((stream, new.streams[stream].fields[key], arr))
-    if same_engine:
-        for _, a, b in pairs:
-            np.testing.assert_array_equal(a, b)
+    identical = all(np.array_equal(a, b) for _, a, b in pairs)
+    if same_engine and identical:
         return
-    warnings.warn(
-        f"logs/wire.bag was written by {describe(made_by)}; this is {describe(installed)}: "
-        "compared within the engine-change tolerances (tests/test_logs.py), not bit for bit",
-        stacklevel=1,
-    )
+    if same_engine:
+        # The same engine and numerics on another CPU can take other floating-point paths
+        # (SIMD widths, fused multiply-adds): regenerating wire.bag on an AMD EPYC machine
+        # with the same mujoco 4.0.1 and numpy 2.4.6 (and the code that wrote it) left q
+        # unchanged and moved q̇ by at most 1.9e-11 rad/s and the truth torque by 1.6e-10 Nm.
+        # Contact can amplify such a difference as it does an engine change, so the same
+        # bounds apply, and the warning says which case this is.
+        worst = max(float(np.max(np.abs(np.asarray(a, float) - np.asarray(b, float))))
+                    for _, a, b in pairs if a.dtype.kind == "f" and a.shape == b.shape)
+        warnings.warn(
+            f"logs/wire.bag regenerates with the engine that wrote it ({describe(made_by)}) "
+            f"but not bit for bit on this machine (largest difference {worst:.1e}): "
+            "floating-point paths differ by CPU; compared within the engine-change "
+            "tolerances (tests/test_logs.py)", stacklevel=1)
+    else:
+        warnings.warn(
+            f"logs/wire.bag was written by {describe(made_by)}; this is {describe(installed)}:"
+            " compared within the engine-change tolerances (tests/test_logs.py), not bit for "
+            "bit", stacklevel=1)
     for name, a, b in pairs:
         assert a.shape == b.shape, name
         if name in ENGINE_CHANGE_RMS and a.dtype.kind == "f":
