@@ -1,6 +1,7 @@
 """Measure the event classes on fresh bench runs: the confusion matrix against the obstacle type.
 
     python tests/measure_classes.py --seeds 3 4 5 [--duration 8] [--controllers underbrush default]
+    python tests/measure_classes.py --seeds 3 4 5 --keep DIR   (simulate into DIR, reuse logs there)
     python tests/measure_classes.py LOG ...      (bench logs already made)
 
 Simulates rigid, rope, soft and bungee (a bungee cord counts as soft) for each controller and
@@ -90,14 +91,20 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=8.0)
     parser.add_argument("--controllers", nargs="*", default=["underbrush", "default"])
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--keep", type=Path, default=None,
+                        help="simulate into DIR and keep the logs (a log already there is reused)")
     args = parser.parse_args()
     paths = list(args.logs)
     with tempfile.TemporaryDirectory() as tmp:
         if not paths:
-            jobs = [(s, c, seed, args.duration, str(Path(tmp) / f"{s}-{c}-{seed}.bag"))
+            out_dir = args.keep if args.keep is not None else Path(tmp)
+            out_dir.mkdir(parents=True, exist_ok=True)
+            jobs = [(s, c, seed, args.duration, str(out_dir / f"{s}-{c}-{seed}.bag"))
                     for c in args.controllers for seed in args.seeds for s in SCENARIOS]
+            todo = [j for j in jobs if not Path(j[4]).exists()]
             with ProcessPoolExecutor(args.workers) as pool:
-                paths = [Path(p) for p in pool.map(_simulate, jobs)]
+                list(pool.map(_simulate, todo))
+            paths = [Path(j[4]) for j in jobs]
         result = measure(paths)
     for name in ("reported", "candidates"):
         m = result[name]
