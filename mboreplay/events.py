@@ -92,6 +92,7 @@ class Event:
     class_knee_peak_nm: float | None = None  # the knee's recovered peak from that crossing on
     class_contact_s: float | None = None  # how long the recovered torque stays up
     class_held_knee_nm: float | None = None  # the knee's recovered torque on a still leg
+    class_held_hip_nm: float | None = None  # the hip's, pushing back (−τ_hip), on a still leg
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data (JSON and CSV rows); `class` for the class."""
@@ -460,6 +461,7 @@ def _classify(ev: Event, t: np.ndarray, tau_class: np.ndarray | None, qd: np.nda
     ev.class_knee_peak_nm = None if f.knee_peak_nm is None else round(f.knee_peak_nm, 6)
     ev.class_contact_s = None if f.contact_s is None else round(f.contact_s, 6)
     ev.class_held_knee_nm = None if f.held_knee_nm is None else round(f.held_knee_nm, 6)
+    ev.class_held_hip_nm = None if f.held_hip_nm is None else round(f.held_hip_nm, 6)
 
 
 def _event(t: np.ndarray, tau: np.ndarray, leg: str, si: int, a: int, b: int, lo: float,

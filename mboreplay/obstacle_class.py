@@ -19,14 +19,17 @@ recovered torque (hip or knee) first crosses the threshold:
     contact_s         how long the recovered torque stays above half the threshold (s);
     held_knee_nm      the most the knee's recovered torque keeps for HOLD_S while the leg's
                       joint speed stays under MOVING_RAD_S, up to TOUCHDOWN_GUARD_S before
-                      touchdown (Nm): a load on a leg that does not move.
+                      touchdown (Nm): a load on a leg that does not move;
+    held_hip_nm       the same for the hip's recovered torque pushing back (−τ_hip, Nm): a
+                      foot caught on top of the beam, the hip pressing against it.
 
 The candidate rule (its bars measured on the bench's obstacles, tests/measure_classes.py):
-    rigid when the leg is held: held_knee ≥ RIGID_KNEE_NM, or knee_peak ≥ RIGID_KNEE_NM with
-        the leg halted at the crossing (speed < HALTED_RAD_S). A beam stops the leg and takes
-        what the actuators push (the swing's position control, or the reaction's
-        retraction); a cord yields: a bungee gives ~4 Nm at the joints at its 8 cm knee and
-        softens past it, so it cannot hold 8 Nm on a leg that stays put;
+    rigid when the leg is held: held_knee ≥ RIGID_KNEE_NM, held_hip ≥ RIGID_HIP_NM, or
+        knee_peak ≥ RIGID_KNEE_NM with the leg halted at the crossing (speed < HALTED_RAD_S).
+        A beam stops the leg and takes what the actuators push (the swing's position control,
+        or the reaction's retraction), also when the foot is left on top of it at lift-off
+        and the hip presses back; a cord yields: a bungee gives ~4 Nm at the joints at its
+        8 cm knee and softens past it, so it cannot hold 8 Nm on a leg that stays put;
     rigid on an impact: slope ≥ IMPACT_SLOPE_NM_S and contact < IMPACT_S: a short hit on a
         fixed body (a swing that starts in a retraction and brushes the beam, a touchdown on
         it). A cord's rise is its stiffness times the leg's speed, and it lasts as long as
@@ -70,6 +73,11 @@ AFTER_S = 0.020  # half a filter time constant: the contact's first response, be
 # A bungee holds ~4 Nm at the joints at its 8 cm knee (250 N/m on a ~0.2 m lever) and softens
 # past it; 8 Nm is twice that.
 RIGID_KNEE_NM = 8.0
+# A foot left on top of the beam at lift-off is held there while the hip pushes against it:
+# −τ_hip of 7.8-8.7 Nm for 50-100 ms on a leg under 2.5 rad/s (the swing's position control
+# against a fixed bar). A cord pushes on the shin's front (positive torques, DOMAIN §3); the
+# most −τ_hip held on a still leg by a rope on the tuning runs was ~6 Nm, by a bungee ~4 Nm.
+RIGID_HIP_NM = 7.0
 # A free swing's joints move at 5-20 rad/s; a leg pinned on the beam reads 0.1-1 rad/s (the
 # velocity's noise and the foot rolling on the bar), one pressing a cord keeps moving. At the
 # crossing, where the leg is decelerating, the bar is 1 rad/s; over a hold, 2.5 rad/s.
@@ -116,6 +124,7 @@ class ClassFeatures:
     knee_peak_nm: float | None = None
     contact_s: float | None = None
     held_knee_nm: float | None = None
+    held_hip_nm: float | None = None
 
 
 NO_CROSSING = ClassFeatures(None, None, None, None)
@@ -164,11 +173,12 @@ def features(t: np.ndarray, tau: np.ndarray, gain: np.ndarray, threshold_nm: flo
     below = np.flatnonzero(x[k:] < threshold_nm / 2)
     contact = below[0] * dt if len(below) else (len(x) - k) * dt
     speed = np.linalg.norm(qd, axis=1)
+    hi, n_hold = len(t) - round(TOUCHDOWN_GUARD_S / dt), round(HOLD_S / dt)
     return ClassFeatures(float(t[k]), ("hip", "knee")[j], float(np.max(rise[before:after])),
                          float(np.max(x[k:])), float(np.min(speed[k:after])),
                          float(np.max(rec[k:, 1])), float(contact),
-                         _held(rec[:, 1], speed, start, len(t) - round(TOUCHDOWN_GUARD_S / dt),
-                               round(HOLD_S / dt)))
+                         _held(rec[:, 1], speed, start, hi, n_hold),
+                         _held(-rec[:, 0], speed, start, hi, n_hold))
 
 
 def _held(knee: np.ndarray, speed: np.ndarray, lo: int, hi: int, n: int) -> float | None:
@@ -187,6 +197,7 @@ def candidate(f: ClassFeatures) -> str | None:
     if f.slope_nm_s is None or f.peak_nm is None:
         return None
     held = ((f.held_knee_nm is not None and f.held_knee_nm >= RIGID_KNEE_NM)
+            or (f.held_hip_nm is not None and f.held_hip_nm >= RIGID_HIP_NM)
             or (f.knee_peak_nm is not None and f.speed_rad_s is not None
                 and f.knee_peak_nm >= RIGID_KNEE_NM and f.speed_rad_s < HALTED_RAD_S))
     impact = (f.contact_s is not None and f.slope_nm_s >= IMPACT_SLOPE_NM_S
@@ -221,6 +232,8 @@ def classify(f: ClassFeatures, measured: Mapping[str, tuple[int, int]] = MEASURE
             seen += f", leg speed {f.speed_rad_s:.1f} rad/s"
         if f.held_knee_nm is not None:
             seen += f", knee held at {f.held_knee_nm:.1f} Nm"
+        if f.held_hip_nm is not None:
+            seen += f", hip held back at {f.held_hip_nm:.1f} Nm"
         return (UNCLASSIFIED, None, f"reads as {cls} ({seen}), but {cls} is {found} on the "
                 f"measured bench runs, under the {MIN_PRECISION:.2f} this tool requires")
     return cls, round(p, 3), None
@@ -279,4 +292,5 @@ def event_candidate(event: Event) -> str | None:
     """The candidate rule on an event's recorded features (what MEASURED counts)."""
     return candidate(ClassFeatures(None, None, event.class_slope_nm_s, event.class_peak_nm,
                                    event.class_speed_rad_s, event.class_knee_peak_nm,
-                                   event.class_contact_s, event.class_held_knee_nm))
+                                   event.class_contact_s, event.class_held_knee_nm,
+                                   event.class_held_hip_nm))
