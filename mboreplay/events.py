@@ -93,6 +93,8 @@ class Event:
     class_contact_s: float | None = None  # how long the recovered torque stays up
     class_held_knee_nm: float | None = None  # the knee's recovered torque on a still leg
     class_held_hip_nm: float | None = None  # the hip's, pushing back (−τ_hip), on a still leg
+    class_joint: str | None = None  # the joint whose recovered torque crossed first
+    class_knee_low_nm: float | None = None  # the knee's lowest recovered torque after it
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data (JSON and CSV rows); `class` for the class."""
@@ -462,6 +464,8 @@ def _classify(ev: Event, t: np.ndarray, tau_class: np.ndarray | None, qd: np.nda
     ev.class_contact_s = None if f.contact_s is None else round(f.contact_s, 6)
     ev.class_held_knee_nm = None if f.held_knee_nm is None else round(f.held_knee_nm, 6)
     ev.class_held_hip_nm = None if f.held_hip_nm is None else round(f.held_hip_nm, 6)
+    ev.class_joint = f.joint
+    ev.class_knee_low_nm = None if f.knee_low_nm is None else round(f.knee_low_nm, 6)
 
 
 def _event(t: np.ndarray, tau: np.ndarray, leg: str, si: int, a: int, b: int, lo: float,

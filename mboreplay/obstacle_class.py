@@ -21,7 +21,9 @@ recovered torque (hip or knee) first crosses the threshold:
                       joint speed stays under MOVING_RAD_S, up to TOUCHDOWN_GUARD_S before
                       touchdown (Nm): a load on a leg that does not move;
     held_hip_nm       the same for the hip's recovered torque pushing back (−τ_hip, Nm): a
-                      foot caught on top of the beam, the hip pressing against it.
+                      foot caught on top of the beam, the hip pressing against it;
+    knee_low_nm       the knee's lowest recovered torque from the crossing to IMPACT_S after
+                      it (Nm): a stance-like load, the leg carried by what it hit.
 
 The candidate rule (its bars measured on the bench's obstacles, tests/measure_classes.py):
     rigid when the leg is held: held_knee ≥ RIGID_KNEE_NM, held_hip ≥ RIGID_HIP_NM, or
@@ -33,7 +35,9 @@ The candidate rule (its bars measured on the bench's obstacles, tests/measure_cl
     rigid on an impact: slope ≥ IMPACT_SLOPE_NM_S and contact < IMPACT_S: a short hit on a
         fixed body (a swing that starts in a retraction and brushes the beam, a touchdown on
         it). A cord's rise is its stiffness times the leg's speed, and it lasts as long as
-        the leg presses on;
+        the leg presses on. When the hip crosses first, the impact is rigid only with the
+        knee loaded as in stance (knee_low ≤ −IMPACT_KNEE_LOAD_NM): a foot landing on the
+        bar is carried by it; a foot coming down on a cord hits the hip with the knee near 0;
     soft (a bungee cord counts as soft) when slope < SOFT_SLOPE_NM_S and peak < SOFT_PEAK_NM;
     rope otherwise.
 A candidate is reported only when its precision against the bench's obstacle type, measured
@@ -92,6 +96,10 @@ TOUCHDOWN_GUARD_S = 0.020
 # measured runs' impacts (MEASURED) against the cords' long rises.
 IMPACT_SLOPE_NM_S = 600.0
 IMPACT_S = 0.035
+# A hip-led hit on the beam (a foot landing on it) loads the knee as stance does, −17 to −28 Nm
+# within IMPACT_S; a foot coming down on a bungee gives the hip 7-16 Nm with the knee within
+# ±4.6 Nm (the tuning runs). 8 Nm: twice what a bungee gives at the joints, as RIGID_KNEE_NM.
+IMPACT_KNEE_LOAD_NM = 8.0
 SOFT_SLOPE_NM_S = 110.0
 SOFT_PEAK_NM = 4.0
 MIN_PRECISION = 0.8
@@ -125,6 +133,7 @@ class ClassFeatures:
     contact_s: float | None = None
     held_knee_nm: float | None = None
     held_hip_nm: float | None = None
+    knee_low_nm: float | None = None
 
 
 NO_CROSSING = ClassFeatures(None, None, None, None)
@@ -178,7 +187,8 @@ def features(t: np.ndarray, tau: np.ndarray, gain: np.ndarray, threshold_nm: flo
                          float(np.max(x[k:])), float(np.min(speed[k:after])),
                          float(np.max(rec[k:, 1])), float(contact),
                          _held(rec[:, 1], speed, start, hi, n_hold),
-                         _held(-rec[:, 0], speed, start, hi, n_hold))
+                         _held(-rec[:, 0], speed, start, hi, n_hold),
+                         float(np.min(rec[k:k + round(IMPACT_S / dt) + 1, 1])))
 
 
 def _held(knee: np.ndarray, speed: np.ndarray, lo: int, hi: int, n: int) -> float | None:
@@ -201,7 +211,9 @@ def candidate(f: ClassFeatures) -> str | None:
             or (f.knee_peak_nm is not None and f.speed_rad_s is not None
                 and f.knee_peak_nm >= RIGID_KNEE_NM and f.speed_rad_s < HALTED_RAD_S))
     impact = (f.contact_s is not None and f.slope_nm_s >= IMPACT_SLOPE_NM_S
-              and f.contact_s < IMPACT_S)
+              and f.contact_s < IMPACT_S
+              and (f.joint != "hip" or (f.knee_low_nm is not None
+                                        and f.knee_low_nm <= -IMPACT_KNEE_LOAD_NM)))
     if held or impact:
         return "rigid"
     if f.slope_nm_s < SOFT_SLOPE_NM_S and f.peak_nm < SOFT_PEAK_NM:
@@ -290,7 +302,8 @@ def counts_in(event: Event) -> bool:
 
 def event_candidate(event: Event) -> str | None:
     """The candidate rule on an event's recorded features (what MEASURED counts)."""
-    return candidate(ClassFeatures(None, None, event.class_slope_nm_s, event.class_peak_nm,
+    return candidate(ClassFeatures(None, event.class_joint, event.class_slope_nm_s,
+                                   event.class_peak_nm,
                                    event.class_speed_rad_s, event.class_knee_peak_nm,
                                    event.class_contact_s, event.class_held_knee_nm,
-                                   event.class_held_hip_nm))
+                                   event.class_held_hip_nm, event.class_knee_low_nm))
