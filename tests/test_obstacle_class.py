@@ -11,10 +11,12 @@ import numpy as np
 import pytest
 
 from mboreplay.obstacle_class import (
+    IMPACT_KNEE_LOAD_NM,
     IMPACT_S,
     IMPACT_SLOPE_NM_S,
     MEASURED,
     MIN_PRECISION,
+    RIGID_KNEE_NM,
     UNCLASSIFIED,
     ClassFeatures,
     candidate,
@@ -118,6 +120,50 @@ def test_a_short_steep_hit_is_an_impact() -> None:
     assert f_hit.slope_nm_s is not None and f_hit.slope_nm_s > IMPACT_SLOPE_NM_S
     assert candidate(f_hit) == "rigid"
     assert candidate(f_slow) == "rope"
+
+
+def _both(hip: np.ndarray, knee: np.ndarray, speed: np.ndarray,
+          dt: float) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+    """The un-reset observer's output for hip and knee torques, as `features` takes it."""
+    tau = np.stack([_lagged(hip, dt, GAIN), _lagged(knee, dt, GAIN)], axis=1)
+    return tau, np.array([GAIN, GAIN]), 2.0, np.stack([0 * speed, speed], axis=1)
+
+
+def test_a_foot_held_on_top_of_the_beam_is_rigid() -> None:
+    """The hip pushes back 8 Nm for 80 ms from lift-off on a leg that stays put (0.5 rad/s),
+    the knee at 2.5 Nm: rigid (held_hip_nm). The same torques on a leg still moving at 6
+    rad/s are no hold."""
+    dt = 1 / RATE_HZ
+    t = np.arange(-0.04, 0.3, dt)
+    on = (t > -0.01) & (t < 0.08)
+    hip, knee = np.where(on, -8.0, 0.0), np.where(on, 2.5, 0.0)
+    still = features(t, *_both(hip, knee, np.where(on, 0.5, 8.0), dt), 0.0)
+    moving = features(t, *_both(hip, knee, np.where(on, 6.0, 8.0), dt), 0.0)
+    assert still.held_hip_nm == pytest.approx(8.0, abs=0.3)
+    assert still.held_knee_nm is not None and still.held_knee_nm < RIGID_KNEE_NM
+    assert candidate(still) == "rigid"
+    assert moving.held_hip_nm is None and candidate(moving) != "rigid"
+
+
+def test_a_hip_hit_is_rigid_only_with_the_knee_loaded() -> None:
+    """A 10 Nm hip hit lasting 20 ms on a moving leg: with the knee near 0 (a foot coming down
+    on a cord), not rigid; with the knee loaded −20 Nm as in stance (a foot landing on the
+    bar), rigid."""
+    dt = 1 / RATE_HZ
+    t = np.arange(-0.04, 0.3, dt)
+    speed = np.full_like(t, 10.0)
+    hit = np.clip(10.0 - 1000.0 * np.abs(t - 0.2), 0.0, None)
+    landing = np.where((t > 0.19) & (t < 0.25), -20.0, 0.0)
+    f_cord = features(t, *_both(hit, 0 * t, speed, dt), 0.0)
+    f_bar = features(t, *_both(hit, landing, speed, dt), 0.0)
+    for f in (f_cord, f_bar):
+        assert f.joint == "hip" and f.slope_nm_s is not None
+        assert f.slope_nm_s > IMPACT_SLOPE_NM_S
+        assert f.contact_s is not None and f.contact_s < IMPACT_S
+    assert f_cord.knee_low_nm is not None and f_cord.knee_low_nm > -IMPACT_KNEE_LOAD_NM
+    assert candidate(f_cord) != "rigid"
+    assert f_bar.knee_low_nm is not None and f_bar.knee_low_nm < -IMPACT_KNEE_LOAD_NM
+    assert candidate(f_bar) == "rigid"
 
 
 def _swap(pair: tuple[np.ndarray, ...]) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
