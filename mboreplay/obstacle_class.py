@@ -78,9 +78,10 @@ AFTER_S = 0.020  # half a filter time constant: the contact's first response, be
 # past it; 8 Nm is twice that.
 RIGID_KNEE_NM = 8.0
 # A foot left on top of the beam at lift-off is held there while the hip pushes against it:
-# −τ_hip of 7.8-8.7 Nm for 50-100 ms on a leg under 2.5 rad/s (the swing's position control
-# against a fixed bar). A cord pushes on the shin's front (positive torques, DOMAIN §3); the
-# most −τ_hip held on a still leg by a rope on the tuning runs was ~6 Nm, by a bungee ~4 Nm.
+# −τ_hip of 7.8-10.4 Nm for 50-100 ms on a leg under 2.5 rad/s (the swing's position control
+# against a fixed bar). A cord pushes on the shin's front (positive torques, DOMAIN §3): on the
+# tuning runs (underbrush seeds 1-7, 12-21) the most −τ_hip a rope held on a still leg was
+# 6.6 Nm, a bungee's ~4 Nm (once 8.5 of its 231 events); 7 Nm lies between rope and beam.
 RIGID_HIP_NM = 7.0
 # A free swing's joints move at 5-20 rad/s; a leg pinned on the beam reads 0.1-1 rad/s (the
 # velocity's noise and the foot rolling on the bar), one pressing a cord keeps moving. At the
@@ -96,9 +97,11 @@ TOUCHDOWN_GUARD_S = 0.020
 # measured runs' impacts (MEASURED) against the cords' long rises.
 IMPACT_SLOPE_NM_S = 600.0
 IMPACT_S = 0.035
-# A hip-led hit on the beam (a foot landing on it) loads the knee as stance does, −17 to −28 Nm
-# within IMPACT_S; a foot coming down on a bungee gives the hip 7-16 Nm with the knee within
-# ±4.6 Nm (the tuning runs). 8 Nm: twice what a bungee gives at the joints, as RIGID_KNEE_NM.
+# A hip-led hit on the beam (a foot landing on it) loads the knee as stance does, −13 to −28 Nm
+# within IMPACT_S; a foot coming down on a bungee gives the hip 7-16 Nm with the knee above
+# −5.5 Nm (the tuning runs; 7 hip-led beam hits with the knee at −2 to −5 Nm are lost to this,
+# 16 bungee and 1 rope hits are no longer rigid). 8 Nm: twice a bungee's pull at the joints, as
+# RIGID_KNEE_NM.
 IMPACT_KNEE_LOAD_NM = 8.0
 SOFT_SLOPE_NM_S = 110.0
 SOFT_PEAK_NM = 4.0
@@ -112,12 +115,14 @@ MIN_PRECISION = 0.8
 #: `python tests/measure_classes.py --seeds 1 2 3 4 5 --controllers underbrush`, `--seeds 1 3
 #: --controllers default` and `--seeds 1 --controllers high-step always-retract knee-forward`
 #: (the `candidates` counts, added up). The rule's bars were chosen on these runs and on
-#: underbrush seeds 6, 7 and 12-15 (rigid: 70 of 85 detected entanglements found, right 70 of
-#: 84 times), then checked on underbrush seeds 16-21, held out: 54 of 69 found (0.78), right 54
-#: of 65 (0.83); 8 of the 15 missed are contacts on the beam at lift-off that are over within
-#: 16 ms (LIFTOFF_SKIP_S). tests/test_obstacle_class.py checks seeds 8 and 9, used for nothing
-#: else: 19 of 23 found, right 19 of 22.
-MEASURED: dict[str, tuple[int, int]] = {"rigid": (91, 107), "rope": (68, 266), "soft": (43, 64)}
+#: underbrush seeds 6, 7 and 12-21 (rigid: 69 of 85 detected entanglements found on 6, 7 and
+#: 12-15, right 69 of 77 times; 58 of 69 on 16-21, right 58 of 64), then checked once on
+#: underbrush seeds 22-29, held out: 75 of 93 found (0.81), right 75 of 90 (0.83; the rule
+#: without the hip's hold and the hip-led impacts' knee load: 73 of 93, right 73 of 90). Most
+#: misses are contacts on the beam at lift-off that are over within 16 ms (LIFTOFF_SKIP_S).
+#: tests/test_obstacle_class.py checks seeds 8 and 9, used for nothing else: 19 of 23 found,
+#: right 19 of 22.
+MEASURED: dict[str, tuple[int, int]] = {"rigid": (92, 102), "rope": (69, 271), "soft": (43, 64)}
 
 
 @dataclass(frozen=True)

@@ -195,8 +195,8 @@ def _reads_as(name: str) -> ClassFeatures:
 
 
 # used for nothing else: not logs/'s seed 0, nor the seeds MEASURED came from (1-5, with 1 and
-# 3 for the default controller), nor the underbrush seeds 6, 7 and 12-15 the rule's bars were
-# chosen on, nor 16-21 they were checked on (mboreplay/obstacle_class.py)
+# 3 for the default controller), nor the underbrush seeds 6, 7 and 12-21 the rule's bars were
+# chosen on, nor 22-29 they were checked on (mboreplay/obstacle_class.py)
 FRESH_SEEDS = (8, 9)
 
 
@@ -236,9 +236,9 @@ def test_classes_on_fresh_runs_are_right_or_unclassified(fresh_runs: list[Path])
     29 entangled swings (detection, the sweep's recall, misses 6 at 2 Nm), so 19 of 29 of all
     the beam's entanglements. The 4 missed are all contacts already on the beam at lift-off
     and over within 14 ms (the truth's), before the recovered torque is read (LIFTOFF_SKIP_S:
-    until then it still carries the ground's reaction leaving the foot, the same fall). On six
-    other held-out seeds (16-21) the same rule found 54 of 69 (0.78, right 54 of 65): 80 % is
-    about what this bench's signals allow under this controller, not a margin.
+    until then it still carries the ground's reaction leaving the foot, the same fall). On
+    eight other held-out seeds (22-29) the same rule found 75 of 93 (0.81, right 75 of 90): 80 %
+    is about what this bench's signals allow under this controller, not a margin.
     """
     from tests.measure_classes import measure
 

@@ -95,8 +95,9 @@ def classes_section(walking: Sequence[LogAnalysis]) -> tuple[Section, DataTable,
         "type, by that type (rows; a bungee cord counts as soft) and by the class the events "
         "gave it (columns). The class is read from the torque recovered from the un-reset "
         "estimate (the none policy's τ̂ + τ̂′/K_O, smoothed over 16 ms), which runs on through "
-        "the reset window: rigid when the knee keeps 8 Nm or more on a leg that barely moves "
-        "(a beam stops the leg; a bungee gives ~4 Nm), or on a short steep impact "
+        "the reset window: rigid when the knee keeps 8 Nm or more, or the hip pushes back 7 "
+        "Nm or more, on a leg that barely moves (a beam stops the leg; a bungee gives ~4 Nm), "
+        "or on a short steep impact, with the knee loaded as in stance when the hip leads it "
         "(mboreplay/obstacle_class.py). A class whose precision, "
         f"measured on fresh bench runs, is under {MIN_PRECISION:.2f} is reported as "
         "unclassified."))
