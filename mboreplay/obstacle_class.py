@@ -19,18 +19,25 @@ recovered torque (hip or knee) first crosses the threshold:
     contact_s         how long the recovered torque stays above half the threshold (s);
     held_knee_nm      the most the knee's recovered torque keeps for HOLD_S while the leg's
                       joint speed stays under MOVING_RAD_S, up to TOUCHDOWN_GUARD_S before
-                      touchdown (Nm): a load on a leg that does not move.
+                      touchdown (Nm): a load on a leg that does not move;
+    held_hip_nm       the same for the hip's recovered torque pushing back (−τ_hip, Nm): a
+                      foot caught on top of the beam, the hip pressing against it;
+    knee_low_nm       the knee's lowest recovered torque from the crossing to IMPACT_S after
+                      it (Nm): a stance-like load, the leg carried by what it hit.
 
 The candidate rule (its bars measured on the bench's obstacles, tests/measure_classes.py):
-    rigid when the leg is held: held_knee ≥ RIGID_KNEE_NM, or knee_peak ≥ RIGID_KNEE_NM with
-        the leg halted at the crossing (speed < HALTED_RAD_S). A beam stops the leg and takes
-        what the actuators push (the swing's position control, or the reaction's
-        retraction); a cord yields: a bungee gives ~4 Nm at the joints at its 8 cm knee and
-        softens past it, so it cannot hold 8 Nm on a leg that stays put;
+    rigid when the leg is held: held_knee ≥ RIGID_KNEE_NM, held_hip ≥ RIGID_HIP_NM, or
+        knee_peak ≥ RIGID_KNEE_NM with the leg halted at the crossing (speed < HALTED_RAD_S).
+        A beam stops the leg and takes what the actuators push (the swing's position control,
+        or the reaction's retraction), also when the foot is left on top of it at lift-off
+        and the hip presses back; a cord yields: a bungee gives ~4 Nm at the joints at its
+        8 cm knee and softens past it, so it cannot hold 8 Nm on a leg that stays put;
     rigid on an impact: slope ≥ IMPACT_SLOPE_NM_S and contact < IMPACT_S: a short hit on a
         fixed body (a swing that starts in a retraction and brushes the beam, a touchdown on
         it). A cord's rise is its stiffness times the leg's speed, and it lasts as long as
-        the leg presses on;
+        the leg presses on. When the hip crosses first, the impact is rigid only with the
+        knee loaded as in stance (knee_low ≤ −IMPACT_KNEE_LOAD_NM): a foot landing on the
+        bar is carried by it; a foot coming down on a cord hits the hip with the knee near 0;
     soft (a bungee cord counts as soft) when slope < SOFT_SLOPE_NM_S and peak < SOFT_PEAK_NM;
     rope otherwise.
 A candidate is reported only when its precision against the bench's obstacle type, measured
@@ -70,6 +77,12 @@ AFTER_S = 0.020  # half a filter time constant: the contact's first response, be
 # A bungee holds ~4 Nm at the joints at its 8 cm knee (250 N/m on a ~0.2 m lever) and softens
 # past it; 8 Nm is twice that.
 RIGID_KNEE_NM = 8.0
+# A foot left on top of the beam at lift-off is held there while the hip pushes against it:
+# −τ_hip of 7.8-10.4 Nm for 50-100 ms on a leg under 2.5 rad/s (the swing's position control
+# against a fixed bar). A cord pushes on the shin's front (positive torques, DOMAIN §3): on the
+# tuning runs (underbrush seeds 1-7, 12-21) the most −τ_hip a rope held on a still leg was
+# 6.6 Nm, a bungee's ~4 Nm (once 8.5 of its 231 events); 7 Nm lies between rope and beam.
+RIGID_HIP_NM = 7.0
 # A free swing's joints move at 5-20 rad/s; a leg pinned on the beam reads 0.1-1 rad/s (the
 # velocity's noise and the foot rolling on the bar), one pressing a cord keeps moving. At the
 # crossing, where the leg is decelerating, the bar is 1 rad/s; over a hold, 2.5 rad/s.
@@ -84,6 +97,12 @@ TOUCHDOWN_GUARD_S = 0.020
 # measured runs' impacts (MEASURED) against the cords' long rises.
 IMPACT_SLOPE_NM_S = 600.0
 IMPACT_S = 0.035
+# A hip-led hit on the beam (a foot landing on it) loads the knee as stance does, −13 to −28 Nm
+# within IMPACT_S; a foot coming down on a bungee gives the hip 7-16 Nm with the knee above
+# −5.5 Nm (the tuning runs; 7 hip-led beam hits with the knee at −2 to −5 Nm are lost to this,
+# 16 bungee and 1 rope hits are no longer rigid). 8 Nm: twice a bungee's pull at the joints, as
+# RIGID_KNEE_NM.
+IMPACT_KNEE_LOAD_NM = 8.0
 SOFT_SLOPE_NM_S = 110.0
 SOFT_PEAK_NM = 4.0
 MIN_PRECISION = 0.8
@@ -96,12 +115,14 @@ MIN_PRECISION = 0.8
 #: `python tests/measure_classes.py --seeds 1 2 3 4 5 --controllers underbrush`, `--seeds 1 3
 #: --controllers default` and `--seeds 1 --controllers high-step always-retract knee-forward`
 #: (the `candidates` counts, added up). The rule's bars were chosen on these runs and on
-#: underbrush seeds 6, 7 and 12-15 (rigid: 70 of 85 detected entanglements found, right 70 of
-#: 84 times), then checked on underbrush seeds 16-21, held out: 54 of 69 found (0.78), right 54
-#: of 65 (0.83); 8 of the 15 missed are contacts on the beam at lift-off that are over within
-#: 16 ms (LIFTOFF_SKIP_S). tests/test_obstacle_class.py checks seeds 8 and 9, used for nothing
-#: else: 19 of 23 found, right 19 of 22.
-MEASURED: dict[str, tuple[int, int]] = {"rigid": (91, 107), "rope": (68, 266), "soft": (43, 64)}
+#: underbrush seeds 6, 7 and 12-21 (rigid: 69 of 85 detected entanglements found on 6, 7 and
+#: 12-15, right 69 of 77 times; 58 of 69 on 16-21, right 58 of 64), then checked once on
+#: underbrush seeds 22-29, held out: 75 of 93 found (0.81), right 75 of 90 (0.83; the rule
+#: without the hip's hold and the hip-led impacts' knee load: 73 of 93, right 73 of 90). Most
+#: misses are contacts on the beam at lift-off that are over within 16 ms (LIFTOFF_SKIP_S).
+#: tests/test_obstacle_class.py checks seeds 8 and 9, used for nothing else: 19 of 23 found,
+#: right 19 of 22.
+MEASURED: dict[str, tuple[int, int]] = {"rigid": (92, 102), "rope": (69, 271), "soft": (43, 64)}
 
 
 @dataclass(frozen=True)
@@ -116,6 +137,8 @@ class ClassFeatures:
     knee_peak_nm: float | None = None
     contact_s: float | None = None
     held_knee_nm: float | None = None
+    held_hip_nm: float | None = None
+    knee_low_nm: float | None = None
 
 
 NO_CROSSING = ClassFeatures(None, None, None, None)
@@ -164,11 +187,13 @@ def features(t: np.ndarray, tau: np.ndarray, gain: np.ndarray, threshold_nm: flo
     below = np.flatnonzero(x[k:] < threshold_nm / 2)
     contact = below[0] * dt if len(below) else (len(x) - k) * dt
     speed = np.linalg.norm(qd, axis=1)
+    hi, n_hold = len(t) - round(TOUCHDOWN_GUARD_S / dt), round(HOLD_S / dt)
     return ClassFeatures(float(t[k]), ("hip", "knee")[j], float(np.max(rise[before:after])),
                          float(np.max(x[k:])), float(np.min(speed[k:after])),
                          float(np.max(rec[k:, 1])), float(contact),
-                         _held(rec[:, 1], speed, start, len(t) - round(TOUCHDOWN_GUARD_S / dt),
-                               round(HOLD_S / dt)))
+                         _held(rec[:, 1], speed, start, hi, n_hold),
+                         _held(-rec[:, 0], speed, start, hi, n_hold),
+                         float(np.min(rec[k:k + round(IMPACT_S / dt) + 1, 1])))
 
 
 def _held(knee: np.ndarray, speed: np.ndarray, lo: int, hi: int, n: int) -> float | None:
@@ -187,10 +212,13 @@ def candidate(f: ClassFeatures) -> str | None:
     if f.slope_nm_s is None or f.peak_nm is None:
         return None
     held = ((f.held_knee_nm is not None and f.held_knee_nm >= RIGID_KNEE_NM)
+            or (f.held_hip_nm is not None and f.held_hip_nm >= RIGID_HIP_NM)
             or (f.knee_peak_nm is not None and f.speed_rad_s is not None
                 and f.knee_peak_nm >= RIGID_KNEE_NM and f.speed_rad_s < HALTED_RAD_S))
     impact = (f.contact_s is not None and f.slope_nm_s >= IMPACT_SLOPE_NM_S
-              and f.contact_s < IMPACT_S)
+              and f.contact_s < IMPACT_S
+              and (f.joint != "hip" or (f.knee_low_nm is not None
+                                        and f.knee_low_nm <= -IMPACT_KNEE_LOAD_NM)))
     if held or impact:
         return "rigid"
     if f.slope_nm_s < SOFT_SLOPE_NM_S and f.peak_nm < SOFT_PEAK_NM:
@@ -221,6 +249,8 @@ def classify(f: ClassFeatures, measured: Mapping[str, tuple[int, int]] = MEASURE
             seen += f", leg speed {f.speed_rad_s:.1f} rad/s"
         if f.held_knee_nm is not None:
             seen += f", knee held at {f.held_knee_nm:.1f} Nm"
+        if f.held_hip_nm is not None:
+            seen += f", hip held back at {f.held_hip_nm:.1f} Nm"
         return (UNCLASSIFIED, None, f"reads as {cls} ({seen}), but {cls} is {found} on the "
                 f"measured bench runs, under the {MIN_PRECISION:.2f} this tool requires")
     return cls, round(p, 3), None
@@ -277,6 +307,8 @@ def counts_in(event: Event) -> bool:
 
 def event_candidate(event: Event) -> str | None:
     """The candidate rule on an event's recorded features (what MEASURED counts)."""
-    return candidate(ClassFeatures(None, None, event.class_slope_nm_s, event.class_peak_nm,
+    return candidate(ClassFeatures(None, event.class_joint, event.class_slope_nm_s,
+                                   event.class_peak_nm,
                                    event.class_speed_rad_s, event.class_knee_peak_nm,
-                                   event.class_contact_s, event.class_held_knee_nm))
+                                   event.class_contact_s, event.class_held_knee_nm,
+                                   event.class_held_hip_nm, event.class_knee_low_nm))
