@@ -103,3 +103,25 @@ def test_the_example_adds_up_and_judges_every_strategy() -> None:
         cleared = [_frac(runs[n]["cleared"]) for n in row["logs"] if runs[n]["cleared"]]
         if cleared:
             assert _frac(row["cleared"]) == tuple(sum(c[i] for c in cleared) for i in (0, 1))
+
+
+def test_a_class_under_the_bar_on_the_pages_logs_is_said_so() -> None:
+    """The class section's sentence for a class these logs give right less often than 0.8:
+    its counts from the matrix, the measured counts it was admitted on, and the logs of its
+    wrong events; nothing for a class at or above the bar."""
+    from mboreplay.obstacle_class import MEASURED, Confusion
+    from mboreplay.report.classes import below_bar
+
+    m = Confusion.empty()
+    for truth, n in (("rigid", 6), ("soft", 3)):
+        for _ in range(n):
+            m.add(truth, "rigid")
+    wrong = {"rigid": {"logs/bungee.bag": 2, "logs/soft.bag": 1}, "rope": {}, "soft": {}}
+    (text,) = below_bar(m, wrong)
+    right, given = MEASURED["rigid"]
+    assert text.startswith("On these logs rigid is right 6 of 9 (0.667), under the 0.80 bar")
+    assert f"right {right} of {given}" in text
+    assert "2 in logs/bungee.bag, 1 in logs/soft.bag" in text
+    for _ in range(6):  # 12 of 15 right: at the bar, not under it
+        m.add("rigid", "rigid")
+    assert below_bar(m, wrong) == []
