@@ -209,10 +209,14 @@ def _scan_bag(
                 conns_in = sorted({i for c in run for i in c.entries if i in topic_of})
                 end = run[-1].data_pos + run[-1].data_len
                 # HASH_TASK: the run's bytes hashed beside its topics (xxhash releases the GIL)
+                begin = digest.upto if digest is not None else end
                 split.run([*conns_in, HASH_TASK], partial(
                     _or_hash, decode=partial(decode, buf=buf, run=run, bases=bases),
                     hash_to=partial(hashed, end)))
                 del buf
+                # hashing mapped the span's pages in again (a compressed run's were released
+                # once inflated): drop them, or the whole file becomes resident
+                release(mm, begin, end - begin)
         data = {r.role: d.finish_block(log_ns[r.topic])
                 for pairs in decoders.values() for r, d in pairs}
         return data, counters
