@@ -8,7 +8,8 @@ anything less. XXH3 rather than SHA-256 because it runs near memory speed (about
 here, against SHA-256's 1.6 GB/s, which alone took longer than decoding an uncompressed bag);
 128 bits make an accidental collision negligible (about 2^-65 after 2^32 logs), and a cache
 key needs no defence against a forger. It need not cost its own pass either: a log never seen
-before (`seen`, by its path and stat) is hashed in a thread while it is decoded
+before (`seen`, by its path and stat) is hashed while it is decoded: a ROS 1 bag by the fast
+path from its own mapped bytes (`InlineDigest`), any other log in a thread
 (`digest_in_background`); only a log seen before is hashed first, to look its entry up.
 The hash is also the log's provenance (`LogMeta.content_hash`): `xxh3-128:` and 32 hex digits,
 which `xxh128sum` (xxHash's command-line tool) prints for a file too.
