@@ -67,12 +67,17 @@ def _named(digest: xxhash.xxh3_128) -> str:
 
 
 def _file_digest(path: Path, stop: threading.Event | None = None,
-                 progress: list[int] | None = None) -> xxhash.xxh3_128:
-    """XXH3-128 of one file's bytes, read in 4 MiB pieces (`stop` ends it early)."""
-    digest = xxhash.xxh3_128()
+                 progress: list[int] | None = None, digest: xxhash.xxh3_128 | None = None,
+                 start: int = 0) -> xxhash.xxh3_128:
+    """XXH3-128 of one file's bytes from `start`, read in 4 MiB pieces.
+
+    Into `digest` (a new one by default); `stop` ends it early.
+    """
+    digest = xxhash.xxh3_128() if digest is None else digest
     buf = bytearray(4 << 20)  # few GIL hand-overs (each costs up to a switch interval)
     view = memoryview(buf)
     with path.open("rb", buffering=0) as fh:
+        fh.seek(start)
         while (n := fh.readinto(view)) and not (stop is not None and stop.is_set()):
             digest.update(view[:n])
             if progress is not None:
@@ -192,14 +197,7 @@ class InlineDigest:
 
     def result(self) -> str:
         """The hex digest, after hashing what was not fed."""
-        buf = bytearray(4 << 20)
-        view = memoryview(buf)
-        with self.path.open("rb", buffering=0) as fh:
-            fh.seek(self.upto)
-            while n := fh.readinto(view):
-                self._digest.update(view[:n])
-                self.upto += n
-        return _named(self._digest)
+        return _named(_file_digest(self.path, digest=self._digest, start=self.upto))
 
     def cancel(self) -> None:
         """Nothing runs in the background: nothing to stop."""

@@ -318,7 +318,7 @@ def _joined(mm: mmap.mmap, chunks: list[Chunk]
         yield chunks[run], buf, bases
 
 
-def _rows(buf: np.ndarray, at: np.ndarray, width: int) -> np.ndarray:
+def rows_at(buf: np.ndarray, at: np.ndarray, width: int) -> np.ndarray:
     """The `width` bytes at each offset `at` of `buf`, one row each (one copy per row)."""
     return windows(buf, width)[at]
 
@@ -376,7 +376,7 @@ def message_spans(
     head_len = int(buf[first : first + 4].view("<u4")[0])
     if (offsets + 8 + head_len > ends).any():
         raise UnexpectedLayoutError("message headers differ in length")
-    rec = _rows(buf, offsets, 8 + head_len)  # header length, header, data length
+    rec = rows_at(buf, offsets, 8 + head_len)  # header length, header, data length
     if (_u32_column(rec, 0) != head_len).any():
         raise UnexpectedLayoutError("message headers differ in length")
     heads = rec[:, 4 : 4 + head_len]

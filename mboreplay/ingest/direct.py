@@ -36,6 +36,7 @@ from mboreplay.ingest.bagindex import (
     message_spans,
     read_index,
     release,
+    rows_at,
 )
 from mboreplay.ingest.columnar import TopicData, TopicDecoder
 from mboreplay.ingest.mcapfile import McapSource
@@ -84,28 +85,18 @@ def _decoders(source: Source, roles: list[Role],
     return decoders
 
 
-#: the pseudo-connection that hashes a run's bytes in `_Split.run`
-HASH_TASK = -1
-
-
-def _or_hash(conn: int, decode: Callable[[int], None], hash_to: Callable[[], None]) -> None:
-    if conn == HASH_TASK:
-        hash_to()
-    else:
-        decode(conn)
-
-
 class _Split:
-    """Decodes a run's connections in two groups at once, one group on a worker thread.
+    """Runs a run's tasks in two groups at once, one group on a worker thread.
 
-    numpy releases the GIL in its copies, gathers and comparisons, which are most of the
-    decoding, so the two groups use both cores. Each connection (and so each decoder) is
-    decoded by one thread only; the groups are balanced by each connection's time on the
-    previous run. One core: everything on the calling thread.
+    The tasks are one per connection, and the run's hash. numpy and xxhash release the GIL in
+    their copies, gathers, comparisons and hashing, which are most of the work, so the two
+    groups use both cores. Each task (and so each decoder) runs on one thread only; the groups
+    are balanced by each task's time on the previous run. One core: everything on the calling
+    thread.
     """
 
     def __init__(self) -> None:
-        self.cost: dict[int, float] = {}
+        self.cost: dict[object, float] = {}
         self.pool: ThreadPoolExecutor | None = None
 
     def __enter__(self) -> _Split:
@@ -117,26 +108,26 @@ class _Split:
         if self.pool is not None:
             self.pool.shutdown()
 
-    def _timed(self, conns: list[int], decode: Callable[[int], None]) -> None:
-        for conn in conns:
+    def _timed(self, tasks: list[tuple[object, Callable[[], None]]]) -> None:
+        for key, task in tasks:
             t0 = time.perf_counter()
-            decode(conn)
-            self.cost[conn] = time.perf_counter() - t0
+            task()
+            self.cost[key] = time.perf_counter() - t0
 
-    def run(self, conns: list[int], decode: Callable[[int], None]) -> None:
-        """`decode(conn)` for every connection, on two threads; returns when all are done."""
-        if self.pool is None or len(conns) < 2:
-            self._timed(conns, decode)
+    def run(self, tasks: dict[object, Callable[[], None]]) -> None:
+        """Every task, on two threads; returns when all are done."""
+        if self.pool is None or len(tasks) < 2:
+            self._timed(list(tasks.items()))
             return
-        groups: tuple[list[int], list[int]] = ([], [])
+        groups: tuple[list[tuple[object, Callable[[], None]]], ...] = ([], [])
         load = [0.0, 0.0]
-        for conn in sorted(conns, key=lambda c: -self.cost.get(c, 1.0)):
+        for key, task in sorted(tasks.items(), key=lambda kv: -self.cost.get(kv[0], 1.0)):
             g = 0 if load[0] <= load[1] else 1
-            groups[g].append(conn)
-            load[g] += self.cost.get(conn, 1.0)
-        other = self.pool.submit(self._timed, groups[1], decode)
+            groups[g].append((key, task))
+            load[g] += self.cost.get(key, 1.0)
+        other = self.pool.submit(self._timed, groups[1])
         try:
-            self._timed(groups[0], decode)
+            self._timed(groups[0])
         finally:
             other.result()  # the run's buffer must outlive the worker's use of it
 
@@ -198,21 +189,21 @@ def _scan_bag(
             for _role, dec in decoders[topic_of[conn]]:
                 dec.add_block(buf, starts, lengths, rows_of[conn][k:stop])
 
-        def hashed(end: int) -> None:
+        def hashed(digest: InlineDigest, end: int) -> None:
             """The file's bytes up to `end` fed to the digest, from the mapped pages."""
-            if digest is not None and end > digest.upto:
-                with memoryview(mm) as view:
-                    digest.feed(view[digest.upto : end], digest.upto)
+            with memoryview(mm) as view:
+                digest.feed(view[digest.upto : end], digest.upto)
 
         with _Split() as split:
             for run, buf, bases in inflated(mm, needed):
-                conns_in = sorted({i for c in run for i in c.entries if i in topic_of})
+                tasks: dict[object, Callable[[], None]] = {
+                    conn: partial(decode, conn, buf, run, bases)
+                    for conn in sorted({i for c in run for i in c.entries if i in topic_of})}
                 end = run[-1].data_pos + run[-1].data_len
-                # HASH_TASK: the run's bytes hashed beside its topics (xxhash releases the GIL)
-                begin = digest.upto if digest is not None else end
-                split.run([*conns_in, HASH_TASK], partial(
-                    _or_hash, decode=partial(decode, buf=buf, run=run, bases=bases),
-                    hash_to=partial(hashed, end)))
+                begin = end if digest is None else digest.upto
+                if digest is not None and end > begin:  # hashed beside the run's topics
+                    tasks["hash"] = partial(hashed, digest, end)
+                split.run(tasks)
                 del buf
                 # hashing mapped the span's pages in again (a compressed run's were released
                 # once inflated): drop them, or the whole file becomes resident
@@ -272,7 +263,7 @@ def _mcap_spans(buf: np.ndarray, offs: np.ndarray, ends: np.ndarray, cid: int,
     """
     if (offs + 31 > ends).any():
         raise UnexpectedLayoutError("a message index offset runs past its chunk")
-    head = buf[offs[:, None] + np.arange(31)[None, :]]
+    head = rows_at(buf, offs, 31)
     op = head[:, 0]
     reclen = np.ascontiguousarray(head[:, 1:9]).view("<u8").reshape(-1).astype(np.int64)
     ch_id = np.ascontiguousarray(head[:, 9:11]).view("<u2").reshape(-1)
@@ -378,8 +369,8 @@ def _scan_mcap(
             for run, buf, bases in joined_runs(
                     lambda k: _mcap_chunk(mm, cis[k].chunk_start_offset), needed, sizes):
                 in_run = list(zip(needed[run], bases, sizes[run], strict=True))
-                cids = sorted({c for n, _, _ in in_run for c in by_chunk[n]})
-                split.run(cids, partial(decode, buf=buf, in_run=in_run))
+                split.run({cid: partial(decode, cid, buf, in_run)
+                           for cid in sorted({c for n, _, _ in in_run for c in by_chunk[n]})})
                 del buf
         data = {r.role: d.finish_block(log_ns[r.topic])
                 for pairs in decoders.values() for r, d in pairs}
