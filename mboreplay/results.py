@@ -11,7 +11,7 @@ stay tuples. Fields typed `Any` hold JSON-shaped data (dicts with string keys, l
 strings, None), plus arrays, numpy scalars and tuples, which are tagged.
 
 A result records where it came from in its `provenance` (Provenance: tool version, command,
-input path and SHA-256, the effective configuration and the command's options).
+input path and content hash, the effective configuration and the command's options).
 
 Compatibility: a file of a schema this tool reads (`READABLE_SCHEMAS`) is read, a field it lacks
 takes its default; a file of another schema, another kind or no result at all is a

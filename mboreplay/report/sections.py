@@ -332,8 +332,8 @@ def provenance_section(tool: str, made_with: str, logs: Sequence[Sequence[Any]],
     sec = Section("provenance", "Provenance")
     sec.parts.append(definitions([("tool", tool), ("computed and drawn with", made_with)]
                                  + [(k, _flat(v)) for k, v in options.items()]))
-    sec.parts.append(table(["log", "format", "profile", "duration (s)", "SHA-256", "written by",
-                            "walking"], [[*r[:5], r[5] or "not recorded", r[6]]
+    sec.parts.append(table(["log", "format", "profile", "duration (s)", "content hash",
+                            "written by", "walking"], [[*r[:5], r[5] or "not recorded", r[6]]
                                          for r in data.rows], numeric=(3,), mono=(4,),
                            units=("text", "text", "text", "s", "text", "text", "text")))
     notes = [f"{r[0]}: {r[7]}" for r in data.rows if r[7]]
