@@ -13,8 +13,10 @@ from __future__ import annotations
 
 import bz2
 import contextlib
+import ctypes
 import mmap
 import struct
+import sys
 from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
@@ -114,40 +116,58 @@ class BagIndex:
 
 
 class _IndexHeader:
-    """Reads index data records, parsing a header only when it differs from the last parsed.
+    """Reads records of one kind, parsing a header only when it differs from the last parsed.
 
-    Every index data record of a bag has the same header but for its conn and count values, so
-    after one parse the others are checked against it byte for byte and their two values read
-    in place: a few thousand records without a field parser each.
+    Every index data record of a bag has the same header but for its conn and count values
+    (every chunk record, but for its size), so after one parse the others are checked against
+    it byte for byte and their varying values read in place: a few thousand records without
+    a field parser each.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, op: int = OP_INDEX, vary: tuple[str, ...] = ("conn", "count")) -> None:
+        self.op, self.vary = op, vary
         self.raw = b""
+        self.fields: dict[str, bytes] = {}  # the last parsed header's
+        self.at: dict[str, int] = {}  # where each varying value sits in the header
+        self.code: dict[str, str] = {}  # its struct code (u32 or u64)
         self.spans: list[tuple[int, int]] = []  # the fixed parts
-        self.conn_at = self.count_at = 0
+        self.fixed = np.zeros(0, bool)  # per header byte: one of the fixed parts
 
-    def read(self, mm: mmap.mmap, pos: int) -> tuple[int, int, int]:
-        """(conn, count, where its entries start) of the index data record at `pos`."""
+    def read(self, mm: mmap.mmap, pos: int) -> tuple[tuple[int, ...], int, int]:
+        """The varying values (u32 each), data start and data length of the record at `pos`."""
         (length,) = struct.unpack_from("<I", mm, pos)
         raw = mm[pos + 4 : pos + 4 + length]
         if len(raw) != len(self.raw) or any(raw[a:b] != self.raw[a:b] for a, b in self.spans):
             self._learn(mm, pos, raw)
-        conn, = struct.unpack_from("<I", raw, self.conn_at)
-        count, = struct.unpack_from("<I", raw, self.count_at)
+        values = tuple(struct.unpack_from(self.code[name], raw, self.at[name])[0]
+                       for name in self.vary)
         (data_len,) = struct.unpack_from("<I", mm, pos + 4 + length)
-        if data_len != count * ENTRY.itemsize or pos + 8 + length + data_len > len(mm):
+        if pos + 8 + length + data_len > len(mm):
+            raise UnexpectedLayoutError(f"record at byte {pos} runs past the file")
+        return values, pos + 8 + length, data_len
+
+    def entries(self, mm: mmap.mmap, pos: int) -> tuple[int, int, int]:
+        """(conn, count, where its entries start) of the index data record at `pos`."""
+        (conn, count), data_pos, data_len = self.read(mm, pos)
+        if data_len != count * ENTRY.itemsize:
             raise UnexpectedLayoutError(f"index data record at byte {pos}")
-        return int(conn), int(count), pos + 8 + length
+        return int(conn), int(count), data_pos
 
     def _learn(self, mm: mmap.mmap, pos: int, raw: bytes) -> None:
-        ix, _, _ = _record(mm, pos, OP_INDEX)
-        if _u32(ix["ver"]) != 1 or len(ix["conn"]) != 4 or len(ix["count"]) != 4:
-            raise UnexpectedLayoutError(f"index data record at byte {pos}")
-        self.conn_at = raw.index(b"conn=") + 5
-        self.count_at = raw.index(b"count=") + 6
-        cuts = sorted((self.conn_at, self.count_at))
-        self.spans = [(0, cuts[0]), (cuts[0] + 4, cuts[1]), (cuts[1] + 4, len(raw))]
-        self.raw = raw
+        fields, _, _ = _record(mm, pos, self.op)
+        if self.op in (OP_INDEX, OP_CHUNK_INFO) and _u32(fields["ver"]) != 1:
+            raise UnexpectedLayoutError(f"record at byte {pos}: version {fields['ver']!r}")
+        if any(len(fields.get(name, b"")) not in (4, 8) for name in self.vary):
+            raise UnexpectedLayoutError(f"record at byte {pos}: {self.vary} not 4 or 8 bytes")
+        self.at = {name: raw.index(name.encode() + b"=") + len(name) + 1 for name in self.vary}
+        self.code = {name: "<I" if len(fields[name]) == 4 else "<Q" for name in self.vary}
+        cuts = sorted((self.at[name], len(fields[name])) for name in self.vary)
+        self.spans = list(zip([0, *(a + n for a, n in cuts)], [a for a, _ in cuts] + [len(raw)],
+                              strict=True))
+        self.fixed = np.ones(len(raw), bool)
+        for a, n in cuts:
+            self.fixed[a : a + n] = False
+        self.fields, self.raw = fields, raw
 
 
 def read_index(mm: mmap.mmap) -> BagIndex:
@@ -170,12 +190,15 @@ def read_index(mm: mmap.mmap) -> BagIndex:
             connections.append(ConnectionRecord(_u32(head["conn"]), head["topic"].decode(), data))
             pos = data_pos + length
         infos = []
+        info_header = _IndexHeader(OP_CHUNK_INFO, ("chunk_pos", "start_time", "end_time",
+                                                   "count"))
         for _ in range(chunk_count):
-            info, data_pos, length = _record(mm, pos, OP_CHUNK_INFO)
-            if _u32(info["ver"]) != 1:
-                raise UnexpectedLayoutError("chunk info version")
-            infos.append((struct.unpack("<Q", info["chunk_pos"])[0], _u32(info["count"])))
+            (chunk_pos, _start, _end, n_conns), data_pos, length = info_header.read(mm, pos)
+            infos.append((chunk_pos, n_conns))
             pos = data_pos + length
+        fast = _entries_at_once(mm, infos)
+        if fast is not None:
+            return BagIndex(fast, connections if fast else [])
         chunks = []
         index_header = _IndexHeader()
         for number, (chunk_pos, n_conns) in enumerate(infos):
@@ -186,7 +209,7 @@ def read_index(mm: mmap.mmap) -> BagIndex:
             entries: dict[int, np.ndarray] = {}
             pos = data_pos + length
             for _ in range(n_conns):
-                conn, count, ix_pos = index_header.read(mm, pos)
+                conn, count, ix_pos = index_header.entries(mm, pos)
                 arr = np.frombuffer(mm, "<u4", 3 * count, ix_pos).reshape(count, 3)
                 entries[conn] = (np.concatenate([entries[conn], arr]) if conn in entries
                                  else arr.copy())
@@ -196,6 +219,69 @@ def read_index(mm: mmap.mmap) -> BagIndex:
     except (struct.error, KeyError, UnicodeDecodeError) as err:
         raise UnexpectedLayoutError(f"index: {err}") from None
     return BagIndex(chunks, connections if chunks else [])
+
+
+def _entries_at_once(mm: mmap.mmap, infos: list[tuple[int, int]]) -> list[Chunk] | None:
+    """The chunks and their index entries, every index data record checked at once.
+
+    A bag's index data records share one header but for their conn and count values: after
+    one parse, a loop only steps from record to record; the headers, data lengths and entries
+    are then checked and read with numpy. None where any record differs (the caller's record
+    by record reading then finds out how, or raises).
+    """
+    u32 = struct.Struct("<I").unpack_from
+    chunk_header = _IndexHeader(OP_CHUNK, ("size",))
+    index_header = _IndexHeader()
+    chunks: list[Chunk] = []
+    where: list[int] = []  # each index data record's start
+    per_chunk: list[int] = []
+    for number, (chunk_pos, n_conns) in enumerate(infos):
+        (size,), data_pos, length = chunk_header.read(mm, chunk_pos)
+        compression = chunk_header.fields["compression"].decode("latin-1")
+        if compression not in ("none", "lz4", "bz2"):
+            raise UnexpectedLayoutError(f"chunk compression {compression!r}")
+        chunks.append(Chunk(number, data_pos, length, compression, size, {}))
+        pos = data_pos + length
+        if n_conns and not index_header.raw:
+            index_header.read(mm, pos)  # learn the index data records' header
+        head_len, count_at = len(index_header.raw), 4 + index_header.at.get("count", 0)
+        for _ in range(n_conns):  # only the steps here; the checks below, all at once
+            if u32(mm, pos)[0] != head_len:
+                return None
+            where.append(pos)
+            pos += 8 + head_len + ENTRY.itemsize * u32(mm, pos + count_at)[0]
+        per_chunk.append(n_conns)
+    if not where:
+        return chunks
+    whole = np.frombuffer(mm, np.uint8)
+    at = np.asarray(where, np.int64)
+    head_len = len(index_header.raw)
+    if int(at[-1]) + 8 + head_len > len(whole):
+        return None
+    rec = rows_at(whole, at, 8 + head_len)  # header length, header, data length
+    heads = rec[:, 4 : 4 + head_len]
+    if ((heads != np.frombuffer(index_header.raw, np.uint8)) & index_header.fixed).any():
+        return None
+    conn = _u32_column(heads, index_header.at["conn"]).astype(np.int64)
+    count = _u32_column(heads, index_header.at["count"]).astype(np.int64)
+    if (_u32_column(rec, 4 + head_len) != count * ENTRY.itemsize).any():
+        return None
+    first = at + 8 + head_len
+    if int((first + count * ENTRY.itemsize).max(initial=0)) > len(whole):
+        return None
+    # every entry of every record in one gather, in record order
+    starts = np.repeat(first - np.cumsum(count) * ENTRY.itemsize + count * ENTRY.itemsize,
+                       count) + np.arange(int(count.sum()), dtype=np.int64) * ENTRY.itemsize
+    entries = rows_at(whole, starts, ENTRY.itemsize).view("<u4")  # (n, 3): sec, nsec, offset
+    bounds = np.concatenate([[0], np.cumsum(count)]).tolist()
+    conns, k = conn.tolist(), 0
+    for chunk, n_conns in zip(chunks, per_chunk, strict=True):
+        for _ in range(n_conns):
+            part = entries[bounds[k] : bounds[k + 1]]
+            prev = chunk.entries.get(conns[k])
+            chunk.entries[conns[k]] = part if prev is None else np.concatenate([prev, part])
+            k += 1
+    return chunks
 
 
 def release(mm: mmap.mmap, start: int, length: int) -> None:
@@ -246,12 +332,92 @@ def inflated(
         for c in chunks:
             if c.size != c.data_len:
                 raise UnexpectedLayoutError(f"chunk {c.number}: size {c.size} != {c.data_len}")
+        runs = [chunks[r] for r in runs_of([c.data_len for c in chunks])]
         whole = np.frombuffer(mm, np.uint8)
-        for run in (chunks[r] for r in runs_of([c.data_len for c in chunks])):
-            yield run, whole, [r.data_pos for r in run]
-            release(mm, run[0].data_pos, _span(run))
+        with _Pager(mm) as pager:
+            if runs:
+                pager.ahead(runs[0][0].data_pos, _span(runs[0]))
+            dropped = 0  # the file's bytes before this were dropped (the records between runs
+            for k, run in enumerate(runs):  # are hashed too, so they go with the run after)
+                pager.wait()
+                if k + 1 < len(runs):
+                    pager.ahead(runs[k + 1][0].data_pos, _span(runs[k + 1]))
+                yield run, whole, [r.data_pos for r in run]
+                end = run[0].data_pos + _span(run)
+                pager.drop(dropped, end - dropped)
+                dropped = end
         return
     yield from _joined(mm, chunks)
+
+
+def _libc_madvise() -> Callable[..., int] | None:
+    """Libc's madvise through ctypes, which releases the GIL (`mmap.madvise` holds it)."""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        fn = ctypes.CDLL(None, use_errno=True).madvise
+    except (OSError, AttributeError):
+        return None
+    fn.argtypes = [ctypes.c_void_p, ctypes.c_size_t, ctypes.c_int]
+    fn.restype = ctypes.c_int
+    return fn  # type: ignore[no-any-return]
+
+
+class _Pager:
+    """Maps a run's file pages in ahead of its decoding, and drops them after, on a thread.
+
+    Faulting a run's pages in and dropping them again (`release`) costs about as much as
+    reading the file; done here, by a thread in madvise without the GIL, it overlaps the
+    decoding of the run before. Two runs are resident at most. Off Linux, or on a kernel
+    without MADV_POPULATE_READ (5.14), pages fault in on first use and are dropped in line.
+    """
+
+    POPULATE_READ = 22  # linux/mman.h
+
+    def __init__(self, mm: mmap.mmap) -> None:
+        self.mm = mm
+        self.size = len(mm)
+        self.advise = _libc_madvise()
+        view = np.frombuffer(mm, np.uint8)
+        self.base = int(view.ctypes.data)
+        del view
+        self.pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="mboreplay-pager") \
+            if self.advise is not None else None
+        self.pending: list[Future[None]] = []
+
+    def __enter__(self) -> _Pager:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.pool is not None:  # every advice done before the mapping may close
+            self.pool.shutdown(wait=True)
+
+    def _call(self, start: int, length: int, advice: int) -> None:
+        assert self.advise is not None
+        begin = start - start % mmap.PAGESIZE
+        end = min(start + length, self.size)
+        if end > begin:
+            self.advise(self.base + begin, end - begin, advice)  # a refusal only costs time
+
+    def ahead(self, start: int, length: int) -> None:
+        """Fault bytes `start`..+`length` in, in the background."""
+        if self.pool is not None:
+            self.pending.append(self.pool.submit(self._call, start, length, self.POPULATE_READ))
+
+    def drop(self, start: int, length: int) -> None:
+        """`release` bytes `start`..+`length`, in the background where possible."""
+        if self.pool is None:
+            release(self.mm, start, length)
+            return
+        advice = getattr(mmap, "MADV_DONTNEED", None)
+        if advice is not None:
+            self.pending.append(self.pool.submit(self._call, start, length, advice))
+
+    def wait(self) -> None:
+        """Return once every advice given so far is done."""
+        for f in self.pending:
+            f.result()
+        self.pending.clear()
 
 
 def _span(run: list[Chunk]) -> int:
@@ -355,17 +521,29 @@ class _HeaderTemplate:
         fixed[time_at : time_at + 8] = False
         return cls(np.frombuffer(header, np.uint8), fixed, conn_at, time_at)
 
+    def words(self, width: int) -> tuple[np.ndarray, np.ndarray]:
+        """Mask and value, as 8-byte words, of a record's first `width` bytes (header length,
+        header, data length, then anything): the header length and the fixed bytes."""
+        mask = np.zeros(width, np.uint8)
+        want = np.zeros(width, np.uint8)
+        n = len(self.raw)
+        mask[:4] = 0xFF
+        want[:4] = np.frombuffer(n.to_bytes(4, "little"), np.uint8)
+        mask[4 : 4 + n][self.fixed] = 0xFF
+        want[4 : 4 + n] = np.where(self.fixed, self.raw, 0)
+        return mask.view("<u8"), want.view("<u8")
+
 
 def message_spans(
-    buf: np.ndarray, offsets: np.ndarray, ends: np.ndarray, conn: int, times_ns: np.ndarray,
-    templates: dict[tuple[int, int], _HeaderTemplate] | None = None,
+    buf: np.ndarray, offsets: np.ndarray, ends: np.ndarray, conn: int | np.ndarray,
+    times_ns: np.ndarray, templates: dict[int, _HeaderTemplate] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Where each message's data starts in `buf`, and its length, for record `offsets`.
 
     `ends`: where each record's chunk ends in `buf` (no record may run past it). Every record
-    must be a message of connection `conn` at the index's time, with the header layout of the
-    first (checked byte for byte outside the conn and time values); `templates` keeps that
-    layout per connection and header length from one call to the next.
+    must be a message of connection `conn` (one for all, or one per record) at the index's
+    time, with the header layout of the first (checked byte for byte outside the conn and
+    time values); `templates` keeps that layout per header length from one call to the next.
     """
     offsets = offsets.astype(np.int64)
     if len(offsets) == 0:
@@ -376,16 +554,22 @@ def message_spans(
     head_len = int(buf[first : first + 4].view("<u4")[0])
     if (offsets + 8 + head_len > ends).any():
         raise UnexpectedLayoutError("message headers differ in length")
-    rec = rows_at(buf, offsets, 8 + head_len)  # header length, header, data length
-    if (_u32_column(rec, 0) != head_len).any():
-        raise UnexpectedLayoutError("message headers differ in length")
+    width = 8 + head_len  # header length, header, data length
+    padded = -(-width // 8) * 8  # read as 8-byte words where the buffer has the bytes
+    if int(offsets.max()) + padded > len(buf):
+        padded = width
+    rec = rows_at(buf, offsets, padded)
     heads = rec[:, 4 : 4 + head_len]
     templates = {} if templates is None else templates
-    tmpl = templates.get((conn, head_len))
+    tmpl = templates.get(head_len)
     if tmpl is None:
-        tmpl = templates[conn, head_len] = _HeaderTemplate.parse(heads[0].tobytes())
-    if ((heads != tmpl.raw) & tmpl.fixed).any():
-        raise UnexpectedLayoutError("message header fields differ")
+        tmpl = templates[head_len] = _HeaderTemplate.parse(heads[0].tobytes())
+    if padded % 8 == 0:  # the header length and fixed header bytes, a word at a time
+        mask, want = tmpl.words(padded)
+        if ((rec.view("<u8") & mask) != want).any():
+            raise UnexpectedLayoutError("message header lengths or fields differ")
+    elif (_u32_column(rec, 0) != head_len).any() or ((heads != tmpl.raw) & tmpl.fixed).any():
+        raise UnexpectedLayoutError("message header lengths or fields differ")
     conns = _u32_column(heads, tmpl.conn_at)
     stamp = np.ascontiguousarray(heads[:, tmpl.time_at : tmpl.time_at + 8]).view("<u4")
     ns = stamp[:, 0].astype(np.int64) * 1_000_000_000 + stamp[:, 1].astype(np.int64)

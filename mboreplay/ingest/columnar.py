@@ -96,6 +96,15 @@ def _resolve(obj: Any, parts: list[str]) -> list[Any]:
     return _resolve(getattr(obj, head), rest)
 
 
+def _rows(rows: np.ndarray) -> np.ndarray | slice:
+    """`rows` as a slice where they are consecutive (a copy, not a scatter), else as they are."""
+    n = len(rows)
+    if n and int(rows[-1]) - int(rows[0]) == n - 1 and (n == 1 or bool(
+            (np.diff(rows) == 1).all())):
+        return slice(int(rows[0]), int(rows[0]) + n)
+    return rows
+
+
 def _string_span(leaf: Leaf) -> tuple[int, int]:
     """Where a string leaf's bytes start and end in its message (its count is a byte count)."""
     return leaf.offset, leaf.offset + (leaf.count or 0)
@@ -142,6 +151,12 @@ class _Plan:
     word_tmpl: np.ndarray = field(default_factory=lambda: np.zeros(0, "<u4"))
     tail: np.ndarray = field(default_factory=lambda: np.zeros(0, np.intp))  # past the words
     tail_tmpl: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint8))
+    #: the bytes of every spec stored as it sits in the message (native dtype, no conversion),
+    #: taken in one gather: per such spec, its (start, stop) in the gathered row and its width
+    fused: np.ndarray = field(default_factory=lambda: np.zeros(0, np.intp))
+    fused_specs: dict[str, tuple[int, int, int]] = field(default_factory=dict)
+    #: a string spec's code, fixed by the plan (its bytes are among the checked ones)
+    str_codes: dict[str, int] = field(default_factory=dict)
 
     @classmethod
     def build(cls, matched: dict[str, list[Leaf]], idx: np.ndarray, head: np.ndarray,
@@ -164,13 +179,21 @@ class _Plan:
         """
         length = arr.shape[1]
         good = np.ones(len(arr), dtype=bool)
-        if len(self.words):
+        if len(self.words) > WIDE_CHECK:  # a C-ordered gather, masked in place
+            w = np.take(arr[:, : length // 4 * 4].view("<u4"), self.words, axis=1)
+            w &= self.word_mask
+            good &= (w == self.word_tmpl).all(axis=1)
+        elif len(self.words):
             w = arr[:, : length // 4 * 4].view("<u4")[:, self.words]
             good &= ((w & self.word_mask) == self.word_tmpl).all(axis=1)
         if len(self.tail):
             good &= (arr[:, self.tail] == self.tail_tmpl).all(axis=1)
         return good
 
+
+#: checked words past which `_Plan.agrees` gathers them in row order (measured: faster for a
+#: 14 kB RobotPlan's 496 words, slower for a few dozen)
+WIDE_CHECK = 128
 
 #: bytes of messages copied and read at a time on the fast path: a block stays in the CPU's
 #: cache between its copy, its check and its columns (a 16 MB run of 14 kB plans does not)
@@ -304,27 +327,45 @@ class TopicDecoder:
         if self.expected is None:
             self._pieces[key].append(_Piece(grows, values))
             return
-        n = self.expected
-        out = self._out.get(key)
         if kind == "str":
+            out = self._out.get(key)
             if out is None:
-                out = self._out[key] = np.zeros(n, dtype=np.int64)
+                out = self._out[key] = np.zeros(self.expected, dtype=np.int64)
             out[grows] = values
             return
+        if self._scalar[key]:
+            self._column_out(key, 1)[grows] = values
+            return
+        width = values.shape[1]
+        self._column_out(key, width)[grows, :width] = values
+
+    def _column_out(self, key: str, width: int) -> np.ndarray:
+        """Column `key`, allocated (or widened) to hold `width` values per row (`expected`)."""
+        assert self.expected is not None
+        n = self.expected
         dtype = self._dtype[key]
         fill: Any = np.nan if dtype.kind == "f" else 0
+        out = self._out.get(key)
         if self._scalar[key]:
             if out is None:
                 out = self._out[key] = np.full(n, fill, dtype=dtype)
-            out[grows] = values
-            return
-        width = values.shape[1]
+            return out
         if out is None or width > out.shape[1]:
             wider = np.full((n, width), fill, dtype=dtype)
             if out is not None:
                 wider[:, : out.shape[1]] = out
             out = self._out[key] = wider
-        out[grows, :width] = values
+        return out
+
+    def _put_raw(self, key: str, grows: np.ndarray | slice, raw: np.ndarray,
+                 count: int) -> None:
+        """Rows `grows` of column `key` from its values' bytes (`count` values a row)."""
+        out = self._column_out(key, count)
+        values = raw.view(out.dtype)  # (rows, count): the bytes are the values
+        if self._scalar[key]:
+            out[grows] = values[:, 0]
+        else:
+            out[grows, :count] = values  # a row is written once: its padding stays
 
     def finish(self) -> TopicData:
         """Decode what is queued and assemble the columns."""
@@ -409,7 +450,34 @@ class TopicDecoder:
                      for lf in leaves]
             count = sum(1 if lf.count is None else lf.count for lf in leaves)
             gathers[spec.key] = (np.concatenate(parts), dtype, count)
-        return _Plan.build(matched, idx, head, gathers)
+        plan = _Plan.build(matched, idx, head, gathers)
+        self._fuse(plan)
+        return plan
+
+    def _fuse(self, plan: _Plan) -> None:
+        """Which specs' values can be copied byte for byte, and from where (`_Plan.fused`).
+
+        A spec qualifies when every leaf already has the column's dtype in this machine's byte
+        order: its column is then the leaves' bytes themselves.
+        """
+        parts: list[np.ndarray] = []
+        at = 0
+        for spec in self.specs:
+            leaves = plan.matched[spec.key]
+            want = self._dtype[spec.key]
+            if spec.kind == "str" or not leaves or any(
+                    np.dtype(lf.dtype) != want or not np.dtype(lf.dtype).isnative
+                    for lf in leaves):
+                continue
+            if self._scalar[spec.key] and (len(leaves) != 1 or leaves[0].count is not None):
+                continue
+            count = sum(1 if lf.count is None else lf.count for lf in leaves)
+            parts.extend(lf.offset + np.arange(want.itemsize * (1 if lf.count is None
+                                                                  else lf.count))
+                         for lf in leaves)
+            plan.fused_specs[spec.key] = (at, at + count * want.itemsize, count)
+            at += count * want.itemsize
+        plan.fused = (np.concatenate(parts) if parts else np.zeros(0, np.intp)).astype(np.intp)
 
     def _fast(self, raws: list[Any], rows: np.ndarray, length: int, base: int) -> list[int]:
         """Decode the rows of one message length into rows `base + i`.
@@ -434,7 +502,14 @@ class TopicDecoder:
 
     def _columns(self, arr: np.ndarray, plan: _Plan, grows: np.ndarray) -> None:
         """The specs' values of the messages `arr` (one per row, one layout) into rows `grows`."""
+        if plan.fused_specs and self.expected is not None:
+            raw = np.take(arr, plan.fused, axis=1)  # every byte-for-byte spec, one gather
+            target = _rows(grows)
+            for key, (a, b, count) in plan.fused_specs.items():
+                self._put_raw(key, target, raw[:, a:b], count)
         for spec in self.specs:
+            if spec.key in plan.fused_specs and self.expected is not None:
+                continue
             leaves = plan.matched[spec.key]
             if spec.kind == "str":
                 value = tuple(

@@ -174,40 +174,79 @@ def _scan_bag(
         decoders = _decoders(source, roles, log_ns)
         topic_of = {c.id: c.topic for c in conns if c.id in rows_of}
         done = dict.fromkeys(rows_of, 0)
-        templates: dict[tuple[int, int], Any] = {}
+        templates: dict[int, Any] = {}
         needed = [c for c in index.chunks if any(i in topic_of for i in c.entries)]
-        def decode(conn: int, buf: np.ndarray, run: list[Chunk], bases: list[int]) -> None:
-            """One connection's messages in a run of chunks (`bases`: where each starts)."""
-            parts = [(c.entries[conn], b, b + c.size) for c, b in zip(run, bases, strict=True)
-                     if conn in c.entries]
-            offsets = np.concatenate([e[:, 2].astype(np.int64) + b for e, b, _ in parts])
-            ends = np.repeat([end for _, _, end in parts], [len(e) for e, _, _ in parts])
-            k = done[conn]
-            stop = done[conn] = k + len(offsets)
-            starts, lengths = message_spans(buf, offsets, ends.astype(np.int64), conn,
-                                            times[conn][k:stop], templates)
+        plain = all(c.compression == "none" for c in needed)
+        def spans(buf: np.ndarray, run: list[Chunk], bases: list[int], conns: list[int]
+                  ) -> dict[int, tuple[np.ndarray, np.ndarray, slice]]:
+            """Each connection's message starts and lengths in a run, and its rows' range.
+
+            Found for all the run's connections at once (their record headers share one
+            layout); where they do not, connection by connection.
+            """
+            offsets, ends, stamps, ids, counts = [], [], [], [], []
+            for conn in conns:
+                parts = [(c.entries[conn], b, b + c.size)
+                         for c, b in zip(run, bases, strict=True) if conn in c.entries]
+                n = sum(len(e) for e, _, _ in parts)
+                offsets.extend(e[:, 2].astype(np.int64) + b for e, b, _ in parts)
+                ends.append(np.repeat([end for _, _, end in parts],
+                                      [len(e) for e, _, _ in parts]).astype(np.int64))
+                k = done[conn]
+                done[conn] = k + n
+                stamps.append(times[conn][k : k + n])
+                ids.append(np.full(n, conn, np.int64))
+                counts.append((conn, k, n))
+            at = np.concatenate(offsets)
+            try:
+                starts, lengths = message_spans(buf, at, np.concatenate(ends),
+                                                np.concatenate(ids), np.concatenate(stamps),
+                                                templates)
+            except UnexpectedLayoutError:
+                if len(conns) == 1:
+                    raise
+                starts, lengths = at.copy(), at.copy()
+                i = 0
+                for conn, _k, n in counts:  # one header layout per connection, at least
+                    sl = slice(i, i + n)
+                    starts[sl], lengths[sl] = message_spans(
+                        buf, at[sl], np.concatenate(ends)[sl], np.full(n, conn, np.int64),
+                        np.concatenate(stamps)[sl], templates)
+                    i += n
+            out, i = {}, 0
+            for conn, k, n in counts:
+                out[conn] = (starts[i : i + n], lengths[i : i + n], slice(k, k + n))
+                i += n
+            return out
+
+        def decode(conn: int, buf: np.ndarray, found: tuple[np.ndarray, np.ndarray, slice]
+                   ) -> None:
+            """One connection's messages in a run of chunks."""
+            starts, lengths, rows = found
             for _role, dec in decoders[topic_of[conn]]:
-                dec.add_block(buf, starts, lengths, rows_of[conn][k:stop])
+                dec.add_block(buf, starts, lengths, rows_of[conn][rows])
 
         def hashed(digest: InlineDigest, end: int) -> None:
             """The file's bytes up to `end` fed to the digest, from the mapped pages."""
             with memoryview(mm) as view:
                 digest.feed(view[digest.upto : end], digest.upto)
 
-        with _Split() as split:
-            for run, buf, bases in inflated(mm, needed):
+        # closed before the mapping: its pager thread must be done with the mapped pages
+        with _Split() as split, contextlib.closing(inflated(mm, needed)) as runs:
+            for run, buf, bases in runs:
+                found = spans(buf, run, bases, sorted(
+                    {i for c in run for i in c.entries if i in topic_of}))
                 tasks: dict[object, Callable[[], None]] = {
-                    conn: partial(decode, conn, buf, run, bases)
-                    for conn in sorted({i for c in run for i in c.entries if i in topic_of})}
+                    conn: partial(decode, conn, buf, where) for conn, where in found.items()}
                 end = run[-1].data_pos + run[-1].data_len
                 begin = end if digest is None else digest.upto
                 if digest is not None and end > begin:  # hashed beside the run's topics
                     tasks["hash"] = partial(hashed, digest, end)
                 split.run(tasks)
                 del buf
-                # hashing mapped the span's pages in again (a compressed run's were released
-                # once inflated): drop them, or the whole file becomes resident
-                release(mm, begin, end - begin)
+                if not plain:  # hashing mapped a compressed run's pages in again (they were
+                    release(mm, begin, end - begin)  # released once inflated): drop them
+                # (a plain run's pages, `inflated` drops)
         data = {r.role: d.finish_block(log_ns[r.topic])
                 for pairs in decoders.values() for r, d in pairs}
         return data, counters

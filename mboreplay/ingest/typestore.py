@@ -6,6 +6,7 @@ that embed none (some rosbag2 sqlite3 bags) and the source of types for the writ
 
 from __future__ import annotations
 
+import functools
 import re
 from importlib import resources
 from pathlib import Path
@@ -13,6 +14,7 @@ from typing import TYPE_CHECKING, Literal
 
 from rosbags.interfaces import MessageDefinitionFormat
 from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
+from rosbags.typesys.store import Typestore
 
 from mboreplay.errors import MessageTypeError
 
@@ -20,7 +22,6 @@ if TYPE_CHECKING:
     from collections.abc import Iterable, Sequence
 
     from rosbags.interfaces import Connection
-    from rosbags.typesys.store import Typestore
 
 Flavor = Literal["ros1", "ros2"]
 STORES: dict[str, Stores] = {
@@ -66,22 +67,70 @@ def shipped_definitions(*, legacy_body_force: bool = False) -> dict[str, str]:
     return defs
 
 
-def register(store: Typestore, definitions: dict[str, str]) -> None:
+def register(store: Typestore, definitions: dict[str, str],
+             replaceable: set[str] | None = None) -> None:
     """Parse and register the definitions of types that `store` does not have yet.
 
-    Types already present keep their definition: the caller registers layers from the most
-    trusted (embedded in the log) to the least (shipped with the package).
+    Types already present keep their definition, but for those in `replaceable` (the shipped
+    ones, in a store copied from `_shipped_store`), which a differing definition replaces:
+    the caller registers layers from the most trusted (embedded in the log) to the least.
+    A type a layer registers, or finds already the same, is no longer replaceable.
     """
+    replaceable = set() if replaceable is None else replaceable
     types: dict = {}
     for name, text in definitions.items():
-        if name in store.fielddefs:
+        if name in store.fielddefs and name not in replaceable:
             continue
         try:
             types.update(get_types_from_msg(text, name))
         except Exception as err:
             raise MessageTypeError(f"cannot parse the definition of {name}: {err}") from None
-    if types:
-        store.register({k: v for k, v in types.items() if k not in store.fielddefs})
+    _put_types(store, types, replaceable)
+
+
+def _put_types(store: Typestore, types: dict, replaceable: set[str]) -> None:
+    """Register parsed `types` in `store` under `register`'s rules."""
+    new = {}
+    for name, definition in types.items():
+        if name not in store.fielddefs:
+            new[name] = definition
+        elif name in replaceable:
+            replaceable.discard(name)
+            if _same_fields(store.fielddefs[name], definition):
+                continue
+            del store.fielddefs[name]  # a shipped type the log defines otherwise
+            store.types.pop(name, None)
+            store.cache.pop(name, None)
+            new[name] = definition
+    if new:
+        store.register(new)
+
+
+def _same_fields(have: tuple, definition: tuple) -> bool:
+    """Whether a parsed definition has the registered one's constants and fields."""
+    return tuple(have[:2]) == tuple(definition[:2])
+
+
+@functools.cache
+def _shipped_store(distro: str, legacy_body_force: bool) -> Typestore:
+    """`distro`'s standard store with the shipped quad_msgs: parsed once, only ever copied."""
+    store = get_typestore(STORES[distro])
+    register(store, shipped_definitions(legacy_body_force=legacy_body_force))
+    return store
+
+
+@functools.cache
+def _standard_names(distro: str) -> frozenset[str]:
+    return frozenset(get_typestore(STORES[distro]).fielddefs)
+
+
+@functools.cache
+def _shipped_md5(distro: str, legacy_body_force: bool, msgtype: str) -> str | None:
+    """The ROS 1 md5sum of a type of `_shipped_store` (None: not there)."""
+    store = _shipped_store(distro, legacy_body_force)
+    if msgtype not in store.fielddefs:
+        return None
+    return store.generate_msgdef(msgtype, ros_version=1)[1]
 
 
 def make_store(
@@ -100,12 +149,15 @@ def make_store(
     distro = distro or ("noetic" if flavor == "ros1" else "humble")
     if distro not in STORES:
         raise MessageTypeError(f"unknown ROS distribution {distro!r}; known: {', '.join(STORES)}")
-    store = get_typestore(STORES[distro])
+    base = _shipped_store(distro, legacy_body_force)
+    store = Typestore()
+    store.fielddefs.update(base.fielddefs)
+    store.types.update(base.types)
+    replaceable = set(base.fielddefs) - _standard_names(distro)
     for name, encoding, text in embedded:
-        register_schema(store, name, encoding, text)
+        register_schema(store, name, encoding, text, replaceable)
     for directory in msg_dirs:
-        register(store, definitions_in_dir(Path(directory)))
-    register(store, shipped_definitions(legacy_body_force=legacy_body_force))
+        register(store, definitions_in_dir(Path(directory)), replaceable)
     return store
 
 
@@ -115,13 +167,17 @@ def store_for(
     n_topics: int,
     msg_dirs: Iterable[Path],
     distro: str | None,
+    skip: set[str] | frozenset[str] = frozenset(),
 ) -> tuple[Typestore, str]:
     """A log's type store (see `make_store`), and where its definitions come from.
+
+    `skip`: embedded types known to equal the store's own (not parsed again; still counted).
 
     "embedded": the log embeds one per topic or more; "mixed": fewer; "fallback": none (the
     standard, `--msg-dir` and shipped types decode it).
     """
-    store = make_store(flavor, distro=distro, msg_dirs=msg_dirs, embedded=embedded)
+    store = make_store(flavor, distro=distro, msg_dirs=msg_dirs,
+                       embedded=[e for e in embedded if e[0] not in skip])
     if not embedded:
         return store, "fallback"
     return store, "embedded" if len(embedded) >= n_topics else "mixed"
@@ -132,10 +188,18 @@ def store_for_connections(
 ) -> tuple[Typestore, str]:
     """The type store of a log that rosbags' reader opened (see `store_for`).
 
-    Built from the definitions its connections embed; each connection counts as a topic.
+    Built from the definitions its connections embed; each connection counts as a topic. A
+    ROS 1 connection whose md5sum is that of the shipped or standard type of its name embeds
+    that very definition (the sum covers every nested type): it is not parsed again.
     """
     embedded = [d for c in conns if (d := embedded_definition(c, flavor))]
-    return store_for(flavor, embedded, len(conns), msg_dirs, distro)
+    known = set()
+    if flavor == "ros1" and not msg_dirs:
+        name = distro or "noetic"
+        known = {c.msgtype for c in conns if name in STORES and c.digest
+                 and _shipped_md5(name, False, c.msgtype) == c.digest}
+    return store_for(flavor, embedded, len(conns), msg_dirs, distro,
+                     skip=known)
 
 
 def embedded_definition(conn: Connection, flavor: Flavor) -> tuple[str, str, str] | None:
@@ -164,8 +228,10 @@ def split_schema(text: str, name: str) -> dict[str, str]:
     return defs
 
 
-def register_schema(store: Typestore, name: str, encoding: str, text: str) -> None:
+def register_schema(store: Typestore, name: str, encoding: str, text: str,
+                    replaceable: set[str] | None = None) -> None:
     """Register an embedded schema (MCAP `ros1msg`, `ros2msg` or `ros2idl`) into `store`."""
+    replaceable = set() if replaceable is None else replaceable
     if encoding == "ros2idl":
         sections = [text]
         if text.startswith("=" * 80 + "\nIDL: "):
@@ -173,9 +239,9 @@ def register_schema(store: Typestore, name: str, encoding: str, text: str) -> No
         types: dict = {}
         for idl in sections:
             types.update(get_types_from_idl(idl))
-        store.register({k: v for k, v in types.items() if k not in store.fielddefs})
+        _put_types(store, types, replaceable)
         return
-    register(store, split_schema(text, name))
+    register(store, split_schema(text, name), replaceable)
 
 
 def ros2_name(msgtype: str) -> str:
