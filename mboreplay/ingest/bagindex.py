@@ -17,7 +17,7 @@ import ctypes
 import mmap
 import struct
 import sys
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Generator, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import TypeVar
@@ -320,13 +320,16 @@ def _inflate(mm: mmap.mmap, chunk: Chunk) -> np.ndarray:
 
 def inflated(
     mm: mmap.mmap, chunks: list[Chunk]
-) -> Iterator[tuple[list[Chunk], np.ndarray, list[int]]]:
+) -> Generator[tuple[list[Chunk], np.ndarray, list[int]], None, None]:
     """Chunks with their records in one buffer, and where each chunk's records start in it.
 
     Uncompressed chunks come as runs of about `PLAIN_RUN` bytes of the mapped file itself (no
     copy: measured faster than reading them into a reused buffer, whose copy costs more than
-    the page faults it saves); compressed ones as runs of as many bytes, decompressed
-    `LOOKAHEAD` ahead in worker threads and joined (`joined_runs`).
+    the page faults it saves). Each stays valid while the next is in use: a run's pages are
+    faulted in when it is asked for and dropped when the one after next is (or the generator
+    ends), by `_Pager`. Compressed ones come as runs of as many bytes, decompressed
+    `LOOKAHEAD` ahead in worker threads and joined (`joined_runs`), each valid only until the
+    next is asked for.
     """
     if all(c.compression == "none" for c in chunks):
         for c in chunks:
@@ -334,18 +337,14 @@ def inflated(
                 raise UnexpectedLayoutError(f"chunk {c.number}: size {c.size} != {c.data_len}")
         runs = [chunks[r] for r in runs_of([c.data_len for c in chunks])]
         whole = np.frombuffer(mm, np.uint8)
+        ends = [run[0].data_pos + _span(run) for run in runs]
         with _Pager(mm) as pager:
-            if runs:
-                pager.ahead(runs[0][0].data_pos, _span(runs[0]))
-            dropped = 0  # the file's bytes before this were dropped (the records between runs
-            for k, run in enumerate(runs):  # are hashed too, so they go with the run after)
-                pager.wait()
-                if k + 1 < len(runs):
-                    pager.ahead(runs[k + 1][0].data_pos, _span(runs[k + 1]))
+            for k, run in enumerate(runs):
+                pager.ahead(run[0].data_pos, _span(run))
                 yield run, whole, [r.data_pos for r in run]
-                end = run[0].data_pos + _span(run)
-                pager.drop(dropped, end - dropped)
-                dropped = end
+                if k:  # the run before last is done; with it, the records before it (hashed)
+                    begin = ends[k - 2] if k > 1 else 0
+                    pager.drop(begin, ends[k - 1] - begin)
         return
     yield from _joined(mm, chunks)
 
@@ -360,7 +359,7 @@ def _libc_madvise() -> Callable[..., int] | None:
         return None
     fn.argtypes = [ctypes.c_void_p, ctypes.c_size_t, ctypes.c_int]
     fn.restype = ctypes.c_int
-    return fn  # type: ignore[no-any-return]
+    return fn
 
 
 class _Pager:
@@ -368,8 +367,9 @@ class _Pager:
 
     Faulting a run's pages in and dropping them again (`release`) costs about as much as
     reading the file; done here, by a thread in madvise without the GIL, it overlaps the
-    decoding of the run before. Two runs are resident at most. Off Linux, or on a kernel
-    without MADV_POPULATE_READ (5.14), pages fault in on first use and are dropped in line.
+    decoding of the run before. The advice is taken in order, and all of it before the pager
+    exits. Off Linux, pages fault in on first use and are dropped in line; on a kernel without
+    MADV_POPULATE_READ (5.14), they fault in on first use.
     """
 
     POPULATE_READ = 22  # linux/mman.h
@@ -383,7 +383,6 @@ class _Pager:
         del view
         self.pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="mboreplay-pager") \
             if self.advise is not None else None
-        self.pending: list[Future[None]] = []
 
     def __enter__(self) -> _Pager:
         return self
@@ -402,7 +401,7 @@ class _Pager:
     def ahead(self, start: int, length: int) -> None:
         """Fault bytes `start`..+`length` in, in the background."""
         if self.pool is not None:
-            self.pending.append(self.pool.submit(self._call, start, length, self.POPULATE_READ))
+            self.pool.submit(self._call, start, length, self.POPULATE_READ)
 
     def drop(self, start: int, length: int) -> None:
         """`release` bytes `start`..+`length`, in the background where possible."""
@@ -411,13 +410,7 @@ class _Pager:
             return
         advice = getattr(mmap, "MADV_DONTNEED", None)
         if advice is not None:
-            self.pending.append(self.pool.submit(self._call, start, length, advice))
-
-    def wait(self) -> None:
-        """Return once every advice given so far is done."""
-        for f in self.pending:
-            f.result()
-        self.pending.clear()
+            self.pool.submit(self._call, start, length, advice)
 
 
 def _span(run: list[Chunk]) -> int:
@@ -522,8 +515,11 @@ class _HeaderTemplate:
         return cls(np.frombuffer(header, np.uint8), fixed, conn_at, time_at)
 
     def words(self, width: int) -> tuple[np.ndarray, np.ndarray]:
-        """Mask and value, as 8-byte words, of a record's first `width` bytes (header length,
-        header, data length, then anything): the header length and the fixed bytes."""
+        """Mask and value, as 8-byte words, of a record's first `width` bytes.
+
+        The record starts with its header length, header and data length; the mask covers
+        the header length and the header's fixed bytes.
+        """
         mask = np.zeros(width, np.uint8)
         want = np.zeros(width, np.uint8)
         n = len(self.raw)

@@ -108,18 +108,18 @@ class _Split:
         if self.pool is not None:
             self.pool.shutdown()
 
-    def _timed(self, tasks: list[tuple[object, Callable[[], None]]]) -> None:
+    def _timed(self, tasks: list[tuple[object, Callable[[], object]]]) -> None:
         for key, task in tasks:
             t0 = time.perf_counter()
             task()
             self.cost[key] = time.perf_counter() - t0
 
-    def run(self, tasks: dict[object, Callable[[], None]]) -> None:
+    def run(self, tasks: dict[object, Callable[[], object]]) -> None:
         """Every task, on two threads; returns when all are done."""
         if self.pool is None or len(tasks) < 2:
             self._timed(list(tasks.items()))
             return
-        groups: tuple[list[tuple[object, Callable[[], None]]], ...] = ([], [])
+        groups: tuple[list[tuple[object, Callable[[], object]]], ...] = ([], [])
         load = [0.0, 0.0]
         for key, task in sorted(tasks.items(), key=lambda kv: -self.cost.get(kv[0], 1.0)):
             g = 0 if load[0] <= load[1] else 1
@@ -184,7 +184,11 @@ def _scan_bag(
             Found for all the run's connections at once (their record headers share one
             layout); where they do not, connection by connection.
             """
-            offsets, ends, stamps, ids, counts = [], [], [], [], []
+            offsets: list[np.ndarray] = []
+            ends: list[np.ndarray] = []
+            stamps: list[np.ndarray] = []
+            ids: list[np.ndarray] = []
+            counts: list[tuple[int, int, int]] = []
             for conn in conns:
                 parts = [(c.entries[conn], b, b + c.size)
                          for c, b in zip(run, bases, strict=True) if conn in c.entries]
@@ -231,22 +235,43 @@ def _scan_bag(
             with memoryview(mm) as view:
                 digest.feed(view[digest.upto : end], digest.upto)
 
+        Found = dict[int, tuple[np.ndarray, np.ndarray, slice]]
+        Run = tuple[list[Chunk], np.ndarray, list[int]]
+
+        def spans_of(item: Run, into: Found | None = None) -> Found:
+            """`spans` of an item of `inflated` (into `into`, when given: a task's result)."""
+            run, buf, bases = item
+            found = spans(buf, run, bases, sorted(
+                {i for c in run for i in c.entries if i in topic_of}))
+            if into is not None:
+                into.update(found)
+            return found
+
         # closed before the mapping: its pager thread must be done with the mapped pages
         with _Split() as split, contextlib.closing(inflated(mm, needed)) as runs:
-            for run, buf, bases in runs:
-                found = spans(buf, run, bases, sorted(
-                    {i for c in run for i in c.entries if i in topic_of}))
-                tasks: dict[object, Callable[[], None]] = {
+            cur = next(runs, None)
+            found = {} if cur is None else spans_of(cur)
+            while cur is not None:
+                run, buf, _ = cur
+                tasks: dict[object, Callable[[], object]] = {
                     conn: partial(decode, conn, buf, where) for conn, where in found.items()}
                 end = run[-1].data_pos + run[-1].data_len
                 begin = end if digest is None else digest.upto
                 if digest is not None and end > begin:  # hashed beside the run's topics
                     tasks["hash"] = partial(hashed, digest, end)
+                ahead: Found = {}
+                if plain:  # the next run is the same mapping: its headers found beside these
+                    cur = next(runs, None)
+                    if cur is not None:
+                        tasks["spans"] = partial(spans_of, cur, ahead)
                 split.run(tasks)
                 del buf
                 if not plain:  # hashing mapped a compressed run's pages in again (they were
                     release(mm, begin, end - begin)  # released once inflated): drop them
-                # (a plain run's pages, `inflated` drops)
+                    cur = next(runs, None)  # (the buffer is reused: only now)
+                    if cur is not None:
+                        ahead = spans_of(cur)
+                found = ahead
         data = {r.role: d.finish_block(log_ns[r.topic])
                 for pairs in decoders.values() for r, d in pairs}
         return data, counters
