@@ -260,7 +260,10 @@ class TopicDecoder:
         """
         if self.expected is None:
             raise ValueError("add_block needs a decoder with an expected row count")
-        distinct = np.unique(lengths)
+        if not len(lengths):
+            return
+        one = int(lengths[0])
+        distinct = [one] if lengths.min() == lengths.max() == one else np.unique(lengths)
         slow: list[int] = []
         for length in distinct:
             local = (np.arange(len(starts)) if len(distinct) == 1
@@ -337,25 +340,39 @@ class TopicDecoder:
             self._column_out(key, 1)[grows] = values
             return
         width = values.shape[1]
-        self._column_out(key, width)[grows, :width] = values
+        out = self._column_out(key, width)
+        out[grows, :width] = values
+        self._pad(out, grows, width)
 
     def _column_out(self, key: str, width: int) -> np.ndarray:
-        """Column `key`, allocated (or widened) to hold `width` values per row (`expected`)."""
+        """Column `key`, allocated (or widened) to hold `width` values per row (`expected`).
+
+        Allocated zeroed, which the kernel does lazily: the pages are touched as the rows are
+        written, by whichever thread writes them, instead of all at once here. Every row is
+        written once; a row narrower than the column gets its padding then (`_pad`).
+        """
         assert self.expected is not None
         n = self.expected
         dtype = self._dtype[key]
-        fill: Any = np.nan if dtype.kind == "f" else 0
         out = self._out.get(key)
         if self._scalar[key]:
             if out is None:
-                out = self._out[key] = np.full(n, fill, dtype=dtype)
+                out = self._out[key] = np.zeros(n, dtype=dtype)
             return out
         if out is None or width > out.shape[1]:
-            wider = np.full((n, width), fill, dtype=dtype)
-            if out is not None:
+            wider = np.zeros((n, width), dtype=dtype)
+            if out is not None:  # rows written so far were narrower: padded
                 wider[:, : out.shape[1]] = out
+                if dtype.kind == "f":
+                    wider[:, out.shape[1] :] = np.nan
             out = self._out[key] = wider
         return out
+
+    @staticmethod
+    def _pad(out: np.ndarray, grows: np.ndarray | slice, width: int) -> None:
+        """The padding of rows `grows`, written `width` values wide (NaN past them)."""
+        if out.ndim == 2 and width < out.shape[1] and out.dtype.kind == "f":
+            out[grows, width:] = np.nan
 
     def _put_raw(self, key: str, grows: np.ndarray | slice, raw: np.ndarray,
                  count: int) -> None:
@@ -365,7 +382,8 @@ class TopicDecoder:
         if self._scalar[key]:
             out[grows] = values[:, 0]
         else:
-            out[grows, :count] = values  # a row is written once: its padding stays
+            out[grows, :count] = values
+            self._pad(out, grows, count)
 
     def finish(self) -> TopicData:
         """Decode what is queued and assemble the columns."""
