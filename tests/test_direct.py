@@ -166,3 +166,58 @@ def test_an_inline_digest_takes_pieces_in_any_order_and_reads_the_rest(tmp_path:
             b = min(len(data), a + rng.randrange(1, 60_000))
             digest.feed(memoryview(data)[a:b], a)
         assert digest.result() == "xxh3-128:" + xxhash.xxh3_128_hexdigest(data)
+
+
+@pytest.mark.parametrize("pager", [True, False], ids=["pager", "no-madvise"])
+def test_runs_of_one_chunk_each_give_the_general_paths_log(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, pager: bool) -> None:
+    """Every chunk its own run: a plain run's record headers are found beside the decoding of
+    the run before, and the pager faults pages in and drops them around their use (without
+    libc's madvise, they fault in on use and are dropped in line). Neither changes the log or
+    the content hash."""
+    import xxhash
+
+    from mboreplay.ingest import bagindex, ingest
+
+    monkeypatch.setattr(bagindex, "PLAIN_RUN", 1)
+    if not pager:
+        monkeypatch.setattr(bagindex, "_libc_madvise", lambda: None)
+    for fmt in ("bag", "bag-lz4"):
+        path = mut.write_clean(tmp_path, fmt)
+        assert _ran_fast(path), fmt
+        assert_same(_outcome(path, True), _outcome(path, False), fmt)
+        truth = "xxh3-128:" + xxhash.xxh3_128_hexdigest(path.read_bytes())
+        assert ingest(path, use_cache=False).meta.content_hash == truth, fmt
+
+
+def test_the_index_read_at_once_is_the_index_read_record_by_record(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """`bagindex.read_index` checks the index data records all at once after one parse; on
+    clean and damaged bags it gives what parsing each record gives, or the same error."""
+    import mmap
+
+    from mboreplay.ingest import bagindex
+
+    def index(path: Path, at_once: bool) -> Any:
+        with monkeypatch.context() as m:
+            if not at_once:
+                m.setattr(bagindex, "_entries_at_once", lambda *_: None)
+            with path.open("rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+                try:
+                    ix = bagindex.read_index(mm)
+                except bagindex.UnexpectedLayoutError as err:
+                    return str(err)
+                out = ([(c.number, c.data_pos, c.data_len, c.compression, c.size,
+                         {k: v.copy() for k, v in c.entries.items()}) for c in ix.chunks],
+                       [(c.id, c.topic, c.fields) for c in ix.connections])
+                del ix
+                return out
+
+    paths = [mut.write_clean(tmp_path, fmt) for fmt in ("bag", "bag-lz4", "bag-bz2")]
+    paths += [p for _, _, _, p in mut.corpus(tmp_path, ["bag"], range(3))]
+    read = 0
+    for path in paths:
+        fast, slow = index(path, True), index(path, False)
+        assert_same(fast, slow, path.name)
+        read += not isinstance(fast, str)
+    assert read >= 12, read  # the clean bags and the damage that leaves the index whole

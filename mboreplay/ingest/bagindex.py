@@ -2,9 +2,11 @@
 
 The fast path of ingestion (`direct`) reads a whole, indexed bag this way: the connection
 index records after each chunk give every message's log time and offset in the chunk, as
-arrays; each chunk is decompressed once (lz4 and bz2 in worker threads, as both release the
-GIL) and its message record headers are checked, all at once per topic, against one parsed
-template. Anything this module does not expect (another record, another header layout, times
+arrays (after one parse, the index data records are checked all at once with numpy); each
+chunk is decompressed once (lz4 and bz2 in worker threads, as both release the GIL), or an
+uncompressed one read from the mapped file, whose pages a pager thread faults in and drops
+around its use; its message record headers are checked, all at once for a run of chunks,
+against one parsed template. Anything this module does not expect (another record, another header layout, times
 that disagree with the index, lengths past the chunk) is an `UnexpectedLayoutError`, and
 ingestion takes the general path instead, so the result never depends on which path ran.
 """
@@ -418,8 +420,12 @@ def _span(run: list[Chunk]) -> int:
     return run[-1].data_pos + run[-1].data_len - run[0].data_pos
 
 
-def runs_of(sizes: list[int], limit: int = PLAIN_RUN) -> list[slice]:
-    """Consecutive items grouped until each group holds at least `limit` bytes (the last less)."""
+def runs_of(sizes: list[int], limit: int | None = None) -> list[slice]:
+    """Consecutive items grouped until each group holds at least `limit` bytes (the last less).
+
+    `limit` defaults to `PLAIN_RUN`, read at each call.
+    """
+    limit = PLAIN_RUN if limit is None else limit
     out, begin, total = [], 0, 0
     for i, size in enumerate(sizes):
         total += size
