@@ -6,9 +6,10 @@ arrays (after one parse, the index data records are checked all at once with num
 chunk is decompressed once (lz4 and bz2 in worker threads, as both release the GIL), or an
 uncompressed one read from the mapped file, whose pages a pager thread faults in and drops
 around its use; its message record headers are checked, all at once for a run of chunks,
-against one parsed template. Anything this module does not expect (another record, another header layout, times
-that disagree with the index, lengths past the chunk) is an `UnexpectedLayoutError`, and
-ingestion takes the general path instead, so the result never depends on which path ran.
+against one parsed template. Anything this module does not expect (another record, another
+header layout, times that disagree with the index, lengths past the chunk) is an
+`UnexpectedLayoutError`, and ingestion takes the general path instead, so the result never
+depends on which path ran.
 """
 
 from __future__ import annotations
