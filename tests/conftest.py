@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import fcntl
 import multiprocessing
 import os
-from collections.abc import Iterator
+import shutil
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -93,18 +95,49 @@ def _simulate_underbrush(job: tuple[str, int, Path]) -> Path:
     return path
 
 
+def shared_once(factory: pytest.TempPathFactory, name: str,
+                make: Callable[[Path], None]) -> Path:
+    """A directory `make` fills once per test session, even across pytest-xdist's workers.
+
+    Each worker would otherwise build a session fixture's files itself, at the same time as
+    the others, each slowing the rest: the first worker to ask builds them, under a file lock,
+    and the others wait for them, then read the same (read-only) files.
+    """
+    if "PYTEST_XDIST_WORKER" not in os.environ:
+        path = factory.mktemp(name)
+        make(path)
+        return path
+    root = factory.getbasetemp().parent / name  # the session's, shared by its workers
+    with (root.parent / f"{name}.lock").open("w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (root / ".done").exists():
+            shutil.rmtree(root, ignore_errors=True)
+            root.mkdir()
+            make(root)
+            (root / ".done").touch()
+    return root
+
+
+def _underbrush_jobs(base: Path) -> list[tuple[str, int, Path]]:
+    return [(scenario, seed, base / f"{scenario}-{seed}.bag")
+            for scenario in ("bungee", "mixed", "rope", "rigid", "soft") for seed in range(3)]
+
+
+def _simulate_all_underbrush(base: Path) -> None:
+    workers = max(1, min(2, os.cpu_count() or 1))
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        list(pool.map(_simulate_underbrush, _underbrush_jobs(base)))
+
+
 @pytest.fixture(scope="session")
 def underbrush_runs(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
     """3 seeds of each underbrush scenario (4 s), plus the shipped underbrush logs.
 
-    The 15 runs are independent and deterministic, so they run on every core (2 on CI).
+    The 15 runs are independent and deterministic, so they run on every core (2 on CI), once
+    per session (`shared_once`).
     """
     pytest.importorskip("mujoco")
-    base = tmp_path_factory.mktemp("underbrush")
+    base = shared_once(tmp_path_factory, "underbrush", _simulate_all_underbrush)
     logs = ROOT / "logs"
-    jobs = [(scenario, seed, base / f"{scenario}-{seed}.bag")
-            for scenario in ("bungee", "mixed", "rope", "rigid", "soft") for seed in range(3)]
-    workers = max(1, min(2, os.cpu_count() or 1))
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        simulated = list(pool.map(_simulate_underbrush, jobs))
-    return [logs / "bungee.bag", logs / "mixed_rosbag2", *simulated]
+    return [logs / "bungee.bag", logs / "mixed_rosbag2",
+            *(path for _, _, path in _underbrush_jobs(base))]
