@@ -177,19 +177,22 @@ def _scan_bag(
         templates: dict[int, Any] = {}
         needed = [c for c in index.chunks if any(i in topic_of for i in c.entries)]
         plain = all(c.compression == "none" for c in needed)
-        def spans(buf: np.ndarray, run: list[Chunk], bases: list[int], conns: list[int]
-                  ) -> dict[int, tuple[np.ndarray, np.ndarray, slice]]:
-            """Each connection's message starts and lengths in a run, and its rows' range.
+        Found = dict[int, tuple[np.ndarray, np.ndarray, slice]]
+        Run = tuple[list[Chunk], np.ndarray, list[int]]
 
-            Found for all the run's connections at once (their record headers share one
+        def spans(item: Run, into: Found | None = None) -> Found:
+            """Per connection of a run: its messages' starts and lengths, and its rows' range.
+
+            `item` is an item of `inflated`; `into`, when given, gets the result too (for a
+            task). Found for all the run's connections at once (their record headers share one
             layout); where they do not, connection by connection.
             """
+            run, buf, bases = item
             offsets: list[np.ndarray] = []
             ends: list[np.ndarray] = []
             stamps: list[np.ndarray] = []
-            ids: list[np.ndarray] = []
             counts: list[tuple[int, int, int]] = []
-            for conn in conns:
+            for conn in sorted({i for c in run for i in c.entries if i in topic_of}):
                 parts = [(c.entries[conn], b, b + c.size)
                          for c, b in zip(run, bases, strict=True) if conn in c.entries]
                 n = sum(len(e) for e, _, _ in parts)
@@ -199,28 +202,28 @@ def _scan_bag(
                 k = done[conn]
                 done[conn] = k + n
                 stamps.append(times[conn][k : k + n])
-                ids.append(np.full(n, conn, np.int64))
                 counts.append((conn, k, n))
-            at = np.concatenate(offsets)
+            at, end, stamp = np.concatenate(offsets), np.concatenate(ends), np.concatenate(stamps)
+            ids = np.repeat([conn for conn, _, _ in counts], [n for _, _, n in counts])
             try:
-                starts, lengths = message_spans(buf, at, np.concatenate(ends),
-                                                np.concatenate(ids), np.concatenate(stamps),
-                                                templates)
+                starts, lengths = message_spans(buf, at, end, ids, stamp, templates)
             except UnexpectedLayoutError:
-                if len(conns) == 1:
+                if len(counts) == 1:
                     raise
                 starts, lengths = at.copy(), at.copy()
                 i = 0
                 for conn, _k, n in counts:  # one header layout per connection, at least
                     sl = slice(i, i + n)
-                    starts[sl], lengths[sl] = message_spans(
-                        buf, at[sl], np.concatenate(ends)[sl], np.full(n, conn, np.int64),
-                        np.concatenate(stamps)[sl], templates)
+                    starts[sl], lengths[sl] = message_spans(buf, at[sl], end[sl], conn,
+                                                            stamp[sl], templates)
                     i += n
-            out, i = {}, 0
+            out: Found = {}
+            i = 0
             for conn, k, n in counts:
                 out[conn] = (starts[i : i + n], lengths[i : i + n], slice(k, k + n))
                 i += n
+            if into is not None:
+                into.update(out)
             return out
 
         def decode(conn: int, buf: np.ndarray, found: tuple[np.ndarray, np.ndarray, slice]
@@ -235,22 +238,10 @@ def _scan_bag(
             with memoryview(mm) as view:
                 digest.feed(view[digest.upto : end], digest.upto)
 
-        Found = dict[int, tuple[np.ndarray, np.ndarray, slice]]
-        Run = tuple[list[Chunk], np.ndarray, list[int]]
-
-        def spans_of(item: Run, into: Found | None = None) -> Found:
-            """`spans` of an item of `inflated` (into `into`, when given: a task's result)."""
-            run, buf, bases = item
-            found = spans(buf, run, bases, sorted(
-                {i for c in run for i in c.entries if i in topic_of}))
-            if into is not None:
-                into.update(found)
-            return found
-
         # closed before the mapping: its pager thread must be done with the mapped pages
         with _Split() as split, contextlib.closing(inflated(mm, needed)) as runs:
             cur = next(runs, None)
-            found = {} if cur is None else spans_of(cur)
+            found = {} if cur is None else spans(cur)
             while cur is not None:
                 run, buf, _ = cur
                 tasks: dict[object, Callable[[], object]] = {
@@ -263,14 +254,14 @@ def _scan_bag(
                 if plain:  # the next run is the same mapping: its headers found beside these
                     cur = next(runs, None)
                     if cur is not None:
-                        tasks["spans"] = partial(spans_of, cur, ahead)
+                        tasks["spans"] = partial(spans, cur, ahead)
                 split.run(tasks)
                 del buf
                 if not plain:  # hashing mapped a compressed run's pages in again (they were
                     release(mm, begin, end - begin)  # released once inflated): drop them
                     cur = next(runs, None)  # (the buffer is reused: only now)
                     if cur is not None:
-                        ahead = spans_of(cur)
+                        ahead = spans(cur)
                 found = ahead
         data = {r.role: d.finish_block(log_ns[r.topic])
                 for pairs in decoders.values() for r, d in pairs}
