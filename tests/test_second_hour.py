@@ -279,6 +279,14 @@ def test_csv_contact_by_common_leg_names_and_a_threshold(tmp_path: Path,
                    encoding="utf-8")
     one_line_error(run_cli(["info", log, "--profile", bad], tmp_path), bad, "csv.contact.XX",
                    "RL", "LH")
+    # a column the file does not have is named, with what the file has (it was dropped in
+    # silence: the leg then had no measured contact)
+    missing = tmp_path / "missing.toml"
+    missing.write_text(f'[profile]\nbase = "csv"\n[csv.contact]\n{names[1]} = "hind_left"\n',
+                       encoding="utf-8")
+    one_line_error(run_cli(["replay", log, "--profile", missing, "--model", "spirit"],
+                           tmp_path), missing, f"csv.contact.{names[1]}", "'hind_left'",
+                   "no such column", str(log))
 
 
 # 9 -------------------------------------------------------------------------------------------

@@ -43,7 +43,8 @@ def contact_flags(names: list[str], data: np.ndarray, opts: dict[str, Any], path
     """The model's leg → contact flags (value > threshold) from the table's columns.
 
     `opts` is the profile's `[csv]` table. An unknown leg name under `[csv.contact]`, two names
-    for one leg, or a threshold that is not a number is a ProfileError naming the profile.
+    for one leg, a column the file does not have, or a threshold that is not a number is a
+    ProfileError naming the profile.
     """
     where = profile_path or "the csv profile"
     given = dict(opts.get("contact", {}))
@@ -61,6 +62,11 @@ def contact_flags(names: list[str], data: np.ndarray, opts: dict[str, Any], path
         if leg in columns:
             raise ProfileError(f"{where}: csv.contact names two columns for the model's leg "
                                f"{leg} ({columns[leg]!r} and {column!r})")
+        if str(column) not in names:
+            shown = ", ".join(names[:8]) + (f", ... ({len(names)} in all)"
+                                            if len(names) > 8 else "")
+            raise ProfileError(f"{where}: csv.contact.{name} = {column!r}: {path} has no such "
+                               f"column (its columns: {shown})")
         columns[leg] = str(column)
     for leg in LEGS:
         if leg in columns:
@@ -71,6 +77,5 @@ def contact_flags(names: list[str], data: np.ndarray, opts: dict[str, Any], path
                                f"{leg}; name one under [csv.contact] in a profile")
         if found:
             columns[leg] = found[0]
-    return {leg: data[:, names.index(col)] > float(raw)
-            for leg, col in ((leg, columns[leg]) for leg in LEGS if leg in columns)
-            if col in names}
+    return {leg: data[:, names.index(columns[leg])] > float(raw)
+            for leg in LEGS if leg in columns}
