@@ -708,3 +708,32 @@ def test_stamps_and_values_repaired_and_reported(fmt: str, tmp_path: Path) -> No
     np.testing.assert_allclose(log_in.meta.gaps[0], (t_before, t_after), atol=1e-12)
     assert digest(log) == before
     assert_cache_clean(tmp_path / "cache", entries=1)
+
+
+def test_a_terminated_simulation_leaves_no_partial_output(tmp_path: Path) -> None:
+    """`kill` (SIGTERM) while `simulate` writes its log: the command unwinds as from Ctrl-C,
+    says so, and the half-written log (a `.tmp-*` directory beside the output) is removed;
+    no output appears. SIGTERM used to kill it where it stood, leaving the `.tmp-*`."""
+    import signal
+    import time
+
+    out = tmp_path / "runs" / "x.bag"
+    out.parent.mkdir()
+    env = {**os.environ, "MBOREPLAY_CACHE_DIR": str(tmp_path / "cache")}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "mboreplay", "simulate", "mixed", "--duration", "60",
+         "--out", str(out)], cwd=tmp_path, env=env, stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not list(out.parent.glob(".tmp-*")):  # writing has begun
+            assert proc.poll() is None and time.monotonic() < deadline, proc.poll()
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 128 + signal.SIGTERM, (proc.returncode, err)
+    assert err.strip().splitlines()[-1] == "mboreplay: terminated", err
+    assert "Traceback" not in err, err
+    assert list(out.parent.iterdir()) == []

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+import signal
 import sys
+import threading
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -60,6 +62,8 @@ def run(app: typer.Typer) -> int:
     line, lets the traceback through.
     """
     args = sys.argv[1:]
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _terminated)
     if "--debug" in args:
         STATE.debug = True
         args = ["--debug", *(a for a in args if a != "--debug")]
@@ -76,7 +80,22 @@ def run(app: typer.Typer) -> int:
     except KeyboardInterrupt:
         print("mboreplay: interrupted", file=sys.stderr)
         return 130
+    except Terminated:
+        print("mboreplay: terminated", file=sys.stderr)
+        return 128 + signal.SIGTERM
     return 0
+
+
+class Terminated(BaseException):
+    """SIGTERM, from `kill`, `timeout` or a scheduler: unwinds the command like Ctrl-C.
+
+    A half-written output is then dropped (`LogWriter.abort`, the atomic writers) instead of
+    left behind as a `.tmp-*` file.
+    """
+
+
+def _terminated(signum: int, frame: object) -> None:
+    raise Terminated
 
 
 def _default(obj: Any) -> Any:
