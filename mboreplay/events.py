@@ -446,6 +446,10 @@ def _match(ev: Event, t: np.ndarray, truth: SwingTruth, det: Detection, s: int) 
         ev.t_truth_contact = round(float(truth.first_contact_s[s]), 9)
 
 
+def _rounded(value: float | None, digits: int) -> float | None:
+    return None if value is None else round(value, digits)
+
+
 def _classify(ev: Event, t: np.ndarray, tau_class: np.ndarray | None, qd: np.ndarray | None,
               s0: int, b: int, lo: float, cols: list[int], gains: np.ndarray,
               threshold: float) -> None:
@@ -457,15 +461,15 @@ def _classify(ev: Event, t: np.ndarray, tau_class: np.ndarray | None, qd: np.nda
     f = (class_features(t[s0:b], tau_class[s0:b][:, cols], gains[cols], threshold,
                         qd[s0:b][:, cols], lo) if b > s0 else NO_CROSSING)
     ev.cls, ev.confidence, ev.class_reason = classify(f)
-    ev.class_slope_nm_s = None if f.slope_nm_s is None else round(f.slope_nm_s, 3)
-    ev.class_peak_nm = None if f.peak_nm is None else round(f.peak_nm, 6)
-    ev.class_speed_rad_s = None if f.speed_rad_s is None else round(f.speed_rad_s, 6)
-    ev.class_knee_peak_nm = None if f.knee_peak_nm is None else round(f.knee_peak_nm, 6)
-    ev.class_contact_s = None if f.contact_s is None else round(f.contact_s, 6)
-    ev.class_held_knee_nm = None if f.held_knee_nm is None else round(f.held_knee_nm, 6)
-    ev.class_held_hip_nm = None if f.held_hip_nm is None else round(f.held_hip_nm, 6)
+    ev.class_slope_nm_s = _rounded(f.slope_nm_s, 3)
+    ev.class_peak_nm = _rounded(f.peak_nm, 6)
+    ev.class_speed_rad_s = _rounded(f.speed_rad_s, 6)
+    ev.class_knee_peak_nm = _rounded(f.knee_peak_nm, 6)
+    ev.class_contact_s = _rounded(f.contact_s, 6)
+    ev.class_held_knee_nm = _rounded(f.held_knee_nm, 6)
+    ev.class_held_hip_nm = _rounded(f.held_hip_nm, 6)
     ev.class_joint = f.joint
-    ev.class_knee_low_nm = None if f.knee_low_nm is None else round(f.knee_low_nm, 6)
+    ev.class_knee_low_nm = _rounded(f.knee_low_nm, 6)
 
 
 def _event(t: np.ndarray, tau: np.ndarray, leg: str, si: int, a: int, b: int, lo: float,

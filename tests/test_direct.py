@@ -201,7 +201,7 @@ def test_the_index_read_at_once_is_the_index_read_record_by_record(
     def index(path: Path, at_once: bool) -> Any:
         with monkeypatch.context() as m:
             if not at_once:
-                m.setattr(bagindex, "_entries_at_once", lambda *_: None)
+                m.setattr(bagindex, "_entries_at_once", lambda *_: False)
             with path.open("rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
                 try:
                     ix = bagindex.read_index(mm)

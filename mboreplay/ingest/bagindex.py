@@ -118,59 +118,92 @@ class BagIndex:
         return e[:, 0].astype(np.int64) * 1_000_000_000 + e[:, 1].astype(np.int64)
 
 
-class _IndexHeader:
-    """Reads records of one kind, parsing a header only when it differs from the last parsed.
+class _RecordShape:
+    """One kind of record header, parsed once; later records are checked against its bytes.
 
-    Every index data record of a bag has the same header but for its conn and count values
-    (every chunk record, but for its size), so after one parse the others are checked against
-    it byte for byte and their varying values read in place: a few thousand records without
-    a field parser each.
+    Every record of a kind has the same header but for a few fixed-width values: an index data
+    record's conn and count, a chunk record's size, a chunk info's position, times and count,
+    a message record's conn and time. After one parse, another header is checked byte for byte
+    outside those values (`fixed`), which are read in place: thousands of records without a
+    field parser each, or all of them at once with numpy.
     """
 
-    def __init__(self, op: int = OP_INDEX, vary: tuple[str, ...] = ("conn", "count")) -> None:
-        self.op, self.vary = op, vary
+    def __init__(self, op: int, vary: dict[str, int]) -> None:
+        self.op = op
+        self.vary = vary  # each varying value's name and width (4 or 8 bytes)
         self.raw = b""
         self.fields: dict[str, bytes] = {}  # the last parsed header's
         self.at: dict[str, int] = {}  # where each varying value sits in the header
-        self.code: dict[str, str] = {}  # its struct code (u32 or u64)
         self.spans: list[tuple[int, int]] = []  # the fixed parts
         self.fixed = np.zeros(0, bool)  # per header byte: one of the fixed parts
+        self._words: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
-    def read(self, mm: mmap.mmap, pos: int) -> tuple[tuple[int, ...], int, int]:
-        """The varying values (u32 each), data start and data length of the record at `pos`."""
-        (length,) = struct.unpack_from("<I", mm, pos)
-        raw = mm[pos + 4 : pos + 4 + length]
-        if len(raw) != len(self.raw) or any(raw[a:b] != self.raw[a:b] for a, b in self.spans):
-            self._learn(mm, pos, raw)
-        values = tuple(struct.unpack_from(self.code[name], raw, self.at[name])[0]
-                       for name in self.vary)
-        (data_len,) = struct.unpack_from("<I", mm, pos + 4 + length)
-        if pos + 8 + length + data_len > len(mm):
-            raise UnexpectedLayoutError(f"record at byte {pos} runs past the file")
-        return values, pos + 8 + length, data_len
-
-    def entries(self, mm: mmap.mmap, pos: int) -> tuple[int, int, int]:
-        """(conn, count, where its entries start) of the index data record at `pos`."""
-        (conn, count), data_pos, data_len = self.read(mm, pos)
-        if data_len != count * ENTRY.itemsize:
-            raise UnexpectedLayoutError(f"index data record at byte {pos}")
-        return int(conn), int(count), data_pos
-
-    def _learn(self, mm: mmap.mmap, pos: int, raw: bytes) -> None:
-        fields, _, _ = _record(mm, pos, self.op)
+    def learn(self, raw: bytes, pos: int) -> None:
+        """Take the header `raw` (of the record at byte `pos`) as this kind's."""
+        fields, _ = _fields(len(raw).to_bytes(4, "little") + raw, 0)
+        if fields.get("op") != bytes([self.op]):
+            raise UnexpectedLayoutError(
+                f"expected record op {self.op} at byte {pos}, found {fields.get('op')!r}")
         if self.op in (OP_INDEX, OP_CHUNK_INFO) and _u32(fields["ver"]) != 1:
             raise UnexpectedLayoutError(f"record at byte {pos}: version {fields['ver']!r}")
-        if any(len(fields.get(name, b"")) not in (4, 8) for name in self.vary):
-            raise UnexpectedLayoutError(f"record at byte {pos}: {self.vary} not 4 or 8 bytes")
-        self.at = {name: raw.index(name.encode() + b"=") + len(name) + 1 for name in self.vary}
-        self.code = {name: "<I" if len(fields[name]) == 4 else "<Q" for name in self.vary}
-        cuts = sorted((self.at[name], len(fields[name])) for name in self.vary)
+        if any(len(fields.get(name, b"")) != n for name, n in self.vary.items()):
+            raise UnexpectedLayoutError(f"record at byte {pos}: {self.vary} not as wide")
+        at, values = 0, {}
+        while at < len(raw):  # where each field's value starts
+            (n,) = struct.unpack_from("<I", raw, at)
+            name = raw[at + 4 : at + 4 + n].partition(b"=")[0].decode("latin-1")
+            values[name] = at + 4 + len(name) + 1
+            at += 4 + n
+        self.at = {name: values[name] for name in self.vary}
+        cuts = sorted((self.at[name], n) for name, n in self.vary.items())
         self.spans = list(zip([0, *(a + n for a, n in cuts)], [a for a, _ in cuts] + [len(raw)],
                               strict=True))
         self.fixed = np.ones(len(raw), bool)
         for a, n in cuts:
             self.fixed[a : a + n] = False
-        self.fields, self.raw = fields, raw
+        self.fields, self.raw, self._words = fields, raw, {}
+
+    def read(self, mm: mmap.mmap, pos: int) -> tuple[tuple[int, ...], int, int]:
+        """The varying values, data start and data length of the record at `pos`."""
+        (length,) = struct.unpack_from("<I", mm, pos)
+        raw = mm[pos + 4 : pos + 4 + length]
+        if len(raw) != len(self.raw) or any(raw[a:b] != self.raw[a:b] for a, b in self.spans):
+            self.learn(raw, pos)
+        values = tuple(struct.unpack_from("<I" if n == 4 else "<Q", raw, self.at[name])[0]
+                       for name, n in self.vary.items())
+        (data_len,) = struct.unpack_from("<I", mm, pos + 4 + length)
+        if pos + 8 + length + data_len > len(mm):
+            raise UnexpectedLayoutError(f"record at byte {pos} runs past the file")
+        return values, pos + 8 + length, data_len
+
+    def words(self, width: int) -> tuple[np.ndarray, np.ndarray]:
+        """Mask and value, as 8-byte words, of a record's first `width` bytes.
+
+        The record starts with its header length, header and data length; the mask covers
+        the header length and the header's fixed bytes.
+        """
+        if width not in self._words:
+            mask = np.zeros(width, np.uint8)
+            want = np.zeros(width, np.uint8)
+            n = len(self.raw)
+            mask[:4] = 0xFF
+            want[:4] = np.frombuffer(n.to_bytes(4, "little"), np.uint8)
+            mask[4 : 4 + n][self.fixed] = 0xFF
+            want[4 : 4 + n] = np.where(self.fixed, np.frombuffer(self.raw, np.uint8), 0)
+            self._words[width] = mask.view("<u8"), want.view("<u8")
+        return self._words[width]
+
+
+def _index_shape() -> _RecordShape:
+    return _RecordShape(OP_INDEX, {"conn": 4, "count": 4})
+
+
+def _index_entries(shape: _RecordShape, mm: mmap.mmap, pos: int) -> tuple[int, int, int]:
+    """(conn, count, where its entries start) of the index data record at `pos`."""
+    (conn, count), data_pos, data_len = shape.read(mm, pos)
+    if data_len != count * ENTRY.itemsize:
+        raise UnexpectedLayoutError(f"index data record at byte {pos}")
+    return int(conn), int(count), data_pos
 
 
 def read_index(mm: mmap.mmap) -> BagIndex:
@@ -193,98 +226,96 @@ def read_index(mm: mmap.mmap) -> BagIndex:
             connections.append(ConnectionRecord(_u32(head["conn"]), head["topic"].decode(), data))
             pos = data_pos + length
         infos = []
-        info_header = _IndexHeader(OP_CHUNK_INFO, ("chunk_pos", "start_time", "end_time",
-                                                   "count"))
+        info_shape = _RecordShape(OP_CHUNK_INFO, {"chunk_pos": 8, "start_time": 8,
+                                                  "end_time": 8, "count": 4})
         for _ in range(chunk_count):
-            (chunk_pos, _start, _end, n_conns), data_pos, length = info_header.read(mm, pos)
+            (chunk_pos, _start, _end, n_conns), data_pos, length = info_shape.read(mm, pos)
             infos.append((chunk_pos, n_conns))
             pos = data_pos + length
-        fast = _entries_at_once(mm, infos)
-        if fast is not None:
-            return BagIndex(fast, connections if fast else [])
         chunks = []
-        index_header = _IndexHeader()
-        for number, (chunk_pos, n_conns) in enumerate(infos):
-            ch, data_pos, length = _record(mm, chunk_pos, OP_CHUNK)
-            compression = ch["compression"].decode("latin-1")
+        chunk_shape = _RecordShape(OP_CHUNK, {"size": 4})
+        for number, (chunk_pos, _) in enumerate(infos):
+            (size,), data_pos, length = chunk_shape.read(mm, chunk_pos)
+            compression = chunk_shape.fields["compression"].decode("latin-1")
             if compression not in ("none", "lz4", "bz2"):
                 raise UnexpectedLayoutError(f"chunk compression {compression!r}")
-            entries: dict[int, np.ndarray] = {}
-            pos = data_pos + length
-            for _ in range(n_conns):
-                conn, count, ix_pos = index_header.entries(mm, pos)
-                arr = np.frombuffer(mm, "<u4", 3 * count, ix_pos).reshape(count, 3)
-                entries[conn] = (np.concatenate([entries[conn], arr]) if conn in entries
-                                 else arr.copy())
-                pos = ix_pos + count * ENTRY.itemsize
-            chunks.append(Chunk(number, data_pos, length, compression, _u32(ch["size"]),
-                                entries))
+            chunks.append(Chunk(number, data_pos, length, compression, size, {}))
+        counts = [n for _, n in infos]
+        if not _entries_at_once(mm, chunks, counts):
+            _entries_one_by_one(mm, chunks, counts)
     except (struct.error, KeyError, UnicodeDecodeError) as err:
         raise UnexpectedLayoutError(f"index: {err}") from None
     return BagIndex(chunks, connections if chunks else [])
 
 
-def _entries_at_once(mm: mmap.mmap, infos: list[tuple[int, int]]) -> list[Chunk] | None:
-    """The chunks and their index entries, every index data record checked at once.
+def _entries_one_by_one(mm: mmap.mmap, chunks: list[Chunk], counts: list[int]) -> None:
+    """Each chunk's index entries, read a record at a time.
 
-    A bag's index data records share one header but for their conn and count values: after
-    one parse, a loop only steps from record to record; the headers, data lengths and entries
-    are then checked and read with numpy. None where any record differs (the caller's record
-    by record reading then finds out how, or raises).
+    `counts[i]` index data records follow chunk i.
+    """
+    shape = _index_shape()
+    for chunk, n_conns in zip(chunks, counts, strict=True):
+        pos = chunk.data_pos + chunk.data_len
+        for _ in range(n_conns):
+            conn, count, ix_pos = _index_entries(shape, mm, pos)
+            arr = np.frombuffer(mm, "<u4", 3 * count, ix_pos).reshape(count, 3)
+            chunk.entries[conn] = (np.concatenate([chunk.entries[conn], arr])
+                                   if conn in chunk.entries else arr.copy())
+            pos = ix_pos + count * ENTRY.itemsize
+
+
+def _entries_at_once(mm: mmap.mmap, chunks: list[Chunk], counts: list[int]) -> bool:
+    """`_entries_one_by_one`, with every index data record checked at once.
+
+    False, with nothing filled, where any record differs: the record by record reading then
+    finds out how. A bag's index data records share one header but for their conn and count
+    values: after one parse, a loop only steps from record to record; the headers, data
+    lengths and entries are then checked and read with numpy.
     """
     u32 = struct.Struct("<I").unpack_from
-    chunk_header = _IndexHeader(OP_CHUNK, ("size",))
-    index_header = _IndexHeader()
-    chunks: list[Chunk] = []
+    shape = _index_shape()
     where: list[int] = []  # each index data record's start
-    per_chunk: list[int] = []
-    for number, (chunk_pos, n_conns) in enumerate(infos):
-        (size,), data_pos, length = chunk_header.read(mm, chunk_pos)
-        compression = chunk_header.fields["compression"].decode("latin-1")
-        if compression not in ("none", "lz4", "bz2"):
-            raise UnexpectedLayoutError(f"chunk compression {compression!r}")
-        chunks.append(Chunk(number, data_pos, length, compression, size, {}))
-        pos = data_pos + length
-        if n_conns and not index_header.raw:
-            index_header.read(mm, pos)  # learn the index data records' header
-        head_len, count_at = len(index_header.raw), 4 + index_header.at.get("count", 0)
+    for chunk, n_conns in zip(chunks, counts, strict=True):
+        pos = chunk.data_pos + chunk.data_len
+        if n_conns and not shape.raw:
+            shape.read(mm, pos)  # learn the index data records' header
+        head_len, count_at = len(shape.raw), 4 + shape.at.get("count", 0)
         for _ in range(n_conns):  # only the steps here; the checks below, all at once
             if u32(mm, pos)[0] != head_len:
-                return None
+                return False
             where.append(pos)
             pos += 8 + head_len + ENTRY.itemsize * u32(mm, pos + count_at)[0]
-        per_chunk.append(n_conns)
     if not where:
-        return chunks
+        return True
     whole = np.frombuffer(mm, np.uint8)
     at = np.asarray(where, np.int64)
-    head_len = len(index_header.raw)
+    head_len = len(shape.raw)
     if int(at[-1]) + 8 + head_len > len(whole):
-        return None
+        return False
     rec = rows_at(whole, at, 8 + head_len)  # header length, header, data length
     heads = rec[:, 4 : 4 + head_len]
-    if ((heads != np.frombuffer(index_header.raw, np.uint8)) & index_header.fixed).any():
-        return None
-    conn = _u32_column(heads, index_header.at["conn"]).astype(np.int64)
-    count = _u32_column(heads, index_header.at["count"]).astype(np.int64)
+    if ((heads != np.frombuffer(shape.raw, np.uint8)) & shape.fixed).any():
+        return False
+    conn = _u32_column(heads, shape.at["conn"]).astype(np.int64)
+    count = _u32_column(heads, shape.at["count"]).astype(np.int64)
     if (_u32_column(rec, 4 + head_len) != count * ENTRY.itemsize).any():
-        return None
+        return False
     first = at + 8 + head_len
     if int((first + count * ENTRY.itemsize).max(initial=0)) > len(whole):
-        return None
+        return False
     # every entry of every record in one gather, in record order
     starts = np.repeat(first - np.cumsum(count) * ENTRY.itemsize + count * ENTRY.itemsize,
                        count) + np.arange(int(count.sum()), dtype=np.int64) * ENTRY.itemsize
     entries = rows_at(whole, starts, ENTRY.itemsize).view("<u4")  # (n, 3): sec, nsec, offset
     bounds = np.concatenate([[0], np.cumsum(count)]).tolist()
     conns, k = conn.tolist(), 0
-    for chunk, n_conns in zip(chunks, per_chunk, strict=True):
+    for chunk, n_conns in zip(chunks, counts, strict=True):
         for _ in range(n_conns):
             part = entries[bounds[k] : bounds[k + 1]]
             prev = chunk.entries.get(conns[k])
             chunk.entries[conns[k]] = part if prev is None else np.concatenate([prev, part])
             k += 1
-    return chunks
+    return True
 
 
 def release(mm: mmap.mmap, start: int, length: int) -> None:
@@ -321,6 +352,11 @@ def _inflate(mm: mmap.mmap, chunk: Chunk) -> np.ndarray:
     return arr
 
 
+def plain(chunks: list[Chunk]) -> bool:
+    """Whether no chunk is compressed: `inflated` then gives runs of the mapped file itself."""
+    return all(c.compression == "none" for c in chunks)
+
+
 def inflated(
     mm: mmap.mmap, chunks: list[Chunk]
 ) -> Generator[tuple[list[Chunk], np.ndarray, list[int]], None, None]:
@@ -334,7 +370,7 @@ def inflated(
     `LOOKAHEAD` ahead in worker threads and joined (`joined_runs`), each valid only until the
     next is asked for.
     """
-    if all(c.compression == "none" for c in chunks):
+    if plain(chunks):
         for c in chunks:
             if c.size != c.data_len:
                 raise UnexpectedLayoutError(f"chunk {c.number}: size {c.size} != {c.data_len}")
@@ -499,47 +535,9 @@ def _u32_column(rows: np.ndarray, col: int) -> np.ndarray:
     return np.ascontiguousarray(rows[:, col : col + 4]).view("<u4").reshape(-1)
 
 
-@dataclass(frozen=True)
-class _HeaderTemplate:
-    """A message record header's bytes, and where its conn and time values sit in them."""
-
-    raw: np.ndarray
-    fixed: np.ndarray  # bool per byte: must equal `raw` in every record of the connection
-    conn_at: int
-    time_at: int
-
-    @classmethod
-    def parse(cls, header: bytes) -> _HeaderTemplate:
-        fields, _ = _fields(len(header).to_bytes(4, "little") + header, 0)
-        if fields.get("op") != bytes([OP_MSGDATA]) or len(fields.get("conn", b"")) != 4 or len(
-                fields.get("time", b"")) != 8:
-            raise UnexpectedLayoutError("not a plain message record")
-        conn_at = header.index(b"conn=") + 5
-        time_at = header.index(b"time=") + 5
-        fixed = np.ones(len(header), bool)
-        fixed[conn_at : conn_at + 4] = False
-        fixed[time_at : time_at + 8] = False
-        return cls(np.frombuffer(header, np.uint8), fixed, conn_at, time_at)
-
-    def words(self, width: int) -> tuple[np.ndarray, np.ndarray]:
-        """Mask and value, as 8-byte words, of a record's first `width` bytes.
-
-        The record starts with its header length, header and data length; the mask covers
-        the header length and the header's fixed bytes.
-        """
-        mask = np.zeros(width, np.uint8)
-        want = np.zeros(width, np.uint8)
-        n = len(self.raw)
-        mask[:4] = 0xFF
-        want[:4] = np.frombuffer(n.to_bytes(4, "little"), np.uint8)
-        mask[4 : 4 + n][self.fixed] = 0xFF
-        want[4 : 4 + n] = np.where(self.fixed, self.raw, 0)
-        return mask.view("<u8"), want.view("<u8")
-
-
 def message_spans(
     buf: np.ndarray, offsets: np.ndarray, ends: np.ndarray, conn: int | np.ndarray,
-    times_ns: np.ndarray, templates: dict[int, _HeaderTemplate] | None = None,
+    times_ns: np.ndarray, templates: dict[int, _RecordShape] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Where each message's data starts in `buf`, and its length, for record `offsets`.
 
@@ -564,17 +562,20 @@ def message_spans(
     rec = rows_at(buf, offsets, padded)
     heads = rec[:, 4 : 4 + head_len]
     templates = {} if templates is None else templates
-    tmpl = templates.get(head_len)
-    if tmpl is None:
-        tmpl = templates[head_len] = _HeaderTemplate.parse(heads[0].tobytes())
+    shape = templates.get(head_len)
+    if shape is None:
+        shape = templates[head_len] = _RecordShape(OP_MSGDATA, {"conn": 4, "time": 8})
+        shape.learn(heads[0].tobytes(), first)
     if padded % 8 == 0:  # the header length and fixed header bytes, a word at a time
-        mask, want = tmpl.words(padded)
+        mask, want = shape.words(padded)
         if ((rec.view("<u8") & mask) != want).any():
             raise UnexpectedLayoutError("message header lengths or fields differ")
-    elif (_u32_column(rec, 0) != head_len).any() or ((heads != tmpl.raw) & tmpl.fixed).any():
+    elif (_u32_column(rec, 0) != head_len).any() or (
+            (heads != np.frombuffer(shape.raw, np.uint8)) & shape.fixed).any():
         raise UnexpectedLayoutError("message header lengths or fields differ")
-    conns = _u32_column(heads, tmpl.conn_at)
-    stamp = np.ascontiguousarray(heads[:, tmpl.time_at : tmpl.time_at + 8]).view("<u4")
+    conns = _u32_column(heads, shape.at["conn"])
+    time_at = shape.at["time"]
+    stamp = np.ascontiguousarray(heads[:, time_at : time_at + 8]).view("<u4")
     ns = stamp[:, 0].astype(np.int64) * 1_000_000_000 + stamp[:, 1].astype(np.int64)
     if (conns != conn).any() or (ns != times_ns).any():
         raise UnexpectedLayoutError("message headers disagree with the index")

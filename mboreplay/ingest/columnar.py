@@ -138,29 +138,25 @@ class _Plan:
     """One message layout's reading plan, kept per message length on the fast path.
 
     The matched leaves, the bytes that must equal the template's (length prefixes, requested
-    strings) and, per spec, one gather of all its leaves where they share a dtype.
+    strings) and the bytes of every spec whose leaves share a dtype, taken in one gather.
     """
 
     matched: dict[str, list[Leaf]]
     idx: np.ndarray
     tmpl: np.ndarray
-    gathers: dict[str, tuple[np.ndarray, np.dtype, int] | None]
     #: the checked bytes as 4-byte words of the message: word index, byte mask, template
     words: np.ndarray = field(default_factory=lambda: np.zeros(0, np.intp))
     word_mask: np.ndarray = field(default_factory=lambda: np.zeros(0, "<u4"))
     word_tmpl: np.ndarray = field(default_factory=lambda: np.zeros(0, "<u4"))
     tail: np.ndarray = field(default_factory=lambda: np.zeros(0, np.intp))  # past the words
     tail_tmpl: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint8))
-    #: the bytes of every spec stored as it sits in the message (native dtype, no conversion),
-    #: taken in one gather: per such spec, its (start, stop) in the gathered row and its width
+    #: the bytes of every spec whose leaves share one dtype, in one gather (`fused`): per such
+    #: spec, its (start, stop) in the gathered row, its leaves' dtype and its value count
     fused: np.ndarray = field(default_factory=lambda: np.zeros(0, np.intp))
-    fused_specs: dict[str, tuple[int, int, int]] = field(default_factory=dict)
-    #: a string spec's code, fixed by the plan (its bytes are among the checked ones)
-    str_codes: dict[str, int] = field(default_factory=dict)
+    fused_specs: dict[str, tuple[int, int, np.dtype, int]] = field(default_factory=dict)
 
     @classmethod
-    def build(cls, matched: dict[str, list[Leaf]], idx: np.ndarray, head: np.ndarray,
-              gathers: dict[str, tuple[np.ndarray, np.dtype, int] | None]) -> _Plan:
+    def build(cls, matched: dict[str, list[Leaf]], idx: np.ndarray, head: np.ndarray) -> _Plan:
         """The plan, with its checked bytes also grouped into words (`agrees`)."""
         whole = len(head) // 4 * 4
         inside, tail = idx[idx < whole], idx[idx >= whole]
@@ -169,7 +165,7 @@ class _Plan:
         mask[np.searchsorted(words, inside // 4), inside % 4] = 0xFF
         word_mask = mask.view("<u4").reshape(-1)
         word_tmpl = head[:whole].view("<u4")[words] & word_mask
-        return cls(matched, idx, head[idx].copy(), gathers, words, word_mask, word_tmpl, tail,
+        return cls(matched, idx, head[idx].copy(), words, word_mask, word_tmpl, tail,
                    head[tail].copy())
 
     def agrees(self, arr: np.ndarray) -> np.ndarray:
@@ -325,9 +321,14 @@ class TopicDecoder:
         self._out = {}
         return TopicData(log_ns, fields, strings, self._fallback)
 
-    def _put(self, key: str, grows: np.ndarray, values: np.ndarray, kind: str = "num") -> None:
-        """Rows `grows` of column `key`: a piece to assemble later, or in place (`expected`)."""
+    def _put(self, key: str, grows: np.ndarray | slice, values: np.ndarray,
+             kind: str = "num") -> None:
+        """Rows `grows` of column `key`: a piece to assemble later, or in place (`expected`).
+
+        A slice of rows only in place.
+        """
         if self.expected is None:
+            assert not isinstance(grows, slice)
             self._pieces[key].append(_Piece(grows, values))
             return
         if kind == "str":
@@ -373,17 +374,6 @@ class TopicDecoder:
         """The padding of rows `grows`, written `width` values wide (NaN past them)."""
         if out.ndim == 2 and width < out.shape[1] and out.dtype.kind == "f":
             out[grows, width:] = np.nan
-
-    def _put_raw(self, key: str, grows: np.ndarray | slice, raw: np.ndarray,
-                 count: int) -> None:
-        """Rows `grows` of column `key` from its values' bytes (`count` values a row)."""
-        out = self._column_out(key, count)
-        values = raw.view(out.dtype)  # (rows, count): the bytes are the values
-        if self._scalar[key]:
-            out[grows] = values[:, 0]
-        else:
-            out[grows, :count] = values
-            self._pad(out, grows, count)
 
     def finish(self) -> TopicData:
         """Decode what is queued and assemble the columns."""
@@ -456,45 +446,31 @@ class TopicDecoder:
                 check.extend(np.arange(*_string_span(lf)) for lf in matched[spec.key])
         idx = np.concatenate(check) if check else np.zeros(0, np.intp)
         head = np.frombuffer(template, dtype=np.uint8)
-        gathers: dict[str, tuple[np.ndarray, np.dtype, int] | None] = {}
-        for spec in self.specs:
-            leaves = matched[spec.key]
-            kinds = {lf.dtype for lf in leaves}
-            if spec.kind == "str" or len(leaves) < 2 or len(kinds) != 1:
-                gathers[spec.key] = None
-                continue
-            dtype = np.dtype(kinds.pop())
-            parts = [lf.offset + np.arange(dtype.itemsize * (1 if lf.count is None else lf.count))
-                     for lf in leaves]
-            count = sum(1 if lf.count is None else lf.count for lf in leaves)
-            gathers[spec.key] = (np.concatenate(parts), dtype, count)
-        plan = _Plan.build(matched, idx, head, gathers)
+        plan = _Plan.build(matched, idx, head)
         self._fuse(plan)
         return plan
 
     def _fuse(self, plan: _Plan) -> None:
-        """Which specs' values can be copied byte for byte, and from where (`_Plan.fused`).
+        """Which specs' values one gather takes, and from where (`_Plan.fused`).
 
-        A spec qualifies when every leaf already has the column's dtype in this machine's byte
-        order: its column is then the leaves' bytes themselves.
+        A number spec qualifies when its leaves share one dtype (a scalar: its one leaf); its
+        values are then its leaves' bytes, viewed as that dtype.
         """
         parts: list[np.ndarray] = []
         at = 0
         for spec in self.specs:
             leaves = plan.matched[spec.key]
-            want = self._dtype[spec.key]
-            if spec.kind == "str" or not leaves or any(
-                    np.dtype(lf.dtype) != want or not np.dtype(lf.dtype).isnative
-                    for lf in leaves):
+            if spec.kind == "str" or not leaves or len({lf.dtype for lf in leaves}) != 1:
                 continue
             if self._scalar[spec.key] and (len(leaves) != 1 or leaves[0].count is not None):
                 continue
+            dtype = np.dtype(leaves[0].dtype)
             count = sum(1 if lf.count is None else lf.count for lf in leaves)
-            parts.extend(lf.offset + np.arange(want.itemsize * (1 if lf.count is None
-                                                                  else lf.count))
+            parts.extend(lf.offset + np.arange(dtype.itemsize * (1 if lf.count is None
+                                                                   else lf.count))
                          for lf in leaves)
-            plan.fused_specs[spec.key] = (at, at + count * want.itemsize, count)
-            at += count * want.itemsize
+            plan.fused_specs[spec.key] = (at, at + count * dtype.itemsize, dtype, count)
+            at += count * dtype.itemsize
         plan.fused = (np.concatenate(parts) if parts else np.zeros(0, np.intp)).astype(np.intp)
 
     def _fast(self, raws: list[Any], rows: np.ndarray, length: int, base: int) -> list[int]:
@@ -520,13 +496,14 @@ class TopicDecoder:
 
     def _columns(self, arr: np.ndarray, plan: _Plan, grows: np.ndarray) -> None:
         """The specs' values of the messages `arr` (one per row, one layout) into rows `grows`."""
-        if plan.fused_specs and self.expected is not None:
-            raw = np.take(arr, plan.fused, axis=1)  # every byte-for-byte spec, one gather
-            target = _rows(grows)
-            for key, (a, b, count) in plan.fused_specs.items():
-                self._put_raw(key, target, raw[:, a:b], count)
+        if plan.fused_specs:
+            raw = np.take(arr, plan.fused, axis=1)  # every fused spec's bytes, one gather
+            target = _rows(grows) if self.expected is not None else grows
+            for key, (a, b, dtype, _count) in plan.fused_specs.items():
+                values = raw[:, a:b].view(dtype).astype(self._dtype[key], copy=False)
+                self._put(key, target, values[:, 0] if self._scalar[key] else values)
         for spec in self.specs:
-            if spec.key in plan.fused_specs and self.expected is not None:
+            if spec.key in plan.fused_specs:
                 continue
             leaves = plan.matched[spec.key]
             if spec.kind == "str":
@@ -537,14 +514,6 @@ class TopicDecoder:
                 table = self._str_values[spec.key]
                 code = table.setdefault(value, len(table))
                 self._put(spec.key, grows, np.full(len(grows), code), "str")
-                continue
-            gather = plan.gathers[spec.key]
-            if gather is not None:  # every leaf of one dtype: one gather for all of them
-                bidx, dtype, count = gather
-                block = np.ascontiguousarray(arr[:, bidx])
-                values = block.view(dtype).reshape(len(arr), count).astype(
-                    dtype.newbyteorder("="), copy=False)
-                self._put(spec.key, grows, values.astype(self._dtype[spec.key], copy=False))
                 continue
             cols = [self._column(arr, lf) for lf in leaves]
             if self._scalar[spec.key]:

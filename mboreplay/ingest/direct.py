@@ -34,6 +34,7 @@ from mboreplay.ingest.bagindex import (
     inflated,
     joined_runs,
     message_spans,
+    plain,
     read_index,
     release,
     rows_at,
@@ -176,7 +177,7 @@ def _scan_bag(
         done = dict.fromkeys(rows_of, 0)
         templates: dict[int, Any] = {}
         needed = [c for c in index.chunks if any(i in topic_of for i in c.entries)]
-        plain = all(c.compression == "none" for c in needed)
+        mapped = plain(needed)
         Found = dict[int, tuple[np.ndarray, np.ndarray, slice]]
         Run = tuple[list[Chunk], np.ndarray, list[int]]
 
@@ -251,13 +252,13 @@ def _scan_bag(
                 if digest is not None and end > begin:  # hashed beside the run's topics
                     tasks["hash"] = partial(hashed, digest, end)
                 ahead: Found = {}
-                if plain:  # the next run is the same mapping: its headers found beside these
+                if mapped:  # the next run is the same mapping: its headers found beside these
                     cur = next(runs, None)
                     if cur is not None:
                         tasks["spans"] = partial(spans, cur, ahead)
                 split.run(tasks)
                 del buf
-                if not plain:  # hashing mapped a compressed run's pages in again (they were
+                if not mapped:  # hashing mapped a compressed run's pages in again (they were
                     release(mm, begin, end - begin)  # released once inflated): drop them
                     cur = next(runs, None)  # (the buffer is reused: only now)
                     if cur is not None:

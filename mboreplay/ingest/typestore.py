@@ -194,12 +194,11 @@ def store_for_connections(
     """
     embedded = [d for c in conns if (d := embedded_definition(c, flavor))]
     known = set()
-    if flavor == "ros1" and not msg_dirs:
-        name = distro or "noetic"
-        known = {c.msgtype for c in conns if name in STORES and c.digest
-                 and _shipped_md5(name, False, c.msgtype) == c.digest}
-    return store_for(flavor, embedded, len(conns), msg_dirs, distro,
-                     skip=known)
+    name = distro or "noetic"
+    if flavor == "ros1" and not msg_dirs and name in STORES:
+        known = {c.msgtype for c in conns
+                 if c.digest and _shipped_md5(name, False, c.msgtype) == c.digest}
+    return store_for(flavor, embedded, len(conns), msg_dirs, distro, skip=known)
 
 
 def embedded_definition(conn: Connection, flavor: Flavor) -> tuple[str, str, str] | None:
